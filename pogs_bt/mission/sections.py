@@ -1,0 +1,64 @@
+"""Registry of a mission's top-level settings sections.
+
+Each section (``world``, ``robot``, ``cameras``, ``perception``, ``executive`` ...)
+belongs to the subsystem that reads it. The subsystem registers a pydantic model
+under the section's name; the loader validates the section with it and the JSON
+Schema includes it, so a new subsystem adds settings without touching the loader.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+@dataclass(frozen=True)
+class Section:
+    name: str
+    model: type[BaseModel]
+    description: str
+    owner: str
+
+
+_SECTIONS: dict[str, Section] = {}
+_LOADERS: list[Callable[[], None]] = []
+
+
+def register_section(name: str, model: type[BaseModel], description: str) -> type[BaseModel]:
+    _SECTIONS[name] = Section(name, model, description, model.__module__)
+    return model
+
+
+def add_section_loader(loader: Callable[[], None]) -> None:
+    """Subsystems whose import is heavy register a loader instead of registering at import."""
+    _LOADERS.append(loader)
+
+
+def sections() -> dict[str, Section]:
+    _ensure_builtin_sections()
+    return dict(_SECTIONS)
+
+
+def _ensure_builtin_sections() -> None:
+    # Importing a subsystem's config module registers its section(s).
+    import pogs_bt.world  # noqa: F401
+
+    for loader in list(_LOADERS):
+        loader()
+
+
+class ExecutiveSettings(BaseModel):
+    """How the executive ticks the tree."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    rate_hz: float = Field(20.0, gt=0, le=1000, description="Tick rate, Hz (mission clock).")
+    max_duration_s: float | None = Field(
+        None, gt=0, description="Fail the run after this many seconds of mission time."
+    )
+    max_ticks: int | None = Field(None, ge=1, description="Fail the run after this many ticks.")
+
+
+register_section("executive", ExecutiveSettings, "Tick rate and run limits.")

@@ -1,0 +1,84 @@
+"""Load a mission, make its world, build its tree, run it, write its records."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pogs_bt import blackboard
+from pogs_bt import world as worlds
+from pogs_bt.executive import Executive, RunResult, TickObserver
+from pogs_bt.mission import Mission, build, load
+from pogs_bt.mission.sections import ExecutiveSettings
+from pogs_bt.records import RunRecorder, default_run_dir
+from pogs_bt.runtime import Runtime
+
+log = logging.getLogger("pogs_bt")
+
+
+@dataclass
+class Run:
+    mission: Mission
+    runtime: Runtime
+    executive: Executive
+    recorder: RunRecorder | None
+    world: Any
+
+
+def prepare(
+    mission: Mission,
+    run_dir: Path | None,
+    observers: list[TickObserver] | None = None,
+) -> Run:
+    """Everything up to the first tick: world, runtime, blackboard, tree, recorder."""
+    world_settings = mission.section("world")
+    backend = worlds.backend(world_settings.backend)
+    assert backend is not None  # validated by the loader
+    clock = world_settings.make_clock()
+    world = backend.factory(world_settings.settings, mission, clock)
+    runtime = Runtime(clock=clock, world=world, run_dir=run_dir, mission=mission)
+    blackboard.reset()
+    for key, value in mission.blackboard.items():
+        blackboard.write(blackboard.ROOT_SCOPE.resolve(str(key)), value)
+    root = build(mission)
+    settings: ExecutiveSettings = mission.section("executive")
+    executive = Executive(
+        root=root,
+        runtime=runtime,
+        rate_hz=settings.rate_hz,
+        max_duration_s=settings.max_duration_s,
+        max_ticks=settings.max_ticks,
+        observers=list(observers or []),
+    )
+    recorder = None
+    if run_dir is not None:
+        recorder = RunRecorder(run_dir, mission, runtime)
+        executive.observers.insert(0, recorder)
+    return Run(mission, runtime, executive, recorder, world)
+
+
+def run_mission(
+    path: str | Path,
+    overrides: list[str] | None = None,
+    out: Path | None = None,
+    observers: list[TickObserver] | None = None,
+    record: bool = True,
+    on_ready: Callable[[Run], None] | None = None,
+) -> tuple[RunResult, Run]:
+    mission = load(path, overrides)
+    run_dir = (out or default_run_dir(mission)) if record else None
+    run = prepare(mission, run_dir, observers)
+    if on_ready is not None:
+        on_ready(run)
+    try:
+        result = run.executive.run()
+    finally:
+        close = getattr(run.world, "close", None)
+        if callable(close):
+            close()
+    if run.recorder is not None:
+        run.recorder.finish(run.executive, result)
+    return result, run

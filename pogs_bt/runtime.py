@@ -1,0 +1,91 @@
+"""What a running mission hands every behaviour: clock, world, jobs, events, metrics.
+
+Behaviours receive it through py_trees ``setup(runtime=...)``; nothing here is
+global, so two runs in one process (tests) never share state.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pogs_bt.clock import Clock, SimClock
+from pogs_bt.jobs import JobTracker
+
+log = logging.getLogger("pogs_bt")
+
+
+class EventLog:
+    """Domain events (``grasp_attempted``, ``object_lost`` ...) as JSON lines.
+
+    Kept in memory for metrics and tests, and appended to ``events.jsonl`` when a
+    run directory is open.
+    """
+
+    def __init__(self, clock: Clock) -> None:
+        self._clock = clock
+        self.events: list[dict[str, Any]] = []
+        self._file = None
+        self._lock = threading.Lock()
+
+    def open(self, path: Path) -> None:
+        self._file = path.open("a", encoding="utf-8")
+
+    def emit(self, kind: str, node: str = "", **data: Any) -> dict[str, Any]:
+        event = {"t": round(self._clock.now(), 6), "event": kind, "node": node, **data}
+        with self._lock:
+            self.events.append(event)
+            if self._file is not None:
+                self._file.write(json.dumps(event, default=_json_default) + "\n")
+                self._file.flush()
+        log.debug("event %s %s", kind, data)
+        return event
+
+    def of_kind(self, kind: str) -> list[dict[str, Any]]:
+        return [e for e in self.events if e["event"] == kind]
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def _json_default(value: Any) -> Any:
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+@dataclass
+class Runtime:
+    """Everything shared by the behaviours of one run."""
+
+    clock: Clock = field(default_factory=SimClock)
+    world: Any = None
+    run_dir: Path | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    jobs: JobTracker = field(default_factory=JobTracker)
+    mission: Any = None
+    events: EventLog = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.events is None:
+            self.events = EventLog(self.clock)
+
+    def service(self, name: str) -> Any:
+        """A named service of the world (robot, gripper, tracker ...), or a clear error."""
+        from pogs_bt.errors import PogsError
+
+        world = self.world
+        if world is None or not hasattr(world, name):
+            raise PogsError(
+                f"this mission's world provides no '{name}'; set world.backend to one that does"
+            )
+        return getattr(world, name)
