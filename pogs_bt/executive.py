@@ -187,7 +187,9 @@ class Executive:
             if status == Status.FAILURE:
                 tip = _deepest_failure(self.root)
                 why = f"{self.path_of(tip)}: {tip.feedback_message}" if tip is not None else ""
-                return self._result(Outcome.FAILED, f"root failed ({why})" if why else "root failed")
+                return self._result(
+                    Outcome.FAILED, f"root failed ({why})" if why else "root failed"
+                )
             if self.max_ticks is not None and self.tick_count >= self.max_ticks:
                 self._halt()
                 return self._result(Outcome.FAILED, f"stopped after max_ticks={self.max_ticks}")
@@ -233,7 +235,9 @@ class Executive:
                 stats.halts += 1
             if new != old:
                 changes.append(
-                    StatusChange(now, self.tick_count, path, old.value, new.value, node.feedback_message)
+                    StatusChange(
+                        now, self.tick_count, path, old.value, new.value, node.feedback_message
+                    )
                 )
                 self._last_status[node.id] = new
         if halting:

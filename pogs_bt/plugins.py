@@ -66,7 +66,9 @@ class Registry:
         params = getattr(cls, "Params", None)
         if params is None or not (isinstance(params, type) and issubclass(params, BaseModel)):
             raise PogsError(f"{cls.__qualname__}.Params must be a pydantic model")
-        summary = (getattr(cls, "summary", "") or (cls.__doc__ or "").strip().split("\n")[0]).strip()
+        summary = (
+            getattr(cls, "summary", "") or (cls.__doc__ or "").strip().split("\n")[0]
+        ).strip()
         node_type = NodeType(
             name=name,
             category=getattr(cls, "category", "action"),
@@ -80,7 +82,10 @@ class Registry:
         )
         existing = self.types.get(name)
         if existing is not None and existing.cls is not cls:
-            if existing.cls.__qualname__ == cls.__qualname__ and existing.origin == node_type.origin:
+            if (
+                existing.cls.__qualname__ == cls.__qualname__
+                and existing.origin == node_type.origin
+            ):
                 pass  # the same module imported again (e.g. reloaded): take the newer class
             else:
                 raise PogsError(

@@ -46,7 +46,9 @@ class RunRecorder:
         (run_dir / MISSION_FILE).write_text(
             yaml.safe_dump(mission.resolved, sort_keys=False, allow_unicode=True), encoding="utf-8"
         )
-        (run_dir / TREE_FILE).write_text(json.dumps(mission.root.to_json(), indent=1), encoding="utf-8")
+        (run_dir / TREE_FILE).write_text(
+            json.dumps(mission.root.to_json(), indent=1), encoding="utf-8"
+        )
         self._ticks = (run_dir / TICKS_FILE).open("w", encoding="utf-8")
         runtime.events.open(run_dir / EVENTS_FILE)
         self.runtime = runtime

@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import functools
 import logging
+import types
 from abc import abstractmethod
 from dataclasses import dataclass, field
-from typing import Annotated, Any, ClassVar, get_args, get_origin
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args, get_origin
 
 import py_trees
 from py_trees.common import Access, Status
@@ -31,7 +32,7 @@ from pogs_bt import blackboard
 from pogs_bt.blackboard import Scope
 from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobState, SteppedJob
-from pogs_bt.mission.refs import Ref, Template, render_template
+from pogs_bt.refs import Ref, Template, render_template
 from pogs_bt.runtime import Runtime
 
 log = logging.getLogger("pogs_bt.behaviors")
@@ -97,8 +98,22 @@ class ParamInfo:
 
 
 def _type_text(annotation: Any) -> str:
-    text = getattr(annotation, "__name__", None) if get_origin(annotation) is None else None
-    return text or str(annotation).replace("typing.", "")
+    """A short, human type name: ``float``, ``'all' | 'one'``, ``int | 'forever'``."""
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _type_text(get_args(annotation)[0])
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(annotation))
+    if origin in (Union, types.UnionType):
+        return " | ".join(_type_text(a) for a in get_args(annotation))
+    if origin is not None:
+        args = ", ".join(_type_text(a) for a in get_args(annotation))
+        return f"{getattr(origin, '__name__', str(origin))}[{args}]" if args else str(origin)
+    if annotation is Any:
+        return "any"
+    if annotation is type(None):
+        return "None"
+    return getattr(annotation, "__name__", str(annotation).replace("typing.", ""))
 
 
 def param_infos(params: type[BaseModel]) -> list[ParamInfo]:
@@ -168,7 +183,9 @@ class PogsBehaviour(py_trees.behaviour.Behaviour):
         keys: set[str] = set()
         for fname, absolute in self.node.keys.items():
             marker = field_marker(self.Params, fname)
-            writes = marker is OUTPUT or (isinstance(marker, _KeyMarker) and marker.access == "write")
+            writes = marker is OUTPUT or (
+                isinstance(marker, _KeyMarker) and marker.access == "write"
+            )
             if (access == "write") == writes:
                 keys.add(absolute)
         for value in self.node.values.values():

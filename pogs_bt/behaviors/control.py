@@ -234,7 +234,10 @@ class _Guard(composites.Composite):
     """Tick ``condition`` before ``child`` every tick; when it stops holding, halt the child."""
 
     def __init__(
-        self, name: str, condition: py_trees.behaviour.Behaviour, child: py_trees.behaviour.Behaviour
+        self,
+        name: str,
+        condition: py_trees.behaviour.Behaviour,
+        child: py_trees.behaviour.Behaviour,
     ) -> None:
         super().__init__(name=name, children=[condition, child])
         self.condition, self.guarded = condition, child
@@ -246,8 +249,12 @@ class _Guard(composites.Composite):
         if self.condition.status != Status.SUCCESS:
             was_running = self.guarded.status == Status.RUNNING
             self.feedback_message = (
-                "condition stopped holding: child halted" if was_running else "condition does not hold"
+                "condition stopped holding: child halted"
+                if was_running
+                else "condition does not hold"
             )
+            if was_running:
+                self.guarded.stop(Status.INVALID)  # Composite.stop(FAILURE) would leave it running
             self.current_child = self.condition
             self.stop(Status.FAILURE)
             yield self

@@ -70,10 +70,7 @@ class SetValue(PogsBehaviour):
             new = p.value
         else:
             current = self.read("key", default=None)
-            if p.mode == "add":
-                new = (current or 0) + p.value
-            else:
-                new = [*(current or []), p.value]
+            new = (current or 0) + p.value if p.mode == "add" else [*(current or []), p.value]
         self.write("key", new)
         self.feedback_message = f"{self.node.keys['key']} = {new!r}"
         return Status.SUCCESS
@@ -89,7 +86,9 @@ _OPS: dict[str, Any] = {
     "in": lambda a, b: a in b,
     "not_in": lambda a, b: a not in b,
 }
-Op = Literal["==", "!=", "<", "<=", ">", ">=", "in", "not_in", "exists", "missing", "truthy", "falsy"]
+Op = Literal[
+    "==", "!=", "<", "<=", ">", ">=", "in", "not_in", "exists", "missing", "truthy", "falsy"
+]
 
 
 @behavior

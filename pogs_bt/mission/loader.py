@@ -25,10 +25,10 @@ from pogs_bt.behaviors.base import OUTPUT, _KeyMarker, field_adapter, field_mark
 from pogs_bt.blackboard import ROOT_SCOPE, Scope, is_well_known, storage_key
 from pogs_bt.errors import Loc, MissionError, Problem, did_you_mean
 from pogs_bt.mission.model import Mission, NodeDef
-from pogs_bt.mission.refs import Ref, Template, looks_like_ref, parse_ref, parse_template
 from pogs_bt.mission.sections import sections
 from pogs_bt.mission.yamlpos import PosDict, PosList, load_yaml_file, parse_scalar
 from pogs_bt.plugins import REGISTRY, NodeType, Registry
+from pogs_bt.refs import Ref, Template, looks_like_ref, parse_ref, parse_template
 
 PACKAGE_TREES = Path(__file__).resolve().parent.parent / "trees"
 _PARAM_WHOLE = re.compile(r"^\$\{\s*([A-Za-z_]\w*)\s*\}$")
@@ -222,7 +222,8 @@ def _apply_override(
         ctx.problem(
             f"--set {key}: no mission parameter or blackboard value of that name",
             where,
-            hint=did_you_mean(key, [*params, *bb_values]) or "declare it under params: or blackboard:",
+            hint=did_you_mean(key, [*params, *bb_values])
+            or "declare it under params: or blackboard:",
         )
 
 
@@ -230,12 +231,18 @@ def _substitute(value: Any, params: dict[str, Any], ctx: _Ctx, loc: Loc) -> Any:
     """Replace ``${name}`` by parameter values, keeping positions; unknown names are problems."""
     if isinstance(value, PosDict):
         out = PosDict()
-        out.loc, out.key_locs, out.value_locs = value.loc, dict(value.key_locs), dict(value.value_locs)
+        out.loc, out.key_locs, out.value_locs = (
+            value.loc,
+            dict(value.key_locs),
+            dict(value.value_locs),
+        )
         for k, v in value.items():
             out[k] = _substitute(v, params, ctx, value.value_loc(k))
         return out
     if isinstance(value, PosList):
-        out_list = PosList(_substitute(v, params, ctx, value.item_loc(i)) for i, v in enumerate(value))
+        out_list = PosList(
+            _substitute(v, params, ctx, value.item_loc(i)) for i, v in enumerate(value)
+        )
         out_list.loc, out_list.item_locs = value.loc, list(value.item_locs)
         return out_list
     if isinstance(value, str) and "${" in value:
@@ -330,21 +337,22 @@ def _plain(value: Any) -> Any:
 
 def _split_node(raw: Any, loc: Loc, parent_path: str, ctx: _Ctx) -> tuple[str, PosDict] | None:
     if isinstance(raw, str):
-        body = PosDict()
-        body.loc, body.key_locs, body.value_locs = loc, {}, {}
-        return raw, body
+        return raw, PosDict(loc=loc)
     if not isinstance(raw, PosDict) or len(raw) != 1:
         keys = list(raw) if isinstance(raw, dict) else []
         hint = "write each node as `- type: {params...}`"
         if len(keys) > 1:
-            hint = f"found several keys {keys}; a node is one key (its type) with a mapping under it"
-        ctx.problem("expected a node: a mapping with one key, the node type", loc, parent_path, hint)
+            hint = (
+                f"found several keys {keys}; a node is one key (its type) with a mapping under it"
+            )
+        ctx.problem(
+            "expected a node: a mapping with one key, the node type", loc, parent_path, hint
+        )
         return None
     (type_name,) = raw.keys()
     body = raw[type_name]
     if body is None:
-        body = PosDict()
-        body.loc, body.key_locs, body.value_locs = raw.value_loc(type_name), {}, {}
+        body = PosDict(loc=raw.value_loc(type_name))
     if not isinstance(body, PosDict):
         ctx.problem(
             f"the body of '{type_name}' must be a mapping of parameters",
@@ -362,7 +370,13 @@ def _default_names(raws: list[Any]) -> list[str | None]:
     seen: dict[str, int] = {}
     names: list[str | None] = []
     for raw in raws:
-        type_name = raw if isinstance(raw, str) else next(iter(raw), None) if isinstance(raw, dict) else None
+        type_name = (
+            raw
+            if isinstance(raw, str)
+            else next(iter(raw), None)
+            if isinstance(raw, dict)
+            else None
+        )
         body = raw.get(type_name) if isinstance(raw, dict) and type_name is not None else None
         if type_name is None or (isinstance(body, dict) and "name" in body):
             names.append(None)
@@ -391,7 +405,9 @@ def _parse_node(
     node_type = ctx.registry.get(real)
     name = body.get("name", default_name or type_name)
     if not isinstance(name, str) or not name or "/" in name:
-        ctx.problem(f"node name must be a non-empty string without '/': {name!r}", body.value_loc("name"))
+        ctx.problem(
+            f"node name must be a non-empty string without '/': {name!r}", body.value_loc("name")
+        )
         name = type_name
     path = f"{parent_path}/{name}" if parent_path else name
 
@@ -406,7 +422,9 @@ def _parse_node(
     return node
 
 
-def _parse_children(node: NodeDef, node_type: NodeType, body: PosDict, scope: Scope, ctx: _Ctx) -> None:
+def _parse_children(
+    node: NodeDef, node_type: NodeType, body: PosDict, scope: Scope, ctx: _Ctx
+) -> None:
     structural = {"children"} if node_type.takes_children else set()
     if node_type.takes_child:
         structural = {"child", "condition"} if node_type.name == "guard" else {"child"}
@@ -415,10 +433,17 @@ def _parse_children(node: NodeDef, node_type: NodeType, body: PosDict, scope: Sc
             what = {"composite": "a composite", "decorator": "a decorator"}.get(
                 node_type.category, f"an {node_type.category}"
             )
-            hint = "use 'children: [...]'" if node_type.takes_children else (
-                "use 'child: {...}'" if node_type.takes_child else "leaves have no children"
+            hint = (
+                "use 'children: [...]'"
+                if node_type.takes_children
+                else ("use 'child: {...}'" if node_type.takes_child else "leaves have no children")
             )
-            ctx.problem(f"'{key}' is not allowed on {what} ('{node_type.name}')", body.key_loc(key), node.path, hint)
+            ctx.problem(
+                f"'{key}' is not allowed on {what} ('{node_type.name}')",
+                body.key_loc(key),
+                node.path,
+                hint,
+            )
     if node_type.takes_children:
         children_raw = body.get("children")
         if not isinstance(children_raw, PosList) or not children_raw:
@@ -544,7 +569,9 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
     for fname, info in fields.items():
         marker = field_marker(model, fname)
         if fname not in node.keys and (marker is OUTPUT or isinstance(marker, _KeyMarker)):
-            default = info.get_default(call_default_factory=True) if not info.is_required() else None
+            default = (
+                info.get_default(call_default_factory=True) if not info.is_required() else None
+            )
             if isinstance(default, str) and default:
                 absolute = node.scope.resolve(default)
                 node.keys[fname] = absolute
@@ -592,10 +619,18 @@ def _parse_key_param(node: NodeDef, key: str, value: Any, loc: Loc, marker: Any,
 
 
 def _subtree_candidates(file_text: str, ctx: _Ctx) -> list[Path]:
-    names = [file_text] if file_text.endswith((".yaml", ".yml")) else [f"{file_text}.yaml", file_text]
+    names = (
+        [file_text] if file_text.endswith((".yaml", ".yml")) else [f"{file_text}.yaml", file_text]
+    )
     here = ctx.include_stack[-1].parent
-    bases = [here, here / "trees", ctx.mission_dir, ctx.mission_dir / "trees",
-             ctx.mission_dir.parent / "trees", PACKAGE_TREES]
+    bases = [
+        here,
+        here / "trees",
+        ctx.mission_dir,
+        ctx.mission_dir / "trees",
+        ctx.mission_dir.parent / "trees",
+        PACKAGE_TREES,
+    ]
     out: list[Path] = []
     for base in bases:
         for name in names:
@@ -626,20 +661,31 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
     candidates = _subtree_candidates(file_text, ctx)
     found = next((c for c in candidates if c.is_file()), None)
     if found is None:
-        searched = ", ".join(str(c.parent) for c in candidates[::2])
-        ctx.problem(f"subtree file '{file_text}' not found", body.value_loc("file"), path,
-                    hint=f"searched {searched}")
+        searched = ", ".join(dict.fromkeys(str(c.parent) for c in candidates))
+        ctx.problem(
+            f"subtree file '{file_text}' not found",
+            body.value_loc("file"),
+            path,
+            hint=f"searched {searched}",
+        )
         return None
     if found in ctx.include_stack:
         chain = " -> ".join(p.name for p in [*ctx.include_stack, found])
-        ctx.problem(f"include cycle: {chain}", body.value_loc("file"), path,
-                    hint="a subtree may not include itself, directly or through others")
+        ctx.problem(
+            f"include cycle: {chain}",
+            body.value_loc("file"),
+            path,
+            hint="a subtree may not include itself, directly or through others",
+        )
         return None
 
     raw = load_yaml_file(found)
     if not isinstance(raw, PosDict) or "tree" not in raw:
-        ctx.problem(f"{found.name} is not a subtree file (needs 'subtree:' and 'tree:')",
-                    Loc(str(found), 1, 1), path)
+        ctx.problem(
+            f"{found.name} is not a subtree file (needs 'subtree:' and 'tree:')",
+            Loc(str(found), 1, 1),
+            path,
+        )
         return None
     header_data = {k: v for k, v in raw.items() if k != "tree"}
     header = _validate_model(SubtreeHeader, header_data, raw, ctx, path)
@@ -654,9 +700,12 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
     values: dict[str, Any] = {}
     for key, value in args.items():
         if key not in declared:
-            ctx.problem(f"subtree '{header.subtree}' has no parameter '{key}'",
-                        args.key_loc(key) if isinstance(args, PosDict) else body.loc, path,
-                        hint=did_you_mean(str(key), declared))
+            ctx.problem(
+                f"subtree '{header.subtree}' has no parameter '{key}'",
+                args.key_loc(key) if isinstance(args, PosDict) else body.loc,
+                path,
+                hint=did_you_mean(str(key), declared),
+            )
             continue
         ref = parse_ref(value)
         # A reference passed as an argument reads the *caller's* key: pin it absolute.
@@ -664,8 +713,12 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
     for key, (default, required) in declared.items():
         if key not in values:
             if required:
-                ctx.problem(f"subtree '{header.subtree}' needs argument '{key}'",
-                            body.loc, path, hint=f"add it under args: in {body.loc}")
+                ctx.problem(
+                    f"subtree '{header.subtree}' needs argument '{key}'",
+                    body.loc,
+                    path,
+                    hint=f"add it under args: in {body.loc}",
+                )
             else:
                 values[key] = copy.deepcopy(default)
 
@@ -678,8 +731,11 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
         ref = parse_ref(target)
         target_key = ref.key if ref else target
         if not isinstance(target_key, str) or not re.fullmatch(r"/?[A-Za-z_][\w\-./]*", target_key):
-            ctx.problem(f"remap '{key}': target must be a key name, got {target!r}",
-                        remap_raw.value_loc(key) if isinstance(remap_raw, PosDict) else body.loc, path)
+            ctx.problem(
+                f"remap '{key}': target must be a key name, got {target!r}",
+                remap_raw.value_loc(key) if isinstance(remap_raw, PosDict) else body.loc,
+                path,
+            )
             continue
         remaps[str(key)] = scope.resolve(target_key)
 
@@ -697,8 +753,11 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
         category=SubtreeNode.category,
         loc=body.loc,
         scope=scope,
-        display={"file": file_text, **({"args": values} if values else {}),
-                 **({"remap": _plain(remap_raw)} if remap_raw else {})},
+        display={
+            "file": file_text,
+            **({"args": values} if values else {}),
+            **({"remap": _plain(remap_raw)} if remap_raw else {}),
+        },
         source=str(found),
     )
     if root is not None:

@@ -19,9 +19,11 @@ from pogs_bt.errors import Loc, MissionError, Problem
 class PosDict(dict):
     """A dict that knows the location of itself, of each key and of each value."""
 
-    loc: Loc
-    key_locs: dict[Any, Loc]
-    value_locs: dict[Any, Loc]
+    def __init__(self, *args: Any, loc: Loc | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.loc: Loc = loc or Loc("<generated>")
+        self.key_locs: dict[Any, Loc] = {}
+        self.value_locs: dict[Any, Loc] = {}
 
     def key_loc(self, key: Any) -> Loc:
         return self.key_locs.get(key, self.loc)
@@ -33,8 +35,10 @@ class PosDict(dict):
 class PosList(list):
     """A list that knows the location of itself and of each item."""
 
-    loc: Loc
-    item_locs: list[Loc]
+    def __init__(self, *args: Any, loc: Loc | None = None) -> None:
+        super().__init__(*args)
+        self.loc: Loc = loc or Loc("<generated>")
+        self.item_locs: list[Loc] = []
 
     def item_loc(self, index: int) -> Loc:
         if 0 <= index < len(self.item_locs):
@@ -103,7 +107,9 @@ def load_yaml_file(path: Path) -> Any:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise MissionError([Problem(f"cannot read {path}: {exc.strerror}", Loc(str(path)))]) from None
+        raise MissionError(
+            [Problem(f"cannot read {path}: {exc.strerror}", Loc(str(path)))]
+        ) from None
     return load_yaml_text(text, str(path))
 
 

@@ -1,0 +1,329 @@
+"""The ``pogs-bt`` command: parse arguments, call the library, print. Nothing else."""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from pogs_bt.errors import MissionError, PogsError
+
+log = logging.getLogger("pogs_bt")
+
+EPILOG = "Every command has --help. Docs: README.md; mission syntax: `pogs-bt schema`."
+
+
+def _setup_logging(verbose: int, quiet: bool) -> None:
+    level = logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO
+    logging.basicConfig(
+        level=level, format="%(levelname)-7s %(name)s: %(message)s", stream=sys.stderr
+    )
+    if not verbose:
+        logging.getLogger("py_trees").setLevel(logging.WARNING)
+
+
+def _expand(patterns: list[str]) -> list[Path]:
+    paths: list[Path] = []
+    for pattern in patterns:
+        matches = sorted(glob.glob(pattern, recursive=True))
+        paths.extend(Path(m) for m in (matches or [pattern]))
+    return paths
+
+
+# --- commands --------------------------------------------------------------------------
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from pogs_bt.mission import validate_files
+
+    results = validate_files(_expand(args.files))
+    bad = 0
+    for path, problems in results.items():
+        if problems:
+            bad += 1
+            for problem in problems:
+                print(problem, file=sys.stderr)
+        elif not args.quiet:
+            print(f"{path}: ok")
+    if bad:
+        total = sum(len(p) for p in results.values())
+        print(f"{total} problem(s) in {bad} of {len(results)} file(s)", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pogs_bt.mission import ViewNode, load
+    from pogs_bt.records import default_run_dir
+    from pogs_bt.runner import prepare
+
+    mission = load(args.mission, args.set)
+    run_dir = Path(args.out) if args.out else default_run_dir(mission)
+    live = None
+    observers = []
+    if args.live:
+        from pogs_bt.viz.live import LiveTreeView
+
+        live = LiveTreeView(ViewNode.from_def(mission.root))
+        observers.append(live)
+    run = prepare(mission, run_dir, observers)
+    log.info("mission %s -> %s", mission.name, run_dir)
+    try:
+        if live is not None:
+            with live:
+                result = run.executive.run()
+        else:
+            result = run.executive.run()
+    finally:
+        close = getattr(run.world, "close", None)
+        if callable(close):
+            close()
+    metrics = run.recorder.finish(run.executive, result) if run.recorder else {}
+    summary = getattr(run.world, "summary", None)
+    if callable(summary):
+        summary(metrics)
+    stream = sys.stdout if result.exit_code == 0 else sys.stderr
+    print(
+        f"{mission.name}: {result.outcome.value.upper()} — {result.message} "
+        f"({result.ticks} ticks, {result.sim_time_s:.1f} s mission time, "
+        f"{result.wall_time_s:.1f} s wall) -> {run_dir}",
+        file=stream,
+    )
+    return result.exit_code
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from pogs_bt.mission import ViewNode, load
+    from pogs_bt.records import TREE_FILE, statuses_at
+    from pogs_bt.viz.graph import render_dot, render_mermaid, render_png
+    from pogs_bt.viz.svg import render_svg
+    from pogs_bt.viz.text import render_text
+
+    target = Path(args.target)
+    statuses = feedback = None
+    if target.is_dir():
+        tree_file = target / TREE_FILE
+        if not tree_file.is_file():
+            raise PogsError(f"{target} is not a run directory (no {TREE_FILE})")
+        view = ViewNode.from_json(json.loads(tree_file.read_text(encoding="utf-8")))
+        statuses, feedback = statuses_at(target, args.at)
+        title = (
+            f"{target.name} at t={args.at:g} s" if args.at is not None else f"{target.name} (end)"
+        )
+    else:
+        if args.at is not None:
+            raise PogsError("--at needs a run directory, not a mission file")
+        mission = load(target, args.set)
+        view = ViewNode.from_def(mission.root)
+        title = mission.name
+    fmt = args.format
+    if fmt is None and args.output:
+        fmt = {
+            ".svg": "svg",
+            ".png": "png",
+            ".dot": "dot",
+            ".mmd": "mermaid",
+            ".md": "mermaid",
+        }.get(Path(args.output).suffix.lower(), "unicode")
+    fmt = fmt or "unicode"
+    data: str | bytes
+    if fmt in ("ascii", "unicode"):
+        data = render_text(view, unicode=fmt == "unicode", statuses=statuses, feedback=feedback)
+    elif fmt == "dot":
+        data = render_dot(view, statuses)
+    elif fmt == "svg":
+        data = render_svg(view, statuses, title=title)
+    elif fmt == "png":
+        data = render_png(render_dot(view, statuses))
+    else:
+        data = render_mermaid(view, statuses)
+    if args.output:
+        out = Path(args.output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(data, bytes):
+            out.write_bytes(data)
+        else:
+            out.write_text(data, encoding="utf-8")
+        print(f"wrote {out}")
+    elif isinstance(data, bytes):
+        raise PogsError("PNG is binary: give -o FILE.png")
+    else:
+        sys.stdout.write(data)
+    return 0
+
+
+def cmd_plugins(args: argparse.Namespace) -> int:
+    from pogs_bt.plugins import REGISTRY, describe
+
+    REGISTRY.ensure_loaded()
+    if args.module:
+        REGISTRY.load_modules(args.module)
+    types = [REGISTRY.types[n] for n in sorted(REGISTRY.types)]
+    if args.json:
+        print(json.dumps([describe(t) for t in types], indent=1, default=str))
+        return 0
+    if args.markdown:
+        from pogs_bt.viz.docs import behaviours_markdown
+
+        sys.stdout.write(behaviours_markdown(types))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    for category in ("composite", "decorator", "action", "condition"):
+        table = Table(title=f"{category}s", title_justify="left", show_lines=False)
+        table.add_column("type", style="bold cyan", no_wrap=True)
+        table.add_column("summary")
+        table.add_column("parameters")
+        for t in types:
+            if t.category != category:
+                continue
+            d = describe(t)
+            params = "\n".join(
+                f"{p['name']}: {p['type']}"
+                + (" (required)" if p["required"] else f" = {p['default']!r}")
+                + (f" \\[{p['role']}]" if p["role"] != "input" else "")
+                for p in d["params"]
+            )
+            name = t.name + (f" ({', '.join(t.aliases)})" if t.aliases else "")
+            origin = "" if t.origin.startswith("pogs_bt.") else f"\n[dim]{t.origin}[/dim]"
+            table.add_row(name + origin, t.summary, params or "-")
+        console.print(table)
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from pogs_bt.mission.schema import mission_schema
+
+    text = json.dumps(mission_schema(), indent=1)
+    if args.output:
+        Path(args.output).write_text(text + "\n", encoding="utf-8")
+        print(f"wrote {args.output}")
+    else:
+        print(text)
+    return 0
+
+
+# --- parser ----------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pogs-bt",
+        description="Behaviour-tree task executive for POGS manipulation.",
+        epilog=EPILOG,
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str, desc: str):
+        p = sub.add_parser(name, help=help_, description=desc)
+        p.set_defaults(fn=fn)
+        p.add_argument(
+            "-v", "--verbose", action="count", default=argparse.SUPPRESS, help="more logging"
+        )
+        p.add_argument(
+            "-q",
+            "--quiet",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="only warnings and errors",
+        )
+        return p
+
+    p = add(
+        "validate",
+        cmd_validate,
+        "check mission files without running them",
+        "Check each mission file (globs allowed) and report every problem with file:line:col.",
+    )
+    p.add_argument("files", nargs="+", help="mission files or globs, e.g. 'missions/*.yaml'")
+
+    p = add(
+        "run",
+        cmd_run,
+        "run a mission",
+        "Run a mission and write its records (ticks, events, metrics) to a run directory. "
+        "Exit 0 on success, 1 on failure, 2 on a mission error, 130 when interrupted.",
+    )
+    p.add_argument("mission", help="mission YAML file")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a mission parameter, a blackboard value or a setting "
+        "(e.g. pick_query='clothes iron', world.seed=3); repeatable",
+    )
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<mission>-<time>/)")
+    p.add_argument("--live", action="store_true", help="redraw the tree live in the terminal")
+
+    p = add(
+        "show",
+        cmd_show,
+        "draw a mission's tree, or a finished run's tree with statuses",
+        "Draw the tree of a mission file, or of a run directory coloured by the statuses "
+        "recorded at --at SECONDS (default: the end).",
+    )
+    p.add_argument("target", help="mission file or run directory")
+    p.add_argument(
+        "--format",
+        "-f",
+        choices=["ascii", "unicode", "dot", "svg", "png", "mermaid"],
+        help="picture format (default: from -o's suffix, else unicode)",
+    )
+    p.add_argument("-o", "--output", help="write to a file instead of standard output")
+    p.add_argument("--at", type=float, help="time in the run, seconds (run directories only)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as for run")
+
+    p = add(
+        "plugins",
+        cmd_plugins,
+        "list every node type with its parameters",
+        "List built-in and plugin node types (composites, decorators, actions, conditions).",
+    )
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--markdown", action="store_true", help="Markdown reference (docs)")
+    p.add_argument("--module", action="append", default=[], help="also import this plugin module")
+
+    p = add(
+        "schema",
+        cmd_schema,
+        "print the JSON Schema of missions",
+        "Print the JSON Schema of the mission format, generated from the models that "
+        "validate missions; point your editor's YAML language server at it.",
+    )
+    p.add_argument("-o", "--output", help="write to a file")
+
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 2
+    _setup_logging(getattr(args, "verbose", 0), getattr(args, "quiet", False))
+    try:
+        return args.fn(args)
+    except MissionError as exc:
+        for problem in exc.problems:
+            print(problem, file=sys.stderr)
+        return 2
+    except PogsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""Test-only behaviours: a compute job that runs until cancelled, and one that crashes."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
+from pogs_bt.jobs import JobContext, ThreadJob
+from pogs_bt.plugins import behavior
+
+
+@behavior
+class SpinUntilCancelled(JobBehaviour):
+    type_name = "spin_until_cancelled"
+    summary = "Busy compute job that only ends when cancelled; writes a marker file then."
+
+    class Params(NodeParams):
+        marker: str = Field(description="File written (with the cancel time) on cancellation.")
+        started: str = Field("", description="File written when the job starts.")
+
+    def make_job(self) -> ThreadJob:
+        p = self.params()
+
+        def work(ctx: JobContext) -> None:
+            if p.started:
+                Path(p.started).write_text(str(time.monotonic()))
+            while not ctx.cancelled:
+                time.sleep(0.005)
+                ctx.report(None, "spinning")
+            Path(p.marker).write_text(str(time.monotonic()))
+
+        return ThreadJob("spin", work)
+
+
+@behavior
+class Crash(PogsBehaviour):
+    type_name = "crash"
+    summary = "Raise a ZeroDivisionError on its second tick."
+
+    def initialise(self) -> None:
+        self.n = 0
+
+    def update(self) -> Status:
+        self.n += 1
+        if self.n > 1:
+            return Status.SUCCESS if 1 / 0 else Status.FAILURE
+        return Status.RUNNING
+
+
+@behavior
+class TrainLike(JobBehaviour):
+    type_name = "train_like"
+    summary = "A compute job taking a little wall time; sim time must hold still meanwhile."
+
+    class Params(NodeParams):
+        seconds: float = Field(0.3, description="Wall seconds of work.")
+
+    def make_job(self) -> ThreadJob:
+        seconds = self.params().seconds
+
+        def work(ctx: JobContext) -> str:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                ctx.check_cancelled()
+                ctx.report((time.monotonic() - t0) / seconds, "training")
+                time.sleep(0.01)
+            return "model"
+
+        return ThreadJob("train", work)
