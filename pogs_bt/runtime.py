@@ -33,7 +33,7 @@ class EventLog:
         self._lock = threading.Lock()
 
     def open(self, path: Path) -> None:
-        self._file = path.open("a", encoding="utf-8")
+        self._file = path.open("w", encoding="utf-8")
 
     def emit(self, kind: str, node: str = "", **data: Any) -> dict[str, Any]:
         event = {"t": round(self._clock.now(), 6), "event": kind, "node": node, **data}

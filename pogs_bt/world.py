@@ -102,6 +102,9 @@ class EmptyWorld:
         """Nothing to release."""
 
 
+register_backend_module("sim", "pogs_bt.sim.world")
+register_backend_module("real", "pogs_bt.real_world")
+
 register_backend(
     WorldBackend(
         name="empty",

@@ -1,0 +1,162 @@
+"""The robot interface and the simulated arm.
+
+A :class:`Robot` reads its state, executes checked trajectories as cancellable
+jobs, stops within its limits, streams servo targets and reports faults. The
+simulator's :class:`SimRobot` integrates on the simulated clock; the real one
+(:mod:`pogs_bt.motion.ur_rtde_driver`) streams to the controller.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from pogs_bt.clock import SimClock
+from pogs_bt.jobs import Job, JobFailed, SteppedJob
+from pogs_bt.motion.kinematics import URKinematics
+from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo
+
+
+@dataclass(frozen=True)
+class RobotState:
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    T_base_tcp: np.ndarray
+    moving: bool
+
+
+class Robot(ABC):
+    """What behaviours need of an arm, real or simulated."""
+
+    kin: URKinematics
+    planner: MotionPlanner
+
+    @abstractmethod
+    def state(self) -> RobotState: ...
+
+    @abstractmethod
+    def execute(self, traj: JointTrajectory, name: str = "move") -> Job:
+        """A job that runs the (already safety-checked) trajectory; cancel = stop."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Decelerate to rest within the limits, whatever is running."""
+
+    @abstractmethod
+    def servo(self, q_target: np.ndarray) -> None:
+        """Set the servo target; the arm tracks it with online ruckig every control cycle."""
+
+    @abstractmethod
+    def end_servo(self) -> None: ...
+
+    @abstractmethod
+    def faults(self) -> list[str]:
+        """Conditions that forbid motion now (protective stop, e-stop, disconnected ...)."""
+
+
+class TrajectoryJob(SteppedJob):
+    """Completes when the robot has finished the trajectory it was given."""
+
+    def __init__(self, robot: SimRobot, traj: JointTrajectory, name: str) -> None:
+        super().__init__(name)
+        self.robot = robot
+        self.traj = traj
+        self.token = -1
+
+    def start(self) -> None:
+        super().start()
+        self.token = self.robot._begin(self.traj)
+        self.message = f"{self.traj.kind} move, {self.traj.duration:.2f} s"
+
+    def step(self, now: float) -> bool:
+        faults = self.robot.faults()
+        if faults:
+            raise JobFailed("; ".join(faults))
+        if self.robot._active_token != self.token:
+            raise JobFailed("motion was superseded by another command")
+        elapsed = now - self.robot._traj_start
+        if self.traj.duration > 0:
+            self.progress = min(1.0, elapsed / self.traj.duration)
+        return self.robot._traj is None
+
+    def cancel(self) -> None:
+        if not self.state.done and self.robot._active_token == self.token:
+            self.robot.stop()
+        super().cancel()
+
+
+class SimRobot(Robot):
+    """A kinematic UR on the simulated clock: trajectories are followed exactly."""
+
+    def __init__(self, kin: URKinematics, planner: MotionPlanner, clock: SimClock, q0: np.ndarray):
+        self.kin = kin
+        self.planner = planner
+        self.clock = clock
+        self.q = np.asarray(q0, float).copy()
+        self.qd = np.zeros(6)
+        self._traj: JointTrajectory | None = None
+        self._traj_start = 0.0
+        self._active_token = 0
+        self._servo: OnlineServo | None = None
+        self._servo_target: np.ndarray | None = None
+        self._servo_accum = 0.0
+        self.injected_faults: list[str] = []
+        clock.add_stepper(self._step)
+
+    # --- Robot --------------------------------------------------------------------------
+    def state(self) -> RobotState:
+        return RobotState(self.clock.now(), self.q.copy(), self.qd.copy(), self.kin.fk(self.q),
+                          self._traj is not None or self._servo is not None)
+
+    def execute(self, traj: JointTrajectory, name: str = "move") -> TrajectoryJob:
+        if np.max(np.abs(traj.q[0] - self.q)) > 1e-3:
+            raise JobFailed(f"{name}: trajectory starts {np.max(np.abs(traj.q[0] - self.q)):.3f} rad "
+                            "away from the current joints; plan from the current state")
+        self.planner.check(traj)
+        return TrajectoryJob(self, traj, name)
+
+    def stop(self) -> None:
+        self._servo = None
+        if self._traj is None and not np.any(np.abs(self.qd) > 1e-9):
+            return
+        stop = self.planner.stop_from(self.q, self.qd)
+        self._begin(stop)
+
+    def servo(self, q_target: np.ndarray) -> None:
+        if self._servo is None:
+            self._traj = None
+            self._servo = OnlineServo(self.planner, self.q)
+            self._servo.reset(self.q, self.qd)
+            self._active_token += 1
+        self._servo_target = np.asarray(q_target, float)
+
+    def end_servo(self) -> None:
+        if self._servo is not None:
+            self.stop()
+
+    def faults(self) -> list[str]:
+        return list(self.injected_faults)
+
+    # --- integration --------------------------------------------------------------------
+    def _begin(self, traj: JointTrajectory) -> int:
+        self._servo = None
+        self._traj = traj
+        self._traj_start = self.clock.now()
+        self._active_token += 1
+        return self._active_token
+
+    def _step(self, t0: float, t1: float) -> None:
+        if self._traj is not None:
+            elapsed = t1 - self._traj_start
+            self.q, self.qd = self._traj.at(elapsed)
+            if elapsed >= self._traj.duration:
+                self.q, self.qd = self._traj.q[-1].copy(), np.zeros(6)
+                self._traj = None
+        elif self._servo is not None and self._servo_target is not None:
+            self._servo_accum += t1 - t0
+            while self._servo_accum >= self._servo.dt - 1e-12:
+                self._servo_accum -= self._servo.dt
+                self.q, self.qd, _ = self._servo.step(self._servo_target)

@@ -1,0 +1,341 @@
+"""Time-parameterised arm motion with ruckig: point-to-point, straight lines, servoing.
+
+Trajectories are data (:class:`JointTrajectory`: sampled times, joints, velocities,
+accelerations) so they can be checked, drawn and sent. :class:`MotionPlanner`
+emits only trajectories that pass :func:`~pogs_bt.motion.safety.check_trajectory`;
+when a limit that ruckig does not know about (TCP speed) would be broken, it slows
+the motion down and plans again rather than handing back something unsafe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
+
+from pogs_bt.motion.kinematics import URKinematics, UnreachableError
+from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
+
+
+class PlanningError(ValueError):
+    """No trajectory meets the request (unreachable, a configuration flip, ...)."""
+
+
+@dataclass
+class JointTrajectory:
+    """Samples of a joint trajectory: t (N,), q/qd/qdd (N, 6). Starts at t = 0."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    kind: str = "joint"
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joints and velocities at time t (clamped to the ends), linear between samples."""
+        if t <= 0.0:
+            return self.q[0].copy(), self.qd[0].copy()
+        if t >= self.t[-1]:
+            return self.q[-1].copy(), np.zeros(6)
+        i = int(np.searchsorted(self.t, t)) - 1
+        i = max(0, min(i, len(self.t) - 2))
+        w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
+        return (1 - w) * self.q[i] + w * self.q[i + 1], (1 - w) * self.qd[i] + w * self.qd[i + 1]
+
+    def to_dict(self) -> dict[str, list]:
+        return {"t": self.t.tolist(), "q": self.q.tolist(), "qd": self.qd.tolist(), "kind": self.kind}
+
+
+def _sample_ruckig(traj: Trajectory, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n = max(2, int(math.ceil(traj.duration / dt)) + 1)
+    t = np.linspace(0.0, traj.duration, n)
+    q = np.empty((n, traj.degrees_of_freedom))
+    qd = np.empty_like(q)
+    qdd = np.empty_like(q)
+    for i, ti in enumerate(t):
+        q[i], qd[i], qdd[i] = traj.at_time(float(ti))
+    return t, q, qd, qdd
+
+
+def _ruckig_offline(
+    q0: np.ndarray,
+    q1: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    v0: np.ndarray | None = None,
+    a0: np.ndarray | None = None,
+) -> Trajectory:
+    dofs = len(q0)
+    otg = Ruckig(dofs)
+    inp = InputParameter(dofs)
+    inp.current_position = list(map(float, q0))
+    inp.current_velocity = list(map(float, v0)) if v0 is not None else [0.0] * dofs
+    inp.current_acceleration = list(map(float, a0)) if a0 is not None else [0.0] * dofs
+    inp.target_position = list(map(float, q1))
+    inp.max_velocity = list(map(float, v))
+    inp.max_acceleration = list(map(float, a))
+    inp.max_jerk = list(map(float, j))
+    traj = Trajectory(dofs)
+    try:
+        result = otg.calculate(inp, traj)
+    except RuntimeError as exc:  # RuckigError: invalid input such as a zero limit
+        raise PlanningError(f"ruckig rejected the motion: {exc}") from None
+    if result not in (Result.Working, Result.Finished):
+        raise PlanningError(f"ruckig could not plan the motion: {result}")
+    return traj
+
+
+class MotionPlanner:
+    """Plans arm motions within safety limits, scaled by ``speed_scale`` in (0, 1]."""
+
+    def __init__(
+        self,
+        kin: URKinematics,
+        limits: SafetyLimits,
+        speed_scale: float = 1.0,
+        sample_dt: float | None = None,
+        finger_half_width: float = 0.0425,
+        max_replans: int = 8,
+    ) -> None:
+        if not 0.0 < speed_scale <= 1.0:
+            raise ValueError("speed_scale must be in (0, 1]")
+        self.kin = kin
+        self.limits = limits
+        self.speed_scale = speed_scale
+        self.dt = sample_dt or 1.0 / kin.model.controller_hz
+        self.finger_half_width = finger_half_width
+        self.max_replans = max_replans
+        self.v = np.minimum(np.asarray(limits.max_joint_velocity), np.asarray(kin.model.max_velocity))
+        self.a = np.asarray(limits.max_joint_acceleration, float)
+        self.j = np.asarray(limits.max_joint_jerk, float)
+
+    def scaled(self, speed_scale: float) -> MotionPlanner:
+        """The same planner at another speed scale (e.g. a slow approach)."""
+        return MotionPlanner(self.kin, self.limits, speed_scale, self.dt, self.finger_half_width,
+                             self.max_replans)
+
+    def check(self, traj: JointTrajectory) -> JointTrajectory:
+        check_trajectory(traj, self.kin, self.limits, self.finger_half_width)
+        return traj
+
+    def _scaled(self, factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.speed_scale * factor
+        return self.v * s, self.a * s * s, self.j * s * s * s
+
+    def _hold(self, q: np.ndarray, kind: str) -> JointTrajectory:
+        """A motionless two-sample trajectory: the target is where the arm already is."""
+        return JointTrajectory(np.array([0.0, self.dt]), np.stack([q, q]), np.zeros((2, 6)),
+                               np.zeros((2, 6)), kind)
+
+    def _tcp_speed(self, q: np.ndarray, t: np.ndarray) -> float:
+        if len(t) < 2:
+            return 0.0
+        p = self.kin.fk(q)[:, :3, 3]
+        dt = np.maximum(np.diff(t), 1e-12)
+        return float(np.max(np.linalg.norm(np.diff(p, axis=0), axis=1) / dt))
+
+    # --- point to point ---------------------------------------------------------------
+    def joint_move(self, q0: np.ndarray, q1: np.ndarray) -> JointTrajectory:
+        """Joint-space move between two configurations, time-optimal under the limits."""
+        q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+        if not self.kin.within_limits(q1):
+            raise PlanningError(f"target joints {np.round(q1, 3).tolist()} are outside the joint limits")
+        if np.max(np.abs(q1 - q0)) < 1e-9:
+            return self.check(self._hold(q0, "joint"))
+        factor = 1.0
+        for _ in range(self.max_replans):
+            traj = _ruckig_offline(q0, q1, *self._scaled(factor))
+            t, q, qd, qdd = _sample_ruckig(traj, self.dt)
+            tcp = self._tcp_speed(q, t)
+            if tcp <= self.limits.max_tcp_speed * 0.999:
+                return self.check(JointTrajectory(t, q, qd, qdd, "joint"))
+            factor *= 0.97 * self.limits.max_tcp_speed / tcp
+        raise PlanningError("could not slow the move below the TCP speed limit")
+
+    def pose_move(self, q0: np.ndarray, T_base_tcp: np.ndarray) -> JointTrajectory:
+        """Joint-space move to the IK solution nearest the current joints."""
+        try:
+            q1 = self.kin.ik_nearest(T_base_tcp, q0)
+        except UnreachableError as exc:
+            raise PlanningError(str(exc)) from None
+        return self.joint_move(q0, q1)
+
+    # --- straight lines ---------------------------------------------------------------
+    def linear_move(
+        self, q0: np.ndarray, T_goal: np.ndarray, knot_spacing: float = 0.002
+    ) -> JointTrajectory:
+        """Straight TCP line (and slerped orientation) from the current pose to ``T_goal``.
+
+        The path s in [0, 1] is timed with ruckig under TCP linear/angular limits; joints
+        come from IK at knots every ``knot_spacing`` m (or 0.5 degree), each nearest the
+        previous, so the arm never flips configuration on the way.
+        """
+        q0 = np.asarray(q0, float)
+        T0 = self.kin.fk(q0)
+        p0, p1 = T0[:3, 3], np.asarray(T_goal)[:3, 3]
+        R0, R1 = T0[:3, :3], np.asarray(T_goal)[:3, :3]
+        length = float(np.linalg.norm(p1 - p0))
+        rotvec = _log_so3(R0.T @ R1)
+        angle = float(np.linalg.norm(rotvec))
+        if length < 1e-7 and angle < 1e-7:
+            return self.check(self._hold(q0, "linear"))
+        n_knots = int(max(2, math.ceil(length / knot_spacing), math.ceil(angle / math.radians(0.5))))
+        s_knots = np.linspace(0.0, 1.0, n_knots + 1)
+        q_knots = np.empty((len(s_knots), 6))
+        q_knots[0] = q0
+        for i, s in enumerate(s_knots[1:], start=1):
+            T = np.eye(4)
+            T[:3, :3] = R0 @ _exp_so3(rotvec * s)
+            T[:3, 3] = p0 + s * (p1 - p0)
+            sols = self.kin.ik(T, q_knots[i - 1])
+            if len(sols) == 0:
+                raise PlanningError(
+                    f"linear move leaves the reachable workspace at {s * 100:.0f}% of the path "
+                    f"(TCP at {np.round(T[:3, 3], 3).tolist()} m)"
+                )
+            q_knots[i] = sols[0]
+        jumps = np.max(np.abs(np.diff(q_knots, axis=0)), axis=1)
+        step_bound = max(0.15, 40 * (knot_spacing / max(length, 1e-9) if length else 0.0))
+        if np.any(jumps > step_bound):
+            k = int(np.argmax(jumps))
+            raise PlanningError(
+                f"linear move passes a singularity or configuration flip at {s_knots[k] * 100:.0f}% "
+                f"of the path (joint step {jumps[k]:.2f} rad between knots)"
+            )
+        factor = 1.0
+        for _ in range(self.max_replans):
+            s = self.speed_scale * factor
+            lim_v = min(self.limits.max_tcp_speed * 0.98 / max(length, 1e-9),
+                        self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s
+            lim_a = min(self.limits.max_tcp_acceleration / max(length, 1e-9),
+                        2.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s * s
+            lim_j = min(self.limits.max_tcp_jerk / max(length, 1e-9),
+                        20.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s * s * s
+            traj = _ruckig_offline(np.zeros(1), np.ones(1), np.array([lim_v]), np.array([lim_a]),
+                                   np.array([lim_j]))
+            t, sp, sv, sa = _sample_ruckig(traj, self.dt)
+            sp, sv, sa = np.clip(sp[:, 0], 0.0, 1.0), sv[:, 0], sa[:, 0]
+            q = np.stack([np.interp(sp, s_knots, q_knots[:, j]) for j in range(6)], axis=1)
+            dq_ds = np.stack([np.interp(sp, s_knots[1:] - 0.5 / n_knots,
+                                        np.diff(q_knots[:, j]) * n_knots) for j in range(6)], axis=1)
+            qd = dq_ds * sv[:, None]
+            qdd = np.gradient(qd, t, axis=0)
+            ratio = max(
+                float(np.max(np.abs(qd) / self.v)),
+                float(np.sqrt(np.max(np.abs(qdd) / self.a))),
+                self._tcp_speed(q, t) / self.limits.max_tcp_speed,
+            )
+            if ratio <= 0.999:
+                return self.check(JointTrajectory(t, q, qd, qdd, "linear"))
+            factor *= 0.97 / ratio
+        raise PlanningError("could not time the linear move within the joint limits")
+
+    def linear_offset(self, q0: np.ndarray, offset: np.ndarray, in_tool: bool = False) -> JointTrajectory:
+        """Straight move by ``offset`` (m) in the base frame, or along the TCP's own axes."""
+        T0 = self.kin.fk(np.asarray(q0, float))
+        T1 = T0.copy()
+        T1[:3, 3] += (T0[:3, :3] @ np.asarray(offset)) if in_tool else np.asarray(offset)
+        return self.linear_move(q0, T1)
+
+    # --- stopping ---------------------------------------------------------------------
+    def stop_from(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None) -> JointTrajectory:
+        """Decelerate to rest within the acceleration and jerk limits (not scaled down)."""
+        dofs = 6
+        otg = Ruckig(dofs)
+        inp = InputParameter(dofs)
+        inp.control_interface = ControlInterface.Velocity
+        inp.current_position = list(map(float, q))
+        inp.current_velocity = list(map(float, qd))
+        inp.current_acceleration = list(map(float, qdd)) if qdd is not None else [0.0] * dofs
+        inp.target_velocity = [0.0] * dofs
+        inp.target_acceleration = [0.0] * dofs
+        inp.max_velocity = list(map(float, self.v))
+        inp.max_acceleration = list(map(float, self.a))
+        inp.max_jerk = list(map(float, self.j))
+        traj = Trajectory(dofs)
+        result = otg.calculate(inp, traj)
+        if result not in (Result.Working, Result.Finished):
+            raise PlanningError(f"ruckig could not plan a stop: {result}")
+        t, qs, qds, qdds = _sample_ruckig(traj, self.dt)
+        return JointTrajectory(t, qs, qds, qdds, "stop")
+
+
+class OnlineServo:
+    """Per-cycle ruckig toward a target that may change every cycle (servoing).
+
+    ``step(target_q)`` returns the next (q, qd, qdd) one control period later, always
+    within the velocity, acceleration and jerk limits, whatever the target does.
+    """
+
+    def __init__(self, planner: MotionPlanner, q: np.ndarray, dt: float | None = None) -> None:
+        self.dt = dt or planner.dt
+        self.planner = planner
+        self.otg = Ruckig(6, self.dt)
+        self.inp = InputParameter(6)
+        self.out = OutputParameter(6)
+        v, a, j = planner._scaled(1.0)
+        self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
+            list(map(float, v)), list(map(float, a)), list(map(float, j)))
+        self.reset(q)
+
+    def reset(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        self.inp.current_position = list(map(float, q))
+        self.inp.current_velocity = list(map(float, qd)) if qd is not None else [0.0] * 6
+        self.inp.current_acceleration = [0.0] * 6
+
+    @property
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.array(self.inp.current_position), np.array(self.inp.current_velocity),
+                np.array(self.inp.current_acceleration))
+
+    def step(self, target_q: np.ndarray, target_qd: np.ndarray | None = None):
+        target = np.clip(np.asarray(target_q, float), self.planner.kin.joint_min, self.planner.kin.joint_max)
+        self.inp.target_position = list(map(float, target))
+        self.inp.target_velocity = list(map(float, target_qd)) if target_qd is not None else [0.0] * 6
+        result = self.otg.update(self.inp, self.out)
+        if result not in (Result.Working, Result.Finished):
+            raise PlanningError(f"online ruckig failed: {result}")
+        self.out.pass_to_input(self.inp)
+        return self.state
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3) + _skew(w)
+    K = _skew(w / theta)
+    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * K @ K
+
+
+def _log_so3(R: np.ndarray) -> np.ndarray:
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    s = float(np.linalg.norm(v))
+    c = (np.trace(R) - 1.0) / 2.0
+    theta = math.atan2(s, c)
+    if theta < 1e-9:
+        return v
+    if math.pi - theta < 1e-6:
+        # near 180 degrees: axis from the symmetric part
+        M = (R + np.eye(3)) / 2.0
+        axis = M[:, int(np.argmax(np.diag(M)))]
+        axis = axis / np.linalg.norm(axis)
+        return axis * theta
+    return v / s * theta
+
+
+__all__ = ["JointTrajectory", "MotionPlanner", "OnlineServo", "PlanningError", "SafetyViolation"]

@@ -1,0 +1,261 @@
+"""The real UR arm over ur-rtde: servoJ streaming of checked ruckig samples.
+
+Safety habits (../shared/research/perf_reliability_anchors.md, section 4):
+* the ur-rtde watchdog is enabled whenever we stream and kicked every control
+  cycle, so a stalled process stops the arm instead of leaving it on its last
+  command;
+* servoJ (holds the last target) rather than speedJ (repeats the last speed);
+* protective stop, emergency stop, robot mode and program state are read before
+  and during every motion; a fault ends the motion with FAILURE;
+* a dropped connection is retried with back-off; a failed connect names the host
+  and what to check.
+
+``control_factory`` / ``receive_factory`` make the ur-rtde objects; tests inject
+fakes with the same methods.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pogs_bt.errors import DriverError
+from pogs_bt.jobs import JobContext, JobFailed, ThreadJob
+from pogs_bt.motion.kinematics import URKinematics
+from pogs_bt.motion.robot import Robot, RobotState
+from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo
+
+log = logging.getLogger("pogs_bt.motion.ur")
+
+ROBOT_MODE_RUNNING = 7
+SAFETY_MODE_NORMAL = 1
+SAFETY_MODE_REDUCED = 2
+
+
+def _default_control(host: str, frequency: float) -> Any:
+    import rtde_control
+
+    return rtde_control.RTDEControlInterface(host, frequency)
+
+
+def _default_receive(host: str, frequency: float) -> Any:
+    import rtde_receive
+
+    return rtde_receive.RTDEReceiveInterface(host, frequency)
+
+
+class _StreamJob(ThreadJob):
+    compute = False  # real time, not compute: never holds a simulated clock
+
+
+class URRobot(Robot):
+    """A UR5/UR5e/UR10e driven through ur-rtde."""
+
+    def __init__(
+        self,
+        host: str,
+        kin: URKinematics,
+        planner: MotionPlanner,
+        frequency_hz: float | None = None,
+        watchdog_hz: float = 10.0,
+        lookahead_s: float = 0.1,
+        gain: float = 300.0,
+        control_factory: Callable[[str, float], Any] = _default_control,
+        receive_factory: Callable[[str, float], Any] = _default_receive,
+        connect_attempts: int = 3,
+        backoff_s: float = 0.5,
+    ) -> None:
+        self.host = host
+        self.kin = kin
+        self.planner = planner
+        self.frequency = frequency_hz or kin.model.controller_hz
+        self.dt = 1.0 / self.frequency
+        self.watchdog_hz = watchdog_hz
+        self.lookahead_s, self.gain = lookahead_s, gain
+        self._control_factory, self._receive_factory = control_factory, receive_factory
+        self.connect_attempts, self.backoff_s = connect_attempts, backoff_s
+        self._lock = threading.RLock()
+        self._streaming: _StreamJob | None = None
+        self._servo_thread: threading.Thread | None = None
+        self._servo_target: np.ndarray | None = None
+        self._servo_stop = threading.Event()
+        self.rtde_c = self._connect(self._control_factory, "control")
+        self.rtde_r = self._connect(self._receive_factory, "receive")
+
+    # --- connection -----------------------------------------------------------------------
+    def _connect(self, factory: Callable[[str, float], Any], what: str) -> Any:
+        last: Exception | None = None
+        for attempt in range(self.connect_attempts):
+            try:
+                return factory(self.host, self.frequency)
+            except Exception as exc:  # ur-rtde raises RuntimeError on connection failures
+                last = exc
+                time.sleep(self.backoff_s * (2**attempt))
+        raise DriverError(
+            f"UR robot at {self.host}: cannot open the RTDE {what} interface after "
+            f"{self.connect_attempts} attempts ({last}). Check: the arm is powered and booted, "
+            f"'ping {self.host}' answers, the pendant is in Remote Control mode, no other program "
+            "holds the RTDE connection, and any protective stop is cleared."
+        )
+
+    def ensure_connected(self) -> None:
+        """Reconnect with exponential back-off if either interface dropped."""
+        for iface, what in ((self.rtde_c, "control"), (self.rtde_r, "receive")):
+            if iface.isConnected():
+                continue
+            for attempt in range(self.connect_attempts):
+                log.warning("UR %s: RTDE %s disconnected, reconnecting (%d)", self.host, what,
+                            attempt + 1)
+                try:
+                    if iface.reconnect():
+                        break
+                except Exception as exc:  # noqa: BLE001 - any failure means retry
+                    log.debug("reconnect failed: %s", exc)
+                time.sleep(self.backoff_s * (2**attempt))
+            else:
+                raise DriverError(
+                    f"UR robot at {self.host}: RTDE {what} connection lost and not restored after "
+                    f"{self.connect_attempts} attempts; check the cable and the controller"
+                )
+
+    # --- state ------------------------------------------------------------------------------
+    def state(self) -> RobotState:
+        q = np.asarray(self.rtde_r.getActualQ(), float)
+        qd = np.asarray(self.rtde_r.getActualQd(), float)
+        moving = bool(np.any(np.abs(qd) > 1e-3))
+        return RobotState(float(self.rtde_r.getTimestamp()), q, qd, self.kin.fk(q), moving)
+
+    def faults(self) -> list[str]:
+        found = []
+        if not self.rtde_c.isConnected() or not self.rtde_r.isConnected():
+            found.append(f"UR {self.host}: RTDE disconnected")
+            return found
+        if self.rtde_r.isEmergencyStopped():
+            found.append(f"UR {self.host}: emergency stop pressed")
+        if self.rtde_r.isProtectiveStopped():
+            found.append(f"UR {self.host}: protective stop (clear it on the pendant)")
+        mode = self.rtde_r.getRobotMode()
+        if mode != ROBOT_MODE_RUNNING:
+            found.append(f"UR {self.host}: robot mode {mode}, not running (7)")
+        safety = self.rtde_r.getSafetyMode()
+        if safety not in (SAFETY_MODE_NORMAL, SAFETY_MODE_REDUCED):
+            found.append(f"UR {self.host}: safety mode {safety}")
+        if not self.rtde_c.isProgramRunning():
+            found.append(f"UR {self.host}: the RTDE control script is not running")
+        return found
+
+    # --- motion -----------------------------------------------------------------------------
+    def _stream(self, ctx: JobContext | None, samples: np.ndarray, name: str) -> None:
+        c = self.rtde_c
+        c.setWatchdog(self.watchdog_hz)
+        n = len(samples)
+        for i, q in enumerate(samples):
+            if ctx is not None and ctx.cancelled:
+                self._decelerate_and_stop()
+                return
+            t_start = c.initPeriod()
+            c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
+            c.kickWatchdog()
+            if i % 10 == 0 or i == n - 1:
+                faults = self.faults()
+                if faults:
+                    self._safe_stop()
+                    raise JobFailed(f"{name}: " + "; ".join(faults))
+                if ctx is not None:
+                    ctx.report((i + 1) / n, f"{name} {i + 1}/{n}")
+            c.waitPeriod(t_start)
+        c.servoStop()
+
+    def _decelerate_and_stop(self) -> None:
+        """Stream a within-limits deceleration from the current state, then end servo mode."""
+        try:
+            st = self.state()
+            stop = self.planner.stop_from(st.q, st.qd)
+            c = self.rtde_c
+            for q in stop.q:
+                t_start = c.initPeriod()
+                c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
+                c.kickWatchdog()
+                c.waitPeriod(t_start)
+            c.servoStop()
+        except Exception as exc:  # noqa: BLE001 - fall back to the controller's own stop
+            log.error("UR %s: streamed stop failed (%s); using stopJ", self.host, exc)
+            self._safe_stop()
+
+    def _safe_stop(self) -> None:
+        try:
+            self.rtde_c.servoStop()
+        finally:
+            self.rtde_c.stopJ(2.0)
+
+    def execute(self, traj: JointTrajectory, name: str = "move") -> _StreamJob:
+        self.planner.check(traj)
+        self.ensure_connected()
+        faults = self.faults()
+        if faults:
+            raise JobFailed(f"{name}: " + "; ".join(faults))
+        q_now = np.asarray(self.rtde_r.getActualQ(), float)
+        gap = float(np.max(np.abs(traj.q[0] - q_now)))
+        if gap > 0.01:
+            raise JobFailed(f"{name}: trajectory starts {gap:.3f} rad from the arm's joints")
+        resampled = self._resample(traj)
+        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled, name))
+        with self._lock:
+            self._streaming = job
+        return job
+
+    def _resample(self, traj: JointTrajectory) -> np.ndarray:
+        n = max(2, int(np.ceil(traj.duration / self.dt)) + 1)
+        times = np.linspace(0.0, traj.duration, n)
+        return np.stack([traj.at(float(t))[0] for t in times])
+
+    def stop(self) -> None:
+        self.end_servo()
+        with self._lock:
+            job = self._streaming
+        if job is not None and not job.state.done:
+            job.cancel()
+            job.join(2.0)
+        else:
+            self._safe_stop()
+
+    def servo(self, q_target: np.ndarray) -> None:
+        self._servo_target = np.asarray(q_target, float)
+        if self._servo_thread is None or not self._servo_thread.is_alive():
+            self._servo_stop.clear()
+            self._servo_thread = threading.Thread(target=self._servo_loop, daemon=True,
+                                                  name="ur-servo")
+            self._servo_thread.start()
+
+    def _servo_loop(self) -> None:
+        c = self.rtde_c
+        c.setWatchdog(self.watchdog_hz)
+        otg = OnlineServo(self.planner, np.asarray(self.rtde_r.getActualQ(), float), dt=self.dt)
+        while not self._servo_stop.is_set():
+            t_start = c.initPeriod()
+            q, _, _ = otg.step(self._servo_target)
+            c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
+            c.kickWatchdog()
+            if self.rtde_r.isProtectiveStopped() or self.rtde_r.isEmergencyStopped():
+                self._safe_stop()
+                return
+            c.waitPeriod(t_start)
+        self._decelerate_and_stop()
+
+    def end_servo(self) -> None:
+        if self._servo_thread is not None and self._servo_thread.is_alive():
+            self._servo_stop.set()
+            self._servo_thread.join(2.0)
+        self._servo_thread = None
+
+    def close(self) -> None:
+        self.stop()
+        for iface in (self.rtde_c, self.rtde_r):
+            disconnect = getattr(iface, "disconnect", None)
+            if callable(disconnect):
+                disconnect()

@@ -1,0 +1,133 @@
+"""Planner output always respects the limits (property-based), linear moves stay straight."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pogs_bt.motion.config import RobotSettings
+from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
+from pogs_bt.motion.trajectory import JointTrajectory, OnlineServo, PlanningError
+
+SETTINGS = RobotSettings()
+KIN = SETTINGS.kinematics()
+HOME = SETTINGS.pose("home")
+
+
+def planner(scale=1.0):
+    return SETTINGS.planner(KIN).scaled(scale)
+
+
+def assert_within_limits(traj: JointTrajectory, limits: SafetyLimits) -> None:
+    check_trajectory(traj, KIN, limits)  # raises on any violation
+    assert np.all(np.abs(traj.qd) <= np.asarray(limits.max_joint_velocity) * (1 + 1e-6) + 1e-9)
+    assert np.all(np.diff(traj.t) > 0)
+
+
+joint_offsets = st.lists(st.floats(-0.6, 0.6), min_size=6, max_size=6)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(offset=joint_offsets, scale=st.floats(0.1, 1.0))
+def test_any_emitted_joint_move_respects_all_limits(offset, scale):
+    p = planner(scale)
+    goal = HOME + np.asarray(offset)
+    try:
+        traj = p.joint_move(HOME, goal)
+    except (PlanningError, SafetyViolation):
+        return  # refusing is allowed; emitting something unsafe is not
+    assert_within_limits(traj, SETTINGS.safety)
+    assert np.allclose(traj.q[-1], goal, atol=1e-7)
+    assert np.allclose(traj.q[0], HOME)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dx=st.floats(-0.15, 0.15), dy=st.floats(-0.15, 0.15), dz=st.floats(-0.2, 0.2),
+       scale=st.floats(0.2, 1.0))
+def test_any_emitted_linear_move_respects_limits_and_stays_on_the_line(dx, dy, dz, scale):
+    p = planner(scale)
+    T0 = KIN.fk(HOME)
+    try:
+        traj = p.linear_offset(HOME, np.array([dx, dy, dz]))
+    except (PlanningError, SafetyViolation):
+        return
+    assert_within_limits(traj, SETTINGS.safety)
+    pts = KIN.fk(traj.q)[:, :3, 3]
+    a, b = T0[:3, 3], T0[:3, 3] + [dx, dy, dz]
+    d = b - a
+    if np.linalg.norm(d) > 1e-6:
+        u = np.clip((pts - a) @ d / (d @ d), 0, 1)
+        off_line = np.linalg.norm(pts - (a + u[:, None] * d), axis=1)
+        assert off_line.max() < 2e-4  # 0.2 mm from the straight line
+    assert np.allclose(pts[-1], b, atol=1e-6)
+    R = KIN.fk(traj.q)[:, :3, :3]
+    assert np.allclose(R, T0[:3, :3], atol=1e-5)  # orientation held
+
+
+def test_speed_scale_slows_the_move():
+    goal = HOME + np.array([0, 0, 0, 0, 0, 1.2])  # wrist 3 only: the TCP-speed limit is idle
+    fast, slow = planner(1.0).joint_move(HOME, goal), planner(0.5).joint_move(HOME, goal)
+    assert slow.duration > 1.5 * fast.duration
+
+
+def test_tcp_speed_limit_is_enforced_by_replanning():
+    limits = SETTINGS.safety.model_copy(update={"max_tcp_speed": 0.1})
+    s = SETTINGS.model_copy(update={"safety": limits})
+    p = s.planner(s.kinematics())
+    traj = p.joint_move(HOME, HOME + np.array([1.0, 0.3, -0.3, 0, 0, 0]))
+    pts = KIN.fk(traj.q)[:, :3, 3]
+    speed = np.linalg.norm(np.diff(pts, axis=0), axis=1) / np.diff(traj.t)
+    assert speed.max() <= 0.1 * (1 + 1e-6)
+
+
+def test_violation_names_limit_time_and_value():
+    t = np.linspace(0, 1, 11)
+    q = np.tile(HOME, (11, 1))
+    qd = np.zeros((11, 6))
+    qd[7, 2] = 9.0
+    traj = JointTrajectory(t, q, qd, np.zeros((11, 6)))
+    with pytest.raises(SafetyViolation) as info:
+        check_trajectory(traj, KIN, SETTINGS.safety)
+    v = info.value
+    assert v.limit == "joint velocity of joint 3" and v.t == pytest.approx(0.7) and v.value == 9.0
+    assert "did not move" in str(v)
+
+
+def test_keep_out_plane_rejects_a_dive_into_the_table():
+    with pytest.raises(SafetyViolation, match="table keep-out plane"):
+        planner().linear_offset(HOME, np.array([0.0, 0.0, -0.35]))
+
+
+def test_unreachable_linear_target_is_a_planning_error():
+    T = KIN.fk(HOME)
+    T[:3, 3] = [1.5, 0.0, 0.3]
+    with pytest.raises(PlanningError, match="reachable workspace"):
+        planner().linear_move(HOME, T)
+
+
+def test_stop_decelerates_within_limits():
+    p = planner()
+    traj = p.joint_move(HOME, HOME + 0.8)
+    mid = len(traj.t) // 2
+    stop = p.stop_from(traj.q[mid], traj.qd[mid], traj.qdd[mid])
+    assert np.allclose(stop.qd[-1], 0, atol=1e-9)
+    assert np.all(np.abs(stop.qdd) <= np.asarray(SETTINGS.safety.max_joint_acceleration) + 1e-6)
+
+
+@settings(max_examples=20, deadline=None)
+@given(targets=st.lists(joint_offsets, min_size=3, max_size=3))
+def test_online_servo_stays_within_limits_while_the_target_jumps(targets):
+    p = planner()
+    servo = OnlineServo(p, HOME)
+    prev_q, prev_qd = HOME.copy(), np.zeros(6)
+    v_max = p.v * (1 + 1e-6)
+    a_max = p.a * (1 + 1e-6)
+    for target in targets:
+        for _ in range(150):
+            q, qd, qdd = servo.step(HOME + np.asarray(target))
+            assert np.all(np.abs(qd) <= v_max + 1e-9)
+            assert np.all(np.abs(qdd) <= a_max + 1e-9)
+            assert np.all(np.abs(q - prev_q) <= v_max * servo.dt + 1e-9)
+            prev_q, prev_qd = q, qd
