@@ -5,7 +5,8 @@ description: >
   safety limits before anything moves. A retry shows a rejected move (below the
   table keep-out plane) failing cleanly, without the arm moving.
 params:
-  approach_m: 0.15
+  down: [0.0, 0.0, -0.15]
+  up: [0.0, 0.0, 0.15]
 world: {backend: sim}
 robot:
   model: ur5e
@@ -25,9 +26,9 @@ tree:
       - move_joints: {name: to_home, pose: home}
       - gripper: {name: open, action: open}
       - move_joints: {name: to_observe, pose: observe}
-      - move_to_pose: {name: approach, xyz: [0, 0, "-${approach_m}"], relative: true, mode: linear, speed_scale: 0.4}
+      - move_to_pose: {name: approach, xyz: "${down}", relative: true, mode: linear, speed_scale: 0.4}
       - gripper: {name: close, action: close}
-      - move_to_pose: {name: lift, xyz: [0, 0, "${approach_m}"], relative: true, mode: linear}
+      - move_to_pose: {name: lift, xyz: "${up}", relative: true, mode: linear}
       - gripper: {name: release, action: open}
       - move_joints: {name: to_left, pose: left}
       - inverter:

@@ -13,7 +13,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    OutputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Trajectory,
+)
 
 from pogs_bt.motion.kinematics import URKinematics, UnreachableError
 from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
@@ -56,15 +64,38 @@ class JointTrajectory:
         return {"t": self.t.tolist(), "q": self.q.tolist(), "qd": self.qd.tolist(), "kind": self.kind}
 
 
-def _sample_ruckig(traj: Trajectory, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    n = max(2, int(math.ceil(traj.duration / dt)) + 1)
-    t = np.linspace(0.0, traj.duration, n)
+def _sample_ruckig(
+    traj: Trajectory, dt: float, time_scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sample every ``dt`` s, slowed down by ``time_scale`` in (0, 1].
+
+    Slowing a trajectory by s is exact time dilation (t' = t / s, v' = s v,
+    a' = s^2 a, j' = s^3 j): the scaled motion stays within the scaled limits, and
+    ruckig never sees the tiny limits that make its solver fail at low speed.
+    """
+    duration = traj.duration / time_scale
+    n = max(2, int(math.ceil(duration / dt)) + 1)
+    t = np.linspace(0.0, duration, n)
     q = np.empty((n, traj.degrees_of_freedom))
     qd = np.empty_like(q)
     qdd = np.empty_like(q)
     for i, ti in enumerate(t):
-        q[i], qd[i], qdd[i] = traj.at_time(float(ti))
-    return t, q, qd, qdd
+        q[i], qd[i], qdd[i] = traj.at_time(float(ti * time_scale))
+    return t, q, qd * time_scale, qdd * time_scale * time_scale
+
+
+def _robust(call, inp: InputParameter):  # noqa: ANN001, ANN202
+    """Run a ruckig call; on its rare step-1 failures at exact profile boundaries, retry
+    with the jerk limit lowered by a part in a million (a distance of exactly 2a^3/j^2
+    is such a boundary in ruckig 0.19)."""
+    for attempt in range(3):
+        try:
+            return call()
+        except RuckigError as exc:
+            if attempt == 2:
+                raise PlanningError(f"ruckig rejected the motion: {exc}") from None
+            inp.max_jerk = [j * (1.0 - 1e-6) for j in inp.max_jerk]
+    raise AssertionError("unreachable")
 
 
 def _ruckig_offline(
@@ -87,10 +118,7 @@ def _ruckig_offline(
     inp.max_acceleration = list(map(float, a))
     inp.max_jerk = list(map(float, j))
     traj = Trajectory(dofs)
-    try:
-        result = otg.calculate(inp, traj)
-    except RuntimeError as exc:  # RuckigError: invalid input such as a zero limit
-        raise PlanningError(f"ruckig rejected the motion: {exc}") from None
+    result = _robust(lambda: otg.calculate(inp, traj), inp)
     if result not in (Result.Working, Result.Finished):
         raise PlanningError(f"ruckig could not plan the motion: {result}")
     return traj
@@ -129,9 +157,9 @@ class MotionPlanner:
         check_trajectory(traj, self.kin, self.limits, self.finger_half_width)
         return traj
 
-    def _scaled(self, factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = self.speed_scale * factor
-        return self.v * s, self.a * s * s, self.j * s * s * s
+    def _online_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = self.speed_scale
+        return self.v * s, self.a * s, self.j * s
 
     def _hold(self, q: np.ndarray, kind: str) -> JointTrajectory:
         """A motionless two-sample trajectory: the target is where the arm already is."""
@@ -153,14 +181,14 @@ class MotionPlanner:
             raise PlanningError(f"target joints {np.round(q1, 3).tolist()} are outside the joint limits")
         if np.max(np.abs(q1 - q0)) < 1e-9:
             return self.check(self._hold(q0, "joint"))
-        factor = 1.0
+        traj = _ruckig_offline(q0, q1, self.v, self.a, self.j)
+        scale = self.speed_scale
         for _ in range(self.max_replans):
-            traj = _ruckig_offline(q0, q1, *self._scaled(factor))
-            t, q, qd, qdd = _sample_ruckig(traj, self.dt)
+            t, q, qd, qdd = _sample_ruckig(traj, self.dt, scale)
             tcp = self._tcp_speed(q, t)
             if tcp <= self.limits.max_tcp_speed * 0.999:
                 return self.check(JointTrajectory(t, q, qd, qdd, "joint"))
-            factor *= 0.97 * self.limits.max_tcp_speed / tcp
+            scale *= 0.98 * self.limits.max_tcp_speed / tcp
         raise PlanningError("could not slow the move below the TCP speed limit")
 
     def pose_move(self, q0: np.ndarray, T_base_tcp: np.ndarray) -> JointTrajectory:
@@ -213,22 +241,22 @@ class MotionPlanner:
                 f"linear move passes a singularity or configuration flip at {s_knots[k] * 100:.0f}% "
                 f"of the path (joint step {jumps[k]:.2f} rad between knots)"
             )
-        factor = 1.0
+        lim_v = min(self.limits.max_tcp_speed * 0.98 / max(length, 1e-9),
+                    self.limits.max_tcp_angular_speed / max(angle, 1e-9))
+        lim_a = min(self.limits.max_tcp_acceleration / max(length, 1e-9),
+                    2.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9))
+        lim_j = min(self.limits.max_tcp_jerk / max(length, 1e-9),
+                    20.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9))
+        traj = _ruckig_offline(np.zeros(1), np.ones(1), np.array([lim_v]), np.array([lim_a]),
+                               np.array([lim_j]))
+        mid = s_knots[1:] - 0.5 / n_knots  # where each segment's dq/ds applies
+        dq_ds_knots = np.diff(q_knots, axis=0) * n_knots
+        scale = self.speed_scale
         for _ in range(self.max_replans):
-            s = self.speed_scale * factor
-            lim_v = min(self.limits.max_tcp_speed * 0.98 / max(length, 1e-9),
-                        self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s
-            lim_a = min(self.limits.max_tcp_acceleration / max(length, 1e-9),
-                        2.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s * s
-            lim_j = min(self.limits.max_tcp_jerk / max(length, 1e-9),
-                        20.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9)) * s * s * s
-            traj = _ruckig_offline(np.zeros(1), np.ones(1), np.array([lim_v]), np.array([lim_a]),
-                                   np.array([lim_j]))
-            t, sp, sv, sa = _sample_ruckig(traj, self.dt)
-            sp, sv, sa = np.clip(sp[:, 0], 0.0, 1.0), sv[:, 0], sa[:, 0]
+            t, sp, sv, _ = _sample_ruckig(traj, self.dt, scale)
+            sp, sv = np.clip(sp[:, 0], 0.0, 1.0), sv[:, 0]
             q = np.stack([np.interp(sp, s_knots, q_knots[:, j]) for j in range(6)], axis=1)
-            dq_ds = np.stack([np.interp(sp, s_knots[1:] - 0.5 / n_knots,
-                                        np.diff(q_knots[:, j]) * n_knots) for j in range(6)], axis=1)
+            dq_ds = np.stack([np.interp(sp, mid, dq_ds_knots[:, j]) for j in range(6)], axis=1)
             qd = dq_ds * sv[:, None]
             qdd = np.gradient(qd, t, axis=0)
             ratio = max(
@@ -238,7 +266,7 @@ class MotionPlanner:
             )
             if ratio <= 0.999:
                 return self.check(JointTrajectory(t, q, qd, qdd, "linear"))
-            factor *= 0.97 / ratio
+            scale *= 0.97 / ratio
         raise PlanningError("could not time the linear move within the joint limits")
 
     def linear_offset(self, q0: np.ndarray, offset: np.ndarray, in_tool: bool = False) -> JointTrajectory:
@@ -264,7 +292,7 @@ class MotionPlanner:
         inp.max_acceleration = list(map(float, self.a))
         inp.max_jerk = list(map(float, self.j))
         traj = Trajectory(dofs)
-        result = otg.calculate(inp, traj)
+        result = _robust(lambda: otg.calculate(inp, traj), inp)
         if result not in (Result.Working, Result.Finished):
             raise PlanningError(f"ruckig could not plan a stop: {result}")
         t, qs, qds, qdds = _sample_ruckig(traj, self.dt)
@@ -284,7 +312,7 @@ class OnlineServo:
         self.otg = Ruckig(6, self.dt)
         self.inp = InputParameter(6)
         self.out = OutputParameter(6)
-        v, a, j = planner._scaled(1.0)
+        v, a, j = planner._online_limits()
         self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
             list(map(float, v)), list(map(float, a)), list(map(float, j)))
         self.reset(q)
@@ -303,7 +331,7 @@ class OnlineServo:
         target = np.clip(np.asarray(target_q, float), self.planner.kin.joint_min, self.planner.kin.joint_max)
         self.inp.target_position = list(map(float, target))
         self.inp.target_velocity = list(map(float, target_qd)) if target_qd is not None else [0.0] * 6
-        result = self.otg.update(self.inp, self.out)
+        result = _robust(lambda: self.otg.update(self.inp, self.out), self.inp)
         if result not in (Result.Working, Result.Finished):
             raise PlanningError(f"online ruckig failed: {result}")
         self.out.pass_to_input(self.inp)
