@@ -28,12 +28,18 @@ class RealWorld:
         self.robot_settings = robot_settings
         kin = robot_settings.kinematics()
         self.robot = URRobot(
-            robot_settings.host, kin, robot_settings.planner(kin), robot_settings.frequency_hz,
-            robot_settings.watchdog_hz, robot_settings.servo_lookahead_s, robot_settings.servo_gain,
+            robot_settings.host,
+            kin,
+            robot_settings.planner(kin),
+            robot_settings.frequency_hz,
+            robot_settings.watchdog_hz,
+            robot_settings.servo_lookahead_s,
+            robot_settings.servo_gain,
         )
         g = robot_settings.gripper
-        self.gripper = RobotiqGripper(g.host or robot_settings.host, g.port, g.stroke, g.timeout_s,
-                                      g.speed, g.force)
+        self.gripper = RobotiqGripper(
+            g.host or robot_settings.host, g.port, g.stroke, g.timeout_s, g.speed, g.force
+        )
         self.gripper.activate()
 
     def close(self) -> None:
@@ -45,4 +51,6 @@ def _make(settings: RealSettings, mission: Any, clock: Clock) -> RealWorld:
     return RealWorld(mission.section("robot") or RobotSettings(driver="ur_rtde"), clock)
 
 
-register_backend(WorldBackend("real", RealSettings, _make, "A real UR arm (ur-rtde).", simulated=False))
+register_backend(
+    WorldBackend("real", RealSettings, _make, "A real UR arm (ur-rtde).", simulated=False)
+)

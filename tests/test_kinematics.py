@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pogs_bt.motion.kinematics import URKinematics, UnreachableError, pose_error
+from pogs_bt.motion.kinematics import UnreachableError, URKinematics, pose_error
 
 MODELS = ["ur5", "ur5e", "ur10e"]
 
@@ -69,8 +69,9 @@ def test_shoulder_singularity_and_out_of_reach_do_not_nan():
 
 
 def test_solutions_respect_tighter_limits():
-    kin = URKinematics.named("ur5e", joint_min=np.full(6, -1.0) * math.pi,
-                             joint_max=np.full(6, 1.0) * math.pi)
+    kin = URKinematics.named(
+        "ur5e", joint_min=np.full(6, -1.0) * math.pi, joint_max=np.full(6, 1.0) * math.pi
+    )
     kin.joint_min[1], kin.joint_max[1] = -math.pi, 0.0  # shoulder up only
     q = np.array([0.3, -1.2, 1.1, -0.5, 0.7, 0.2])
     sols = kin.ik(kin.fk(q), q)

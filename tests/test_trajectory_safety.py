@@ -44,8 +44,12 @@ def test_any_emitted_joint_move_respects_all_limits(offset, scale):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(dx=st.floats(-0.15, 0.15), dy=st.floats(-0.15, 0.15), dz=st.floats(-0.2, 0.2),
-       scale=st.floats(0.2, 1.0))
+@given(
+    dx=st.floats(-0.15, 0.15),
+    dy=st.floats(-0.15, 0.15),
+    dz=st.floats(-0.2, 0.2),
+    scale=st.floats(0.2, 1.0),
+)
 def test_any_emitted_linear_move_respects_limits_and_stays_on_the_line(dx, dy, dz, scale):
     p = planner(scale)
     T0 = KIN.fk(HOME)
@@ -121,7 +125,7 @@ def test_stop_decelerates_within_limits():
 def test_online_servo_stays_within_limits_while_the_target_jumps(targets):
     p = planner()
     servo = OnlineServo(p, HOME)
-    prev_q, prev_qd = HOME.copy(), np.zeros(6)
+    prev_q, _prev_qd = HOME.copy(), np.zeros(6)
     v_max = p.v * (1 + 1e-6)
     a_max = p.a * (1 + 1e-6)
     for target in targets:
@@ -130,4 +134,4 @@ def test_online_servo_stays_within_limits_while_the_target_jumps(targets):
             assert np.all(np.abs(qd) <= v_max + 1e-9)
             assert np.all(np.abs(qdd) <= a_max + 1e-9)
             assert np.all(np.abs(q - prev_q) <= v_max * servo.dt + 1e-9)
-            prev_q, prev_qd = q, qd
+            prev_q, _prev_qd = q, qd

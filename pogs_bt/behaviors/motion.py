@@ -51,8 +51,13 @@ class _MotionBehaviour(JobBehaviour):
         except (PlanningError, SafetyViolation, JobFailed) as exc:
             self.emit("motion_rejected", reason=str(exc))
             return _FailedJob(self.type_name, str(exc))
-        self.emit("motion", motion=traj.kind, duration_s=round(traj.duration, 4),
-                  q_start=traj.q[0], q_goal=traj.q[-1])
+        self.emit(
+            "motion",
+            motion=traj.kind,
+            duration_s=round(traj.duration, 4),
+            q_start=traj.q[0],
+            q_goal=traj.q[-1],
+        )
         return job
 
 
@@ -72,7 +77,8 @@ class MoveJoints(_MotionBehaviour):
         if isinstance(p.pose, str):
             if p.pose not in settings.named_poses:
                 raise PlanningError(
-                    f"no named pose '{p.pose}'; robot.named_poses has {sorted(settings.named_poses)}"
+                    f"no named pose '{p.pose}'; robot.named_poses has "
+                    f"{sorted(settings.named_poses)}"
                 )
             goal = settings.pose(p.pose)
         else:
@@ -88,8 +94,12 @@ class MoveToPose(_MotionBehaviour):
     summary = "Move the TCP to a pose (joint-space or straight line), absolute or as an offset."
 
     class Params(NodeParams):
-        xyz: list[float] | None = Field(None, description="TCP position, m (or offset with relative).")
-        rpy: list[float] | None = Field(None, description="TCP roll-pitch-yaw, rad (default: keep).")
+        xyz: list[float] | None = Field(
+            None, description="TCP position, m (or offset with relative)."
+        )
+        rpy: list[float] | None = Field(
+            None, description="TCP roll-pitch-yaw, rad (default: keep)."
+        )
         target: Any = Field(None, description="A 4x4 T_base_tcp (e.g. from the blackboard).")
         mode: Literal["joint", "linear"] = Field("linear", description="Joint-space or straight.")
         relative: bool = Field(False, description="xyz is an offset from the current TCP.")
@@ -127,7 +137,7 @@ class MoveToPose(_MotionBehaviour):
 class _GripperJob(SteppedJob):
     """Wraps the gripper's own job and checks what it holds at the end."""
 
-    def __init__(self, inner: Job, gripper: Any, expect: str, clock_now) -> None:  # noqa: ANN001
+    def __init__(self, inner: Job, gripper: Any, expect: str, clock_now) -> None:
         super().__init__(inner.name)
         self.inner, self.gripper, self.expect, self.now = inner, gripper, expect, clock_now
 
@@ -147,7 +157,9 @@ class _GripperJob(SteppedJob):
             raise JobFailed(f"gripper closed to {self.gripper.width() * 1000:.1f} mm: nothing held")
         if self.expect == "empty" and holding:
             raise JobFailed("gripper is holding something")
-        self.message = "holding an object" if holding else f"width {self.gripper.width() * 1000:.1f} mm"
+        self.message = (
+            "holding an object" if holding else f"width {self.gripper.width() * 1000:.1f} mm"
+        )
         return True
 
     def cancel(self) -> None:
@@ -172,7 +184,11 @@ class GripperAction(JobBehaviour):
     def make_job(self) -> Job:
         p = self.params()
         gripper = self.rt.service("gripper")
-        inner = gripper.open(p.speed, p.force) if p.action == "open" else gripper.close(p.speed, p.force)
+        inner = (
+            gripper.open(p.speed, p.force)
+            if p.action == "open"
+            else gripper.close(p.speed, p.force)
+        )
         self.emit("gripper", action=p.action)
         return _GripperJob(inner, gripper, p.expect, self.rt.clock.now)
 

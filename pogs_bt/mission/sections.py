@@ -43,7 +43,7 @@ def sections() -> dict[str, Section]:
 
 def _ensure_builtin_sections() -> None:
     # Importing a subsystem's config module registers its section(s).
-    import pogs_bt.motion.config  # noqa: F401
+    import pogs_bt.motion.config
     import pogs_bt.world  # noqa: F401
 
     for loader in list(_LOADERS):

@@ -19,7 +19,14 @@ Vec6 = tuple[float, float, float, float, float, float]
 def pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> np.ndarray:
     """4x4 from position (m) and roll-pitch-yaw (rad, fixed axes X then Y then Z)."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     T = np.eye(4)
     T[:3, :3] = [
         [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -109,8 +116,13 @@ class RobotSettings(BaseModel):
     def planner(self, kin: URKinematics | None = None) -> MotionPlanner:
         kin = kin or self.kinematics()
         dt = 1.0 / self.frequency_hz if self.frequency_hz else None
-        return MotionPlanner(kin, self.safety, self.speed_scale, sample_dt=dt,
-                             finger_half_width=self.gripper.stroke / 2)
+        return MotionPlanner(
+            kin,
+            self.safety,
+            self.speed_scale,
+            sample_dt=dt,
+            finger_half_width=self.gripper.stroke / 2,
+        )
 
     def pose(self, name_or_q: str | Vec6) -> np.ndarray:
         if isinstance(name_or_q, str):
@@ -120,4 +132,6 @@ class RobotSettings(BaseModel):
         return np.asarray(name_or_q, float)
 
 
-register_section("robot", RobotSettings, "The arm: model, TCP, camera mount, poses, limits, drivers.")
+register_section(
+    "robot", RobotSettings, "The arm: model, TCP, camera mount, poses, limits, drivers."
+)

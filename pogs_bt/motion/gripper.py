@@ -103,6 +103,7 @@ class SimGripper(Gripper):
             floor = max(self._target, stop_at if stop_at is not None else -1.0)
             self._width = max(floor, self._width - step)
             if self._width <= floor + 1e-12:
+                self._width = floor
                 self._settled = True
                 self._holding = stop_at is not None and floor > self._target + 1e-4
                 if self._holding:
@@ -206,7 +207,7 @@ class RobotiqGripper(Gripper):
     # --- Gripper ----------------------------------------------------------------------
     def _pos_for_width(self, width: float) -> int:
         frac = 1.0 - max(0.0, min(1.0, width / self.stroke))
-        return int(round(frac * self.closed_pos))
+        return round(frac * self.closed_pos)
 
     def width(self) -> float:
         return self.stroke * (1.0 - self.get("POS") / self.closed_pos)
@@ -215,8 +216,8 @@ class RobotiqGripper(Gripper):
         return self.get("OBJ") == 2
 
     def _move(self, pos: int, speed: float | None, force: float | None, name: str) -> Job:
-        spe = int(round(255 * min(1.0, (speed or self.default_speed) / 0.15)))
-        fo = int(round(255 * (self.default_force if force is None else force)))
+        spe = round(255 * min(1.0, (speed or self.default_speed) / 0.15))
+        fo = round(255 * (self.default_force if force is None else force))
 
         def run(ctx: JobContext) -> int:
             self.set("SPE", spe)

@@ -205,10 +205,7 @@ class URKinematics:
                 # R_1_6 = Rz(q2+q3+q4) Ry(-q5) Rz(q6): its last row is (s5 c6, -s5 s6, c5).
                 T01 = _dh(np.array(q1), d1, 0.0, m.alpha[0])
                 T16 = invert(T01) @ T
-                if abs(s5) < 1e-10:
-                    q6 = q6_default
-                else:
-                    q6 = math.atan2(-T16[2, 1] / s5, T16[2, 0] / s5)
+                q6 = q6_default if abs(s5) < 1e-10 else math.atan2(-T16[2, 1] / s5, T16[2, 0] / s5)
                 T45 = _dh(np.array(q5), d5, 0.0, m.alpha[4])
                 T56 = _dh(np.array(q6), d6, 0.0, m.alpha[5])
                 T14 = T16 @ invert(T45 @ T56)

@@ -108,13 +108,20 @@ class SimRobot(Robot):
 
     # --- Robot --------------------------------------------------------------------------
     def state(self) -> RobotState:
-        return RobotState(self.clock.now(), self.q.copy(), self.qd.copy(), self.kin.fk(self.q),
-                          self._traj is not None or self._servo is not None)
+        return RobotState(
+            self.clock.now(),
+            self.q.copy(),
+            self.qd.copy(),
+            self.kin.fk(self.q),
+            self._traj is not None or self._servo is not None,
+        )
 
     def execute(self, traj: JointTrajectory, name: str = "move") -> TrajectoryJob:
         if np.max(np.abs(traj.q[0] - self.q)) > 1e-3:
-            raise JobFailed(f"{name}: trajectory starts {np.max(np.abs(traj.q[0] - self.q)):.3f} rad "
-                            "away from the current joints; plan from the current state")
+            raise JobFailed(
+                f"{name}: trajectory starts {np.max(np.abs(traj.q[0] - self.q)):.3f} rad "
+                "away from the current joints; plan from the current state"
+            )
         self.planner.check(traj)
         return TrajectoryJob(self, traj, name)
 

@@ -22,7 +22,8 @@ class SafetyViolation(PogsError):
     def __init__(self, limit: str, t: float, value: float, bound: float, unit: str) -> None:
         self.limit, self.t, self.value, self.bound = limit, t, value, bound
         super().__init__(
-            f"safety: {limit} would be {value:.4g} {unit} at t={t:.3f} s (limit {bound:.4g} {unit}); "
+            f"safety: {limit} would be {value:.4g} {unit} at t={t:.3f} s "
+            f"(limit {bound:.4g} {unit}); "
             "the robot did not move"
         )
 
@@ -67,7 +68,7 @@ class SafetyLimits(BaseModel):
         return np.maximum(lo, hw_min), np.minimum(hi, hw_max)
 
 
-def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float = 0.0425) -> None:  # noqa: ANN001
+def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float = 0.0425) -> None:
     """Raise :class:`SafetyViolation` for the earliest sample that breaks any limit."""
     q, qd, qdd, t = traj.q, traj.qd, traj.qdd, traj.t
     tol = 1.0 + limits.tolerance
@@ -85,14 +86,18 @@ def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float =
         i = first(over.any(axis=1))
         if i is not None:
             j = int(np.argmax(over[i]))
-            found.append((i, SafetyViolation(f"{name} of joint {j + 1}", t[i], arr[i, j], bound[j], unit)))
+            found.append(
+                (i, SafetyViolation(f"{name} of joint {j + 1}", t[i], arr[i, j], bound[j], unit))
+            )
     lo, hi = kin.joint_min, kin.joint_max
     out = (q < lo - 1e-9) | (q > hi + 1e-9)
     i = first(out.any(axis=1))
     if i is not None:
         j = int(np.argmax(out[i]))
         bound = lo[j] if q[i, j] < lo[j] else hi[j]
-        found.append((i, SafetyViolation(f"position of joint {j + 1}", t[i], q[i, j], bound, "rad")))
+        found.append(
+            (i, SafetyViolation(f"position of joint {j + 1}", t[i], q[i, j], bound, "rad"))
+        )
 
     T = kin.fk(q)
     p = T[:, :3, 3]
@@ -100,16 +105,21 @@ def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float =
         speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.maximum(np.diff(t), 1e-12)
         i = first(speed > limits.max_tcp_speed * tol + 1e-9)
         if i is not None:
-            found.append((i + 1, SafetyViolation("TCP speed", t[i + 1], speed[i],
-                                                 limits.max_tcp_speed, "m/s")))
+            found.append(
+                (
+                    i + 1,
+                    SafetyViolation("TCP speed", t[i + 1], speed[i], limits.max_tcp_speed, "m/s"),
+                )
+            )
     wmin, wmax = np.asarray(limits.workspace_min), np.asarray(limits.workspace_max)
     outside = (p < wmin - 1e-9) | (p > wmax + 1e-9)
     i = first(outside.any(axis=1))
     if i is not None:
         axis = int(np.argmax(outside[i]))
         bound = wmin[axis] if p[i, axis] < wmin[axis] else wmax[axis]
-        found.append((i, SafetyViolation(f"TCP {'xyz'[axis]} (workspace box)", t[i], p[i, axis],
-                                         bound, "m")))
+        found.append(
+            (i, SafetyViolation(f"TCP {'xyz'[axis]} (workspace box)", t[i], p[i, axis], bound, "m"))
+        )
     floor = limits.table_z + limits.table_clearance
     y_axis = T[:, :3, 1]
     for name, pts in (
@@ -119,7 +129,13 @@ def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float =
     ):
         i = first(pts[:, 2] < floor - 1e-9)
         if i is not None:
-            found.append((i, SafetyViolation(f"{name} height (table keep-out plane)", t[i],
-                                             pts[i, 2], floor, "m")))
+            found.append(
+                (
+                    i,
+                    SafetyViolation(
+                        f"{name} height (table keep-out plane)", t[i], pts[i, 2], floor, "m"
+                    ),
+                )
+            )
     if found:
         raise min(found, key=lambda item: item[0])[1]

@@ -23,7 +23,7 @@ from ruckig import (
     Trajectory,
 )
 
-from pogs_bt.motion.kinematics import URKinematics, UnreachableError
+from pogs_bt.motion.kinematics import UnreachableError, URKinematics
 from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
 
 
@@ -61,7 +61,12 @@ class JointTrajectory:
         return (1 - w) * self.q[i] + w * self.q[i + 1], (1 - w) * self.qd[i] + w * self.qd[i + 1]
 
     def to_dict(self) -> dict[str, list]:
-        return {"t": self.t.tolist(), "q": self.q.tolist(), "qd": self.qd.tolist(), "kind": self.kind}
+        return {
+            "t": self.t.tolist(),
+            "q": self.q.tolist(),
+            "qd": self.qd.tolist(),
+            "kind": self.kind,
+        }
 
 
 def _sample_ruckig(
@@ -74,7 +79,7 @@ def _sample_ruckig(
     ruckig never sees the tiny limits that make its solver fail at low speed.
     """
     duration = traj.duration / time_scale
-    n = max(2, int(math.ceil(duration / dt)) + 1)
+    n = max(2, math.ceil(duration / dt) + 1)
     t = np.linspace(0.0, duration, n)
     q = np.empty((n, traj.degrees_of_freedom))
     qd = np.empty_like(q)
@@ -84,7 +89,7 @@ def _sample_ruckig(
     return t, q, qd * time_scale, qdd * time_scale * time_scale
 
 
-def _robust(call, inp: InputParameter):  # noqa: ANN001, ANN202
+def _robust(call, inp: InputParameter):
     """Run a ruckig call; on its rare step-1 failures at exact profile boundaries, retry
     with the jerk limit lowered by a part in a million (a distance of exactly 2a^3/j^2
     is such a boundary in ruckig 0.19)."""
@@ -144,14 +149,17 @@ class MotionPlanner:
         self.dt = sample_dt or 1.0 / kin.model.controller_hz
         self.finger_half_width = finger_half_width
         self.max_replans = max_replans
-        self.v = np.minimum(np.asarray(limits.max_joint_velocity), np.asarray(kin.model.max_velocity))
+        self.v = np.minimum(
+            np.asarray(limits.max_joint_velocity), np.asarray(kin.model.max_velocity)
+        )
         self.a = np.asarray(limits.max_joint_acceleration, float)
         self.j = np.asarray(limits.max_joint_jerk, float)
 
     def scaled(self, speed_scale: float) -> MotionPlanner:
         """The same planner at another speed scale (e.g. a slow approach)."""
-        return MotionPlanner(self.kin, self.limits, speed_scale, self.dt, self.finger_half_width,
-                             self.max_replans)
+        return MotionPlanner(
+            self.kin, self.limits, speed_scale, self.dt, self.finger_half_width, self.max_replans
+        )
 
     def check(self, traj: JointTrajectory) -> JointTrajectory:
         check_trajectory(traj, self.kin, self.limits, self.finger_half_width)
@@ -163,8 +171,9 @@ class MotionPlanner:
 
     def _hold(self, q: np.ndarray, kind: str) -> JointTrajectory:
         """A motionless two-sample trajectory: the target is where the arm already is."""
-        return JointTrajectory(np.array([0.0, self.dt]), np.stack([q, q]), np.zeros((2, 6)),
-                               np.zeros((2, 6)), kind)
+        return JointTrajectory(
+            np.array([0.0, self.dt]), np.stack([q, q]), np.zeros((2, 6)), np.zeros((2, 6)), kind
+        )
 
     def _tcp_speed(self, q: np.ndarray, t: np.ndarray) -> float:
         if len(t) < 2:
@@ -178,7 +187,9 @@ class MotionPlanner:
         """Joint-space move between two configurations, time-optimal under the limits."""
         q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
         if not self.kin.within_limits(q1):
-            raise PlanningError(f"target joints {np.round(q1, 3).tolist()} are outside the joint limits")
+            raise PlanningError(
+                f"target joints {np.round(q1, 3).tolist()} are outside the joint limits"
+            )
         if np.max(np.abs(q1 - q0)) < 1e-9:
             return self.check(self._hold(q0, "joint"))
         traj = _ruckig_offline(q0, q1, self.v, self.a, self.j)
@@ -218,7 +229,9 @@ class MotionPlanner:
         angle = float(np.linalg.norm(rotvec))
         if length < 1e-7 and angle < 1e-7:
             return self.check(self._hold(q0, "linear"))
-        n_knots = int(max(2, math.ceil(length / knot_spacing), math.ceil(angle / math.radians(0.5))))
+        n_knots = int(
+            max(2, math.ceil(length / knot_spacing), math.ceil(angle / math.radians(0.5)))
+        )
         s_knots = np.linspace(0.0, 1.0, n_knots + 1)
         q_knots = np.empty((len(s_knots), 6))
         q_knots[0] = q0
@@ -238,17 +251,25 @@ class MotionPlanner:
         if np.any(jumps > step_bound):
             k = int(np.argmax(jumps))
             raise PlanningError(
-                f"linear move passes a singularity or configuration flip at {s_knots[k] * 100:.0f}% "
+                "linear move passes a singularity or configuration flip at "
+                f"{s_knots[k] * 100:.0f}% "
                 f"of the path (joint step {jumps[k]:.2f} rad between knots)"
             )
-        lim_v = min(self.limits.max_tcp_speed * 0.98 / max(length, 1e-9),
-                    self.limits.max_tcp_angular_speed / max(angle, 1e-9))
-        lim_a = min(self.limits.max_tcp_acceleration / max(length, 1e-9),
-                    2.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9))
-        lim_j = min(self.limits.max_tcp_jerk / max(length, 1e-9),
-                    20.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9))
-        traj = _ruckig_offline(np.zeros(1), np.ones(1), np.array([lim_v]), np.array([lim_a]),
-                               np.array([lim_j]))
+        lim_v = min(
+            self.limits.max_tcp_speed * 0.98 / max(length, 1e-9),
+            self.limits.max_tcp_angular_speed / max(angle, 1e-9),
+        )
+        lim_a = min(
+            self.limits.max_tcp_acceleration / max(length, 1e-9),
+            2.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9),
+        )
+        lim_j = min(
+            self.limits.max_tcp_jerk / max(length, 1e-9),
+            20.0 * self.limits.max_tcp_angular_speed / max(angle, 1e-9),
+        )
+        traj = _ruckig_offline(
+            np.zeros(1), np.ones(1), np.array([lim_v]), np.array([lim_a]), np.array([lim_j])
+        )
         mid = s_knots[1:] - 0.5 / n_knots  # where each segment's dq/ds applies
         dq_ds_knots = np.diff(q_knots, axis=0) * n_knots
         scale = self.speed_scale
@@ -269,7 +290,9 @@ class MotionPlanner:
             scale *= 0.97 / ratio
         raise PlanningError("could not time the linear move within the joint limits")
 
-    def linear_offset(self, q0: np.ndarray, offset: np.ndarray, in_tool: bool = False) -> JointTrajectory:
+    def linear_offset(
+        self, q0: np.ndarray, offset: np.ndarray, in_tool: bool = False
+    ) -> JointTrajectory:
         """Straight move by ``offset`` (m) in the base frame, or along the TCP's own axes."""
         T0 = self.kin.fk(np.asarray(q0, float))
         T1 = T0.copy()
@@ -277,7 +300,9 @@ class MotionPlanner:
         return self.linear_move(q0, T1)
 
     # --- stopping ---------------------------------------------------------------------
-    def stop_from(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None) -> JointTrajectory:
+    def stop_from(
+        self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None
+    ) -> JointTrajectory:
         """Decelerate to rest within the acceleration and jerk limits (not scaled down)."""
         dofs = 6
         otg = Ruckig(dofs)
@@ -314,7 +339,10 @@ class OnlineServo:
         self.out = OutputParameter(6)
         v, a, j = planner._online_limits()
         self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
-            list(map(float, v)), list(map(float, a)), list(map(float, j)))
+            list(map(float, v)),
+            list(map(float, a)),
+            list(map(float, j)),
+        )
         self.reset(q)
 
     def reset(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
@@ -324,13 +352,20 @@ class OnlineServo:
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (np.array(self.inp.current_position), np.array(self.inp.current_velocity),
-                np.array(self.inp.current_acceleration))
+        return (
+            np.array(self.inp.current_position),
+            np.array(self.inp.current_velocity),
+            np.array(self.inp.current_acceleration),
+        )
 
     def step(self, target_q: np.ndarray, target_qd: np.ndarray | None = None):
-        target = np.clip(np.asarray(target_q, float), self.planner.kin.joint_min, self.planner.kin.joint_max)
+        target = np.clip(
+            np.asarray(target_q, float), self.planner.kin.joint_min, self.planner.kin.joint_max
+        )
         self.inp.target_position = list(map(float, target))
-        self.inp.target_velocity = list(map(float, target_qd)) if target_qd is not None else [0.0] * 6
+        self.inp.target_velocity = (
+            list(map(float, target_qd)) if target_qd is not None else [0.0] * 6
+        )
         result = _robust(lambda: self.otg.update(self.inp, self.out), self.inp)
         if result not in (Result.Working, Result.Finished):
             raise PlanningError(f"online ruckig failed: {result}")

@@ -109,12 +109,13 @@ class URRobot(Robot):
             if iface.isConnected():
                 continue
             for attempt in range(self.connect_attempts):
-                log.warning("UR %s: RTDE %s disconnected, reconnecting (%d)", self.host, what,
-                            attempt + 1)
+                log.warning(
+                    "UR %s: RTDE %s disconnected, reconnecting (%d)", self.host, what, attempt + 1
+                )
                 try:
                     if iface.reconnect():
                         break
-                except Exception as exc:  # noqa: BLE001 - any failure means retry
+                except Exception as exc:
                     log.debug("reconnect failed: %s", exc)
                 time.sleep(self.backoff_s * (2**attempt))
             else:
@@ -183,7 +184,7 @@ class URRobot(Robot):
                 c.kickWatchdog()
                 c.waitPeriod(t_start)
             c.servoStop()
-        except Exception as exc:  # noqa: BLE001 - fall back to the controller's own stop
+        except Exception as exc:
             log.error("UR %s: streamed stop failed (%s); using stopJ", self.host, exc)
             self._safe_stop()
 
@@ -228,8 +229,9 @@ class URRobot(Robot):
         self._servo_target = np.asarray(q_target, float)
         if self._servo_thread is None or not self._servo_thread.is_alive():
             self._servo_stop.clear()
-            self._servo_thread = threading.Thread(target=self._servo_loop, daemon=True,
-                                                  name="ur-servo")
+            self._servo_thread = threading.Thread(
+                target=self._servo_loop, daemon=True, name="ur-servo"
+            )
             self._servo_thread.start()
 
     def _servo_loop(self) -> None:

@@ -30,9 +30,15 @@ class SimWorld:
         self.clock = clock
         self.robot_settings = robot_settings
         kin = robot_settings.kinematics()
-        self.robot = SimRobot(kin, robot_settings.planner(kin), clock,
-                              robot_settings.pose(robot_settings.initial_pose))
-        self.gripper = SimGripper(clock, robot_settings.gripper.stroke, robot_settings.gripper.speed)
+        self.robot = SimRobot(
+            kin,
+            robot_settings.planner(kin),
+            clock,
+            robot_settings.pose(robot_settings.initial_pose),
+        )
+        self.gripper = SimGripper(
+            clock, robot_settings.gripper.stroke, robot_settings.gripper.speed
+        )
 
     def close(self) -> None:
         """Nothing to release in simulation."""

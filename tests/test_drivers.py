@@ -1,0 +1,373 @@
+"""Drivers: SimRobot on the sim clock, Robotiq over a local socket, URRobot with a fake ur-rtde."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from pogs_bt.clock import SimClock
+from pogs_bt.errors import DriverError
+from pogs_bt.jobs import JobFailed, JobState
+from pogs_bt.motion.config import RobotSettings
+from pogs_bt.motion.gripper import RobotiqGripper, SimGripper
+from pogs_bt.motion.robot import SimRobot
+from pogs_bt.motion.ur_rtde_driver import URRobot
+
+SETTINGS = RobotSettings()
+HOME = SETTINGS.pose("home")
+
+
+def sim_robot():
+    clock = SimClock()
+    kin = SETTINGS.kinematics()
+    return SimRobot(kin, SETTINGS.planner(kin), clock, HOME), clock
+
+
+def test_sim_robot_follows_the_trajectory_on_the_sim_clock():
+    robot, clock = sim_robot()
+    goal = SETTINGS.pose("observe")
+    job = robot.execute(robot.planner.joint_move(HOME, goal))
+    job.start()
+    clock.advance(job.traj.duration / 2)
+    assert job.poll_at(clock.now()) is JobState.RUNNING
+    mid_q, _ = job.traj.at(job.traj.duration / 2)
+    assert np.allclose(robot.state().q, mid_q, atol=1e-6)
+    clock.advance(job.traj.duration)
+    assert job.poll_at(clock.now()) is JobState.SUCCEEDED
+    assert np.allclose(robot.state().q, goal)
+
+
+def test_cancel_decelerates_within_limits_instead_of_freezing():
+    robot, clock = sim_robot()
+    job = robot.execute(robot.planner.joint_move(HOME, HOME + 0.8))
+    job.start()
+    clock.advance(job.traj.duration / 2)
+    v_before = robot.state().qd.copy()
+    assert np.abs(v_before).max() > 0.1
+    job.cancel()
+    qs = []
+    for _ in range(200):
+        clock.advance(0.002)
+        qs.append(robot.state().q)
+    qs = np.array(qs)
+    qd = np.diff(qs, axis=0) / 0.002
+    qdd = np.diff(qd, axis=0) / 0.002
+    assert np.abs(qdd).max() <= np.max(SETTINGS.safety.max_joint_acceleration) * 1.05
+    assert not robot.state().moving and np.allclose(robot.state().qd, 0)
+    assert job.state is JobState.CANCELLED
+
+
+def test_sim_robot_rejects_a_trajectory_from_elsewhere():
+    robot, _ = sim_robot()
+    traj = robot.planner.joint_move(HOME + 0.3, HOME)
+    with pytest.raises(JobFailed, match="away from the current joints"):
+        robot.execute(traj)
+
+
+def test_sim_gripper_closes_on_an_object_and_reports_it():
+    clock = SimClock()
+    g = SimGripper(clock, stroke=0.085, speed=0.1)
+    g.contact_width = lambda: 0.04
+    job = g.close()
+    job.start()
+    clock.advance(1.0)
+    assert job.poll_at(clock.now()) is JobState.SUCCEEDED
+    assert g.width() == pytest.approx(0.04) and g.object_detected()
+    g.contact_width = lambda: None
+    job = g.open()
+    job.start()
+    clock.advance(1.0)
+    job.poll_at(clock.now())
+    job = g.close()
+    job.start()
+    clock.advance(1.0)
+    job.poll_at(clock.now())
+    assert g.width() == 0.0 and not g.object_detected()
+
+
+# --- Robotiq over a real socket ---------------------------------------------------------------
+
+
+class FakeURCap:
+    """A local TCP server speaking the Robotiq URCap protocol (SET/GET, ack)."""
+
+    def __init__(self, object_at: int | None = None, drop_after: int | None = None):
+        self.vars = {"ACT": 0, "GTO": 0, "POS": 0, "SPE": 0, "FOR": 0, "OBJ": 3, "STA": 0, "PRE": 0}
+        self.object_at = object_at
+        self.drop_after = drop_after
+        self.commands: list[str] = []
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(4)
+        self.port = self.sock.getsockname()[1]
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        self.sock.settimeout(0.2)
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except TimeoutError:
+                continue
+            with conn:
+                buf = b""
+                conn.settimeout(5)
+                while not self.stop.is_set():
+                    try:
+                        data = conn.recv(256)
+                    except (TimeoutError, OSError):
+                        break
+                    if not data:
+                        break
+                    buf += data
+                    while b"\n" in buf:
+                        line, buf = buf.split(b"\n", 1)
+                        self.commands.append(line.decode())
+                        if self.drop_after is not None and len(self.commands) == self.drop_after:
+                            self.drop_after = None
+                            conn.close()
+                            break
+                        reply = self._handle(line.decode().strip())
+                        if reply is not None:
+                            conn.sendall((reply + "\n").encode())
+                    else:
+                        continue
+                    break
+
+    def _handle(self, line: str) -> str | None:
+        parts = line.split()
+        if parts[0] == "SET":
+            self.vars[parts[1]] = int(parts[2])
+            if parts[1] == "ACT" and int(parts[2]) == 1:
+                self.vars["STA"] = 3
+            if parts[1] == "GTO" and int(parts[2]) == 1:
+                target = self.vars["POS"]
+                if self.object_at is not None and target > self.object_at:
+                    self.vars["PRE"], self.vars["OBJ"] = self.object_at, 2
+                else:
+                    self.vars["PRE"], self.vars["OBJ"] = target, 3
+            return "ack"
+        if parts[0] == "GET":
+            name = parts[1]
+            value = self.vars["PRE"] if name == "POS" else self.vars.get(name, 0)
+            return f"{name} {value}"
+        return None
+
+    def close(self):
+        self.stop.set()
+        self.sock.close()
+
+
+def test_robotiq_activates_closes_on_object_and_reports_width():
+    server = FakeURCap(object_at=128)
+    try:
+        g = RobotiqGripper("127.0.0.1", server.port, stroke=0.085, timeout_s=1.0)
+        g.activate()
+        assert "SET ACT 1" in server.commands
+        job = g.close(speed=0.1, force=0.5)
+        job.start()
+        assert job.join(5) and job.state is JobState.SUCCEEDED
+        assert g.object_detected()
+        assert g.width() == pytest.approx(0.085 * (1 - 128 / 255))
+        assert {"SET POS 255", "SET GTO 1", "SET FOR 128"} <= set(server.commands)
+        job = g.open()
+        job.start()
+        assert job.join(5) and job.state is JobState.SUCCEEDED
+        assert g.width() == pytest.approx(0.085) and not g.object_detected()
+    finally:
+        server.close()
+
+
+def test_robotiq_reconnects_after_a_dropped_connection():
+    server = FakeURCap(drop_after=2)
+    try:
+        g = RobotiqGripper("127.0.0.1", server.port, timeout_s=1.0)
+        assert g.get("STA") == 0
+        assert g.get("OBJ") == 3  # this command's connection is dropped; the driver reconnects
+    finally:
+        server.close()
+
+
+def test_robotiq_timeout_and_refused_connection_are_clear_errors():
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(1)
+    try:
+        g = RobotiqGripper("127.0.0.1", silent.getsockname()[1], timeout_s=0.2)
+        t0 = time.monotonic()
+        with pytest.raises(DriverError, match="failed"):
+            g.get("STA")
+        assert time.monotonic() - t0 < 3
+    finally:
+        silent.close()
+    free = socket.socket()
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()
+    with pytest.raises(DriverError, match=r"cannot connect.*URCap"):
+        RobotiqGripper("127.0.0.1", port, timeout_s=0.2).get("STA")
+
+
+# --- URRobot with a fake ur-rtde ----------------------------------------------------------
+
+
+class FakeRTDE:
+    """Same method names as ur-rtde's RTDEControlInterface + RTDEReceiveInterface."""
+
+    def __init__(self, q0):
+        self.q = np.asarray(q0, float).copy()
+        self.qd = np.zeros(6)
+        self.connected = True
+        self.protective = False
+        self.calls: list[str] = []
+        self.servo_targets: list[np.ndarray] = []
+        self.watchdog = None
+        self.kicks = 0
+        self.reconnects = 0
+        self.protective_after: int | None = None
+
+    # control
+    def isConnected(self):
+        return self.connected
+
+    def reconnect(self):
+        self.reconnects += 1
+        self.connected = True
+        return True
+
+    def isProgramRunning(self):
+        return True
+
+    def setWatchdog(self, hz):
+        self.watchdog = hz
+        self.calls.append("setWatchdog")
+
+    def kickWatchdog(self):
+        self.kicks += 1
+
+    def initPeriod(self):
+        return time.perf_counter()
+
+    def waitPeriod(self, t0):
+        pass
+
+    def servoJ(self, q, v, a, dt, lookahead, gain):
+        self.qd = (np.asarray(q) - self.q) / dt
+        self.q = np.asarray(q, float)
+        self.servo_targets.append(self.q.copy())
+        if self.protective_after is not None and len(self.servo_targets) >= self.protective_after:
+            self.protective = True
+
+    def servoStop(self, a=10.0):
+        self.calls.append("servoStop")
+        self.qd[:] = 0
+
+    def stopJ(self, a=2.0, asynchronous=False):
+        self.calls.append("stopJ")
+
+    def disconnect(self):
+        self.connected = False
+
+    # receive
+    def getActualQ(self):
+        return list(self.q)
+
+    def getActualQd(self):
+        return list(self.qd)
+
+    def getTimestamp(self):
+        return time.monotonic()
+
+    def isProtectiveStopped(self):
+        return self.protective
+
+    def isEmergencyStopped(self):
+        return False
+
+    def getRobotMode(self):
+        return 7
+
+    def getSafetyMode(self):
+        return 3 if self.protective else 1
+
+
+def ur_robot(fake):
+    kin = SETTINGS.kinematics()
+    return URRobot(
+        "10.0.0.5",
+        kin,
+        SETTINGS.planner(kin),
+        control_factory=lambda h, f: fake,
+        receive_factory=lambda h, f: fake,
+        backoff_s=0.0,
+    )
+
+
+def test_ur_streams_every_sample_with_the_watchdog_kicked():
+    fake = FakeRTDE(HOME)
+    robot = ur_robot(fake)
+    traj = robot.planner.joint_move(HOME, SETTINGS.pose("observe"))
+    job = robot.execute(traj)
+    job.start()
+    assert job.join(10) and job.state is JobState.SUCCEEDED, job.message
+    assert fake.watchdog == 10.0 and fake.calls[0] == "setWatchdog"
+    assert fake.kicks == len(fake.servo_targets) >= int(traj.duration * 500)
+    assert np.allclose(fake.q, SETTINGS.pose("observe"), atol=1e-6)
+    assert fake.calls[-1] == "servoStop"
+
+
+def test_ur_cancel_decelerates_then_stops_servoing():
+    fake = FakeRTDE(HOME)
+    robot = ur_robot(fake)
+    fake_wait = threading.Event()
+    fake.waitPeriod = lambda t0: fake_wait.wait(0.002)  # real-time pacing
+    job = robot.execute(robot.planner.joint_move(HOME, HOME + 0.8))
+    job.start()
+    time.sleep(0.3)
+    job.cancel()
+    assert job.join(5)
+    assert job.state is JobState.CANCELLED
+    assert "servoStop" in fake.calls
+    steps = np.diff(np.array(fake.servo_targets), axis=0) / robot.dt
+    assert np.abs(steps).max() <= max(SETTINGS.safety.max_joint_velocity) * 1.01
+
+
+def test_ur_protective_stop_fails_the_motion_and_stops():
+    fake = FakeRTDE(HOME)
+    fake.protective_after = 50
+    robot = ur_robot(fake)
+    job = robot.execute(robot.planner.joint_move(HOME, HOME + 0.5))
+    job.start()
+    assert job.join(10)
+    assert job.state is JobState.FAILED and "protective stop" in job.message
+    assert "stopJ" in fake.calls
+    with pytest.raises(JobFailed, match="protective stop"):
+        robot.execute(robot.planner.joint_move(HOME, HOME + 0.1))
+
+
+def test_ur_reconnects_after_disconnect_and_names_host_when_it_cannot():
+    fake = FakeRTDE(HOME)
+    robot = ur_robot(fake)
+    fake.connected = False
+    robot.ensure_connected()
+    assert fake.reconnects >= 1 and fake.connected
+
+    def refuse(host, freq):
+        raise RuntimeError("connection refused")
+
+    with pytest.raises(DriverError, match=r"UR robot at 10\.0\.0\.5.*Remote Control"):
+        URRobot(
+            "10.0.0.5",
+            SETTINGS.kinematics(),
+            SETTINGS.planner(),
+            control_factory=refuse,
+            receive_factory=refuse,
+            backoff_s=0.0,
+        )
