@@ -76,3 +76,20 @@ def test_gripper_expect_object_fails_when_nothing_is_held(write):
     )
     result, _ = run_mission(path, record=False)
     assert result.exit_code == 1 and "nothing held" in result.message
+
+
+def test_stop_behaviour_brings_a_servoing_arm_to_rest(write):
+    path = write(
+        "m.yaml",
+        """
+mission: stop_demo
+world: {backend: sim}
+tree:
+  sequence:
+    children:
+      - stop: {name: halt}
+""",
+    )
+    result, run = run_mission(path, record=False)
+    assert result.exit_code == 0
+    assert not run.world.robot.state().moving

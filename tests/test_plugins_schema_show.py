@@ -234,3 +234,33 @@ def test_plugins_lists_every_type_with_parameters(capsys):
     assert wait["params"][0]["name"] == "duration" and wait["params"][0]["default"] == 1.0
     assert main(["plugins", "--markdown"]) == 0
     assert "### `retry`" in capsys.readouterr().out
+
+
+def test_live_view_redraws_statuses_and_feedback(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from pogs_bt.runner import prepare
+    from pogs_bt.viz.live import LiveTreeView
+
+    mission = load(ROOT / "missions/subtree_demo.yaml")
+    buffer = io.StringIO()
+    live = LiveTreeView(ViewNode.from_def(mission.root),
+                        console=Console(file=buffer, width=200, force_terminal=False), max_hz=1e6)
+    frames: list[str] = []
+
+    def grab(executive, changes):
+        if abs(executive.runtime.clock.now() - 1.0) < 1e-6:
+            out = Console(file=io.StringIO(), width=200)
+            out.print(live._render(1.0, executive.tick_count))
+            frames.append(out.file.getvalue())
+
+    run = prepare(mission, None, [live, grab])
+    with live:
+        result = run.executive.run(handle_signals=False)
+    assert result.exit_code == 0
+    assert frames, "no frame at t = 1 s"
+    assert "* long_work [wait]" in frames[0] and "s left" in frames[0]  # RUNNING with feedback
+    final = buffer.getvalue()
+    assert "✓ main [sequence]" in final and "- long_work [wait]" in final  # halted by the guard
