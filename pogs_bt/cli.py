@@ -59,7 +59,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from pogs_bt.mission import ViewNode, load
     from pogs_bt.records import default_run_dir
-    from pogs_bt.runner import prepare
+    from pogs_bt.runner import execute, prepare
 
     mission = load(args.mission, args.set)
     run_dir = Path(args.out) if args.out else default_run_dir(mission)
@@ -72,17 +72,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         observers.append(live)
     run = prepare(mission, run_dir, observers)
     log.info("mission %s -> %s", mission.name, run_dir)
-    try:
-        if live is not None:
-            with live:
-                result = run.executive.run()
-        else:
-            result = run.executive.run()
-    finally:
-        close = getattr(run.world, "close", None)
-        if callable(close):
-            close()
-    metrics = run.recorder.finish(run.executive, result) if run.recorder else {}
+    result, metrics = execute(run, live)
     summary = getattr(run.world, "summary", None)
     if callable(summary):
         summary(metrics)

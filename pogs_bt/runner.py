@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,25 +60,29 @@ def prepare(
     return Run(mission, runtime, executive, recorder, world)
 
 
+def execute(run: Run, context: AbstractContextManager[Any] | None = None) -> tuple[RunResult, dict]:
+    """Run to the end (inside ``context``, e.g. a live view), close the world, write records."""
+    try:
+        with context or nullcontext():
+            result = run.executive.run()
+    finally:
+        close = getattr(run.world, "close", None)
+        if callable(close):
+            close()
+    metrics = run.recorder.finish(run.executive, result) if run.recorder is not None else {}
+    return result, metrics
+
+
 def run_mission(
     path: str | Path,
     overrides: list[str] | None = None,
     out: Path | None = None,
     observers: list[TickObserver] | None = None,
     record: bool = True,
-    on_ready: Callable[[Run], None] | None = None,
 ) -> tuple[RunResult, Run]:
+    """Load, prepare and execute a mission file in one call (tests, scripts)."""
     mission = load(path, overrides)
     run_dir = (out or default_run_dir(mission)) if record else None
     run = prepare(mission, run_dir, observers)
-    if on_ready is not None:
-        on_ready(run)
-    try:
-        result = run.executive.run()
-    finally:
-        close = getattr(run.world, "close", None)
-        if callable(close):
-            close()
-    if run.recorder is not None:
-        run.recorder.finish(run.executive, result)
+    result, _ = execute(run)
     return result, run

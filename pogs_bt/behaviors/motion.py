@@ -137,9 +137,9 @@ class MoveToPose(_MotionBehaviour):
 class _GripperJob(SteppedJob):
     """Wraps the gripper's own job and checks what it holds at the end."""
 
-    def __init__(self, inner: Job, gripper: Any, expect: str, clock_now) -> None:
+    def __init__(self, inner: Job, gripper: Any, expect: str) -> None:
         super().__init__(inner.name)
-        self.inner, self.gripper, self.expect, self.now = inner, gripper, expect, clock_now
+        self.inner, self.gripper, self.expect = inner, gripper, expect
 
     def start(self) -> None:
         super().start()
@@ -190,7 +190,7 @@ class GripperAction(JobBehaviour):
             else gripper.close(p.speed, p.force)
         )
         self.emit("gripper", action=p.action)
-        return _GripperJob(inner, gripper, p.expect, self.rt.clock.now)
+        return _GripperJob(inner, gripper, p.expect)
 
     def on_success(self, result: Any) -> Status:
         self.write("holding", bool(result))
