@@ -1,52 +1,288 @@
-"""The ``sim`` world backend: a kinematic UR with a parallel gripper on the simulated clock.
+"""The ``sim`` world backend: tabletop scene, kinematic UR with gripper, stereo cameras, human.
 
-The scene (table, objects, cameras, the scripted human) builds on this world; the
-arm part is here so that motion missions run in simulation with nothing else.
+Everything advances on the simulated clock. Perception gets camera frames only;
+ground truth (object poses, what is held, instance maps) is exposed for metrics
+and for the simulated detector, kept apart under ``truth``/``extras``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from pogs_bt.clock import Clock, SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import SimGripper
 from pogs_bt.motion.robot import SimRobot
+from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame
+from pogs_bt.perception.stereo import SGBMStereo
+from pogs_bt.sim import physics
+from pogs_bt.sim.human import HumanScript
+from pogs_bt.sim.meshes import box
+from pogs_bt.sim.render import ROBOT_ID, TABLE_ID, Geometry, Renderer, SensorModel, robot_geometry
+from pogs_bt.sim.scene import CameraSpec, SceneSpec, SimObject, build_objects, load_scene, look_at, yaw_pose
 from pogs_bt.world import WorldBackend, register_backend
 
 
 class SimSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
+    scene: str = Field("jigsaw_shelf", description="Built-in scene name or a scene YAML file.")
+    depth: Literal["stereo", "sensor", "none"] = Field(
+        "stereo", description="Depth from SGBM on the rendered pair, a noisy sensor model, or none."
+    )
+    image_noise: float = Field(2.0, ge=0, description="Gaussian image noise, 8-bit levels.")
+    exposure: float = Field(1.0, gt=0, description="Exposure gain.")
+    depth_noise: float = Field(0.003, ge=0, description="Sensor model: sigma = k z^2 (k, 1/m).")
+    resolution_scale: float = Field(1.0, gt=0, le=2, description="Scale every camera's resolution.")
+    friction: float = Field(0.5, gt=0, description="Finger-object friction coefficient.")
+    show_robot: bool = Field(True, description="Render the arm and gripper (they occlude).")
+
+
+class SimCamera(Camera):
+    """A simulated stereo camera: static on a stand, or on the wrist (moves with the arm)."""
+
+    def __init__(self, name: str, spec: CameraSpec, world: SimWorld, scale: float) -> None:
+        self.name = name
+        self.spec = spec
+        self.world = world
+        self.intrinsics = Intrinsics.from_fov(round(spec.width * scale), round(spec.height * scale),
+                                              spec.hfov_deg)
+        self.baseline = spec.baseline
+        self.fps = spec.fps
+        self._cache: tuple[int, StereoFrame] | None = None
+        min_depth = 0.15 if spec.mount == "wrist" else 0.35
+        self._stereo = SGBMStereo(
+            num_disparities=_disparities(self.intrinsics.fx, spec.baseline, min_depth))
+        if spec.mount == "static":
+            if spec.xyz is None or spec.look_at is None:
+                raise ValueError(f"static camera '{name}' needs xyz and look_at")
+            self._T = look_at(np.asarray(spec.xyz, float), np.asarray(spec.look_at, float))
+
+    def T_world_camera(self) -> np.ndarray:
+        if self.spec.mount == "wrist":
+            return self.world.robot.kin.fk_camera(self.world.robot.q)
+        return self._T
+
+    def sees(self, p: np.ndarray, radius: float, margin: float = 0.05) -> bool:
+        """Whether a point (with a radius, m) projects inside the image, with a margin."""
+        T = self.T_world_camera()
+        pc = (np.asarray(p, float) - T[:3, 3]) @ T[:3, :3]
+        if pc[2] <= 0.1:
+            return False
+        K = self.intrinsics
+        r_px = radius / pc[2] * K.fx
+        u = K.fx * pc[0] / pc[2] + K.cx
+        v = K.fy * pc[1] / pc[2] + K.cy
+        m = margin * K.width
+        return (m + r_px <= u <= K.width - m - r_px) and (m + r_px <= v <= K.height - m - r_px)
+
+    def read(self) -> StereoFrame:
+        """The frame of the current frame period; rendering costs no simulated time."""
+        index = int(math.floor(self.world.clock.now() * self.fps + 1e-9))
+        if self._cache is not None and self._cache[0] == index:
+            return self._cache[1]
+        frame = self.world.render_frame(self, index / self.fps)
+        self._cache = (index, frame)
+        return frame
+
+
+def _disparities(fx: float, baseline: float, min_depth: float = 0.2) -> int:
+    return int(min(256, max(64, math.ceil(fx * baseline / min_depth / 16) * 16)))
+
+
+class GroundTruth:
+    """What only metrics may read."""
+
+    def __init__(self, world: SimWorld) -> None:
+        self._world = world
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        return {o.label: o.T_world_obj.copy() for o in self._world.objects}
+
+    def held(self) -> str | None:
+        held = self._world.held
+        return held.label if held is not None else None
+
 
 class SimWorld:
-    """Services: ``robot``, ``gripper``, ``robot_settings``; ground truth for metrics."""
+    """Services: ``robot``, ``gripper``, ``cameras``, ``human``, ``robot_settings``, ``truth``."""
 
-    def __init__(self, robot_settings: RobotSettings, clock: Clock) -> None:
+    def __init__(self, robot_settings: RobotSettings, clock: Clock, settings: SimSettings | None = None,
+                 seed: int = 0) -> None:
         if not isinstance(clock, SimClock):
             raise ValueError("the sim world needs the simulated clock (world.clock: auto or sim)")
+        self.settings = settings or SimSettings()
         self.clock = clock
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
         self.robot_settings = robot_settings
         kin = robot_settings.kinematics()
-        self.robot = SimRobot(
-            kin,
-            robot_settings.planner(kin),
-            clock,
-            robot_settings.pose(robot_settings.initial_pose),
-        )
-        self.gripper = SimGripper(
-            clock, robot_settings.gripper.stroke, robot_settings.gripper.speed
+        self.robot = SimRobot(kin, robot_settings.planner(kin), clock,
+                              robot_settings.pose(robot_settings.initial_pose))
+        self.gripper = SimGripper(clock, robot_settings.gripper.stroke, robot_settings.gripper.speed)
+        self.spec, path = load_scene(self.settings.scene)
+        self.scene_name = self.spec.scene
+        self.objects: list[SimObject] = build_objects(self.spec, path.parent)
+        t = self.spec.table
+        self.table_z = t.height
+        self.table_bounds = (t.centre[0] - t.size[0] / 2, t.centre[1] - t.size[1] / 2,
+                             t.centre[0] + t.size[0] / 2, t.centre[1] + t.size[1] / 2)
+        self.renderer = Renderer(seed, self.spec.light.ambient, self.spec.light.direction, t.colour)
+        self.cameras: dict[str, SimCamera] = {
+            name: SimCamera(name, spec, self, self.settings.resolution_scale)
+            for name, spec in self.spec.cameras.items()
+        }
+        self.human = HumanScript(np.random.default_rng(seed + 1000))
+        self.truth = GroundTruth(self)
+        self.held: SimObject | None = None
+        self.T_tcp_held = np.eye(4)
+        self._pending: physics.GraspContact | None = None
+        self._place_objects()
+        self.gripper.contact_width = self._contact_width
+        self.gripper.on_close = self._on_close
+        self.gripper.on_open = self._on_open
+        clock.add_stepper(self.human.step)
+        clock.add_stepper(self._carry)
+        self.sensor = SensorModel(np.random.default_rng(seed + 7), self.settings.image_noise,
+                                  self.settings.exposure)
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="render")
+
+    # --- scene set-up ------------------------------------------------------------------
+    def _place_objects(self) -> None:
+        placed: list[SimObject] = []
+        static_cam = self.cameras.get("static")
+        for obj in self.objects:
+            if obj.spec.pose == "random":
+                in_view = static_cam.sees if static_cam is not None else (lambda p, r: True)
+                obj.T_world_obj = self.human.sample_pose(
+                    obj, placed, 2, in_view, self.table_bounds, self.table_z)
+                obj.T_world_obj = yaw_pose(obj.T_world_obj[0, 3], obj.T_world_obj[1, 3], self.table_z + 0.3,
+                                           float(self.rng.uniform(-math.pi, math.pi)))
+            else:
+                xyz = obj.spec.pose.xyz
+                z = xyz[2] if len(xyz) == 3 else self.table_z + 0.5
+                obj.T_world_obj = yaw_pose(xyz[0], xyz[1], z, obj.spec.pose.yaw)
+            if obj.spec.pose == "random" or len(obj.spec.pose.xyz) == 2:
+                obj.T_world_obj = physics.settle(obj, placed, self.table_z)
+            placed.append(obj)
+
+    def object(self, label: str) -> SimObject:
+        for obj in self.objects:
+            if obj.label == label:
+                return obj
+        raise KeyError(f"no object '{label}' in scene {self.scene_name}; "
+                       f"objects: {[o.label for o in self.objects]}")
+
+    # --- grasping ------------------------------------------------------------------------
+    def tcp_pose(self) -> np.ndarray:
+        return self.robot.kin.fk(self.robot.q)
+
+    def _contact_width(self) -> float | None:
+        contact = physics.grasp_contact(
+            [o for o in self.objects if o.movable], self.tcp_pose(), self.gripper.width(),
+            self.settings.friction)
+        self._pending = contact
+        return contact.width if contact is not None else None
+
+    def _on_close(self, width: float) -> None:
+        contact = self._pending
+        if contact is None:
+            return
+        self.held = contact.obj
+        self.held.held = True
+        self.T_tcp_held = np.linalg.inv(self.tcp_pose()) @ self.held.T_world_obj
+
+    def _on_open(self) -> None:
+        if self.held is None:
+            return
+        obj, self.held = self.held, None
+        obj.held = False
+        obj.T_world_obj = physics.settle(obj, self.objects, self.table_z)
+
+    def _carry(self, t_from: float, t_to: float) -> None:
+        if self.held is not None:
+            self.held.T_world_obj = self.tcp_pose() @ self.T_tcp_held
+
+    def set_held_offset(self, T_tcp_obj: np.ndarray) -> None:
+        """Used by the human turning a tool in the hand."""
+        self.T_tcp_held = T_tcp_obj
+
+    # --- the human -------------------------------------------------------------------------
+    def perturb(self, tier: int, labels: list[str] | None = None) -> float:
+        """Move movable objects (or the named ones) to new poses; returns when the hand is done."""
+        chosen = [self.object(lbl) for lbl in labels] if labels else [
+            o for o in self.objects if o.movable and not o.held]
+        cam = self.cameras.get("static")
+        end = self.clock.now()
+        planned = [o for o in self.objects if o not in chosen]
+        for obj in chosen:
+            goal = self.human.sample_pose(obj, planned, tier,
+                                          cam.sees if cam else (lambda p, r: True),
+                                          self.table_bounds, self.table_z)
+            ghost = SimObject(obj.index, obj.spec, obj.mesh)
+            ghost.T_world_obj = goal
+            goal = physics.settle(ghost, [o for o in self.objects if o is not obj], self.table_z)
+            end = self.human.move(obj, goal, self.clock.now())
+            proxy = SimObject(obj.index, obj.spec, obj.mesh)
+            proxy.T_world_obj = goal
+            planned.append(proxy)
+        return end
+
+    # --- rendering -----------------------------------------------------------------------
+    def geometry(self) -> Geometry:
+        g = Geometry()
+        x0, y0, x1, y1 = self.table_bounds
+        tv, tf = box((x1 - x0, y1 - y0, 0.04), ((x0 + x1) / 2, (y0 + y1) / 2, self.table_z - 0.02))
+        g.add(tv, tf, TABLE_ID)
+        for obj in self.objects:
+            g.add(obj.world_vertices(), obj.mesh.faces, obj.instance_id, obj.mesh, obj.T_world_obj)
+        if self.settings.show_robot:
+            v, f = robot_geometry(self.robot.kin, self.robot.q, self.gripper.width())
+            g.add(v, f, ROBOT_ID)
+        return g
+
+    def render_frame(self, camera: SimCamera, t: float) -> StereoFrame:
+        g = self.geometry()
+        T_left = camera.T_world_camera()
+        T_right = T_left.copy()
+        T_right[:3, 3] += T_left[:3, 0] * camera.baseline
+        K = camera.intrinsics
+        # the two images in parallel: ray casting and numpy both release the GIL
+        right_job = self._pool.submit(self.renderer.render, g, K, T_right)
+        left = self.renderer.render(g, K, T_left)
+        right = right_job.result()
+        s = self.settings
+        rgb_l = self.sensor.apply(left.rgb)
+        rgb_r = self.sensor.apply(right.rgb)
+        depth = None
+        if s.depth == "stereo":
+            depth = camera._stereo.depth(rgb_l, rgb_r, K.fx, camera.baseline)
+        elif s.depth == "sensor":
+            z = left.depth
+            noisy = z + self.sensor.rng.standard_normal(z.shape, dtype=np.float32) * s.depth_noise * z * z
+            depth = np.where(z > 0, noisy, 0).astype(np.float32)
+        labels = {o.instance_id: o.label for o in self.objects}
+        return StereoFrame(
+            t=t, left=rgb_l, right=rgb_r, intrinsics=K, baseline=camera.baseline, T_world_camera=T_left,
+            depth=depth, camera=camera.name,
+            extras={"true_depth": left.depth, "instance": left.instance, "labels": labels,
+                    "T_world_obj": self.truth.object_poses()},
         )
 
     def close(self) -> None:
-        """Nothing to release in simulation."""
+        self._pool.shutdown(wait=True)
 
 
 def _make(settings: SimSettings, mission: Any, clock: Clock) -> SimWorld:
     robot = mission.section("robot") if mission is not None else None
-    return SimWorld(robot or RobotSettings(), clock)
+    world_settings = mission.section("world") if mission is not None else None
+    seed = world_settings.seed if world_settings is not None else 0
+    return SimWorld(robot or RobotSettings(), clock, settings, seed)
 
 
 register_backend(WorldBackend("sim", SimSettings, _make, "The built-in simulator (CPU)."))

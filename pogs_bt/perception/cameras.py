@@ -1,0 +1,68 @@
+"""The camera interface shared by simulated and real stereo cameras.
+
+A camera has pinhole intrinsics, a stereo baseline, a pose ``T_world_camera``
+(OpenCV optical frame: x right, y down, z forward; the left camera of the pair)
+and ``read()``, which returns the newest timestamped stereo frame. A ZED (pyzed:
+``grab`` + ``retrieve_image(LEFT/RIGHT)``, calibration parameters) and a pair of
+OpenCV cameras (two ``VideoCapture``s and a stereo calibration) both fit it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1.0]])
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, hfov_deg: float) -> Intrinsics:
+        fx = width / 2 / np.tan(np.radians(hfov_deg) / 2)
+        return cls(width, height, fx, fx, (width - 1) / 2, (height - 1) / 2)
+
+    def scaled(self, factor: float) -> Intrinsics:
+        return Intrinsics(round(self.width * factor), round(self.height * factor), self.fx * factor,
+                          self.fy * factor, (self.cx + 0.5) * factor - 0.5, (self.cy + 0.5) * factor - 0.5)
+
+
+@dataclass
+class StereoFrame:
+    """One stereo capture. Images are uint8 HxWx3 RGB, depth float32 metres (0 = no depth)."""
+
+    t: float
+    left: np.ndarray
+    right: np.ndarray
+    intrinsics: Intrinsics
+    baseline: float
+    T_world_camera: np.ndarray
+    depth: np.ndarray | None = None  # from the camera itself (a sensor model), if it has one
+    camera: str = ""
+    extras: dict = field(default_factory=dict)  # simulator ground truth lives here, metrics only
+
+
+class Camera(ABC):
+    name: str
+    intrinsics: Intrinsics
+    baseline: float
+    fps: float
+
+    @abstractmethod
+    def T_world_camera(self) -> np.ndarray:
+        """The left camera's pose now (a wrist camera moves with the arm)."""
+
+    @abstractmethod
+    def read(self) -> StereoFrame:
+        """The newest frame; a frame is never returned twice as new (stale frames dropped)."""

@@ -1,0 +1,160 @@
+"""Scene files (YAML) and the live state of a simulated tabletop.
+
+A scene names the table, the objects (label, mesh, scale, pose or ``random``),
+the cameras and the light. Object poses are ``T_world_obj`` with world = robot
+base; the table top is the plane z = ``table.height``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field
+
+from pogs_bt.sim.meshes import BUILTIN_ASSETS, Mesh, load_mesh_file
+
+BUILTIN_SCENES = Path(__file__).resolve().parent / "scenes"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class TableSpec(_Strict):
+    size: tuple[float, float] = Field((1.0, 0.9), description="Table top x, y size, m.")
+    centre: tuple[float, float] = Field((-0.55, 0.0), description="Table centre x, y, m (base frame).")
+    height: float = Field(0.0, description="Table top z, m (the robot base sits on the table).")
+    colour: tuple[float, float, float] = (0.78, 0.72, 0.62)
+
+
+class PoseSpec(_Strict):
+    xyz: tuple[float, ...] = Field(description="x, y (resting on what is below) or x, y, z, m.")
+    yaw: float = Field(0.0, description="Rotation about world z, rad.")
+
+
+class ObjectSpec(_Strict):
+    label: str = Field(description="The object's name, e.g. 'clothes iron'.")
+    mesh: str = Field(description="Built-in asset name or a mesh file (OBJ/PLY/GLB/STL).")
+    scale: float = Field(1.0, gt=0)
+    colour: tuple[float, float, float] | None = None
+    pose: PoseSpec | Literal["random"] = "random"
+    movable: bool = Field(True, description="False for furniture the human never moves.")
+
+
+class CameraSpec(_Strict):
+    width: int = 640
+    height: int = 360
+    hfov_deg: float = Field(84.0, gt=10, lt=170)
+    baseline: float = Field(0.12, gt=0, description="Stereo baseline, m.")
+    fps: float = Field(15.0, gt=0)
+    xyz: tuple[float, float, float] | None = Field(None, description="Static camera position.")
+    look_at: tuple[float, float, float] | None = Field(None, description="Point it looks at.")
+    mount: Literal["static", "wrist"] = "static"
+
+
+class LightSpec(_Strict):
+    direction: tuple[float, float, float] = (0.3, 0.2, -1.0)
+    ambient: float = Field(0.4, ge=0, le=1)
+
+
+class SceneSpec(_Strict):
+    scene: str
+    description: str = ""
+    table: TableSpec = Field(default_factory=TableSpec)
+    objects: list[ObjectSpec] = Field(default_factory=list)
+    cameras: dict[str, CameraSpec] = Field(
+        default_factory=lambda: {
+            "static": CameraSpec(xyz=(-1.25, 0.0, 0.6), look_at=(-0.55, 0.0, 0.0)),
+            "wrist": CameraSpec(mount="wrist", baseline=0.063, hfov_deg=90.0),
+        }
+    )
+    light: LightSpec = Field(default_factory=LightSpec)
+
+
+def load_scene(name_or_path: str | Path) -> tuple[SceneSpec, Path]:
+    """A built-in scene by name, or a scene file; relative mesh paths resolve against it."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = BUILTIN_SCENES / f"{name_or_path}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
+        raise FileNotFoundError(f"scene '{name_or_path}' not found; built-in scenes: {known}")
+    spec = SceneSpec.model_validate(yaml.safe_load(path.read_text(encoding="utf-8")))
+    return spec, path
+
+
+def builtin_scene_names() -> list[str]:
+    return sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0, 0, 1.0])) -> np.ndarray:
+    """T_world_camera for an OpenCV camera at ``eye`` looking at ``target``."""
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.array([1.0, 0, 0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def yaw_pose(x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def yaw_of(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+class SimObject:
+    """An object in the world: its mesh (object frame) and its pose."""
+
+    def __init__(self, index: int, spec: ObjectSpec, mesh: Mesh) -> None:
+        self.index = index
+        self.instance_id = index + 1
+        self.label = spec.label
+        self.spec = spec
+        self.mesh = mesh
+        self.movable = spec.movable
+        self.T_world_obj = np.eye(4)
+        self.held = False
+
+    @property
+    def footprint_radius(self) -> float:
+        return float(np.max(np.linalg.norm(self.mesh.vertices[:, :2], axis=1)))
+
+    def world_vertices(self) -> np.ndarray:
+        return self.mesh.transformed(self.T_world_obj)
+
+
+def build_objects(spec: SceneSpec, scene_dir: Path) -> list[SimObject]:
+    objects = []
+    for i, obj in enumerate(spec.objects):
+        if obj.mesh in BUILTIN_ASSETS:
+            mesh = BUILTIN_ASSETS[obj.mesh]()
+        else:
+            path = Path(obj.mesh)
+            path = path if path.is_absolute() else scene_dir / path
+            if not path.is_file():
+                raise FileNotFoundError(
+                    f"object '{obj.label}': mesh '{obj.mesh}' is neither a built-in asset "
+                    f"({', '.join(sorted(BUILTIN_ASSETS))}) nor a file ({path})"
+                )
+            mesh = load_mesh_file(path)
+        if obj.scale != 1.0:
+            mesh = mesh.scaled(obj.scale)
+        if obj.colour is not None:
+            mesh.colour = obj.colour
+        objects.append(SimObject(i, obj, mesh))
+    return objects
