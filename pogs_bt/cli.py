@@ -199,6 +199,29 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim_snapshot(args: argparse.Namespace) -> int:
+    from pogs_bt.sim.snapshot import snapshot
+
+    try:
+        out = snapshot(args.scene, Path(args.output), args.camera, args.seed, args.depth)
+    except (FileNotFoundError, KeyError) as exc:
+        raise PogsError(str(exc).strip("'\"")) from None
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_sim_scenes(args: argparse.Namespace) -> int:
+    from pogs_bt.sim.meshes import BUILTIN_ASSETS
+    from pogs_bt.sim.scene import builtin_scene_names, load_scene
+
+    for name in builtin_scene_names():
+        spec, _ = load_scene(name)
+        objects = ", ".join(o.label for o in spec.objects)
+        print(f"{name:14s} {spec.description}  [{objects}]")
+    print(f"assets: {', '.join(sorted(BUILTIN_ASSETS))}")
+    return 0
+
+
 # --- parser ----------------------------------------------------------------------------
 
 
@@ -290,6 +313,32 @@ def _parser() -> argparse.ArgumentParser:
         "validate missions; point your editor's YAML language server at it.",
     )
     p.add_argument("-o", "--output", help="write to a file")
+
+    sim = sub.add_parser(
+        "sim",
+        help="the built-in simulator: scenes, snapshots",
+        description="Look at the simulator's scenes.",
+    )
+    sim_sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND", required=True)
+    p = sim_sub.add_parser(
+        "snapshot",
+        help="image, depth and instance map of a scene",
+        description="Render a scene's camera: colour image, depth and instance "
+        "map side by side, as one PNG.",
+    )
+    p.set_defaults(fn=cmd_sim_snapshot)
+    p.add_argument("scene", help="built-in scene name (see `pogs-bt sim scenes`) or a scene YAML")
+    p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.add_argument("--camera", default="static", help="camera name (default static)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--depth",
+        choices=["stereo", "sensor", "none"],
+        default="stereo",
+        help="stereo: SGBM on the rendered pair; none: the true depth",
+    )
+    p = sim_sub.add_parser("scenes", help="list the built-in scenes and assets")
+    p.set_defaults(fn=cmd_sim_scenes)
 
     return parser
 

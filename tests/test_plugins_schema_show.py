@@ -246,8 +246,11 @@ def test_live_view_redraws_statuses_and_feedback(tmp_path):
 
     mission = load(ROOT / "missions/subtree_demo.yaml")
     buffer = io.StringIO()
-    live = LiveTreeView(ViewNode.from_def(mission.root),
-                        console=Console(file=buffer, width=200, force_terminal=False), max_hz=1e6)
+    live = LiveTreeView(
+        ViewNode.from_def(mission.root),
+        console=Console(file=buffer, width=200, force_terminal=False),
+        max_hz=1e6,
+    )
     frames: list[str] = []
 
     def grab(executive, changes):

@@ -36,10 +36,16 @@ class SGBMStereo(StereoDepth):
         n = int(np.ceil(self.num_disparities / 16) * 16)
         b = self.block_size
         self._matcher = cv2.StereoSGBM_create(
-            minDisparity=self.min_disparity, numDisparities=n, blockSize=b,
-            P1=8 * 3 * b * b, P2=32 * 3 * b * b, disp12MaxDiff=self.lr_max_diff,
-            uniquenessRatio=self.uniqueness, speckleWindowSize=self.speckle_window,
-            speckleRange=self.speckle_range, mode=self.mode,
+            minDisparity=self.min_disparity,
+            numDisparities=n,
+            blockSize=b,
+            P1=8 * 3 * b * b,
+            P2=32 * 3 * b * b,
+            disp12MaxDiff=self.lr_max_diff,
+            uniquenessRatio=self.uniqueness,
+            speckleWindowSize=self.speckle_window,
+            speckleRange=self.speckle_range,
+            mode=self.mode,
         )
 
     def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
@@ -70,7 +76,8 @@ class LearnedStereo(StereoDepth):
         if not path.is_file():
             raise FileNotFoundError(
                 f"learned stereo checkpoint not found: {path}. Export a model to TorchScript "
-                "(torch.jit.script/trace) and point perception.stereo.checkpoint at it; or use sgbm."
+                "(torch.jit.script/trace) and point perception.stereo.checkpoint at it; "
+                "or use sgbm."
             )
         self.torch = torch
         self.device = device

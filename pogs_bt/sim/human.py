@@ -50,19 +50,39 @@ class HumanScript:
         dyaw = abs((yaw_of(goal) - yaw_of(start) + math.pi) % (2 * math.pi) - math.pi)
         return max(1.5, dist / self.hand_speed + dyaw / self.turn_speed + 0.6)
 
-    def move(self, obj: SimObject, goal: np.ndarray, now: float, lift: float | None = None,
-             on_done: Callable[[], None] | None = None) -> float:
+    def move(
+        self,
+        obj: SimObject,
+        goal: np.ndarray,
+        now: float,
+        lift: float | None = None,
+        on_done: Callable[[], None] | None = None,
+    ) -> float:
         start = obj.T_world_obj.copy()
         duration = self._duration(start, goal)
         t0 = max([now] + [m.t0 + m.duration for m in self.motions])  # one hand: one at a time
-        self.motions.append(_Motion(obj, start, goal, t0, duration,
-                                    self.lift if lift is None else lift, on_done))
-        self.log.append({"t": t0, "object": obj.label, "duration": duration,
-                         "goal": goal[:3, 3].tolist(), "yaw": yaw_of(goal)})
+        self.motions.append(
+            _Motion(obj, start, goal, t0, duration, self.lift if lift is None else lift, on_done)
+        )
+        self.log.append(
+            {
+                "t": t0,
+                "object": obj.label,
+                "duration": duration,
+                "goal": goal[:3, 3].tolist(),
+                "yaw": yaw_of(goal),
+            }
+        )
         return t0 + duration
 
-    def turn_in_gripper(self, obj: SimObject, T_tcp_obj: np.ndarray, angle: float, now: float,
-                        apply: Callable[[np.ndarray], None]) -> float:
+    def turn_in_gripper(
+        self,
+        obj: SimObject,
+        T_tcp_obj: np.ndarray,
+        angle: float,
+        now: float,
+        apply: Callable[[np.ndarray], None],
+    ) -> float:
         """Turn a held tool about the grasp (TCP y) axis by ``angle``; ``apply`` sets T_tcp_obj."""
         duration = max(0.8, abs(angle) / self.turn_speed)
         start = T_tcp_obj.copy()
@@ -112,9 +132,17 @@ class HumanScript:
         for _ in range(tries):
             x = self.rng.uniform(x0 + r, x1 - r)
             y = self.rng.uniform(y0 + r, y1 - r)
-            dyaw = self.rng.uniform(-max_yaw, max_yaw) if tier == 1 else self.rng.uniform(-math.pi, math.pi)
-            clear = all(np.hypot(x - o.T_world_obj[0, 3], y - o.T_world_obj[1, 3])
-                        > r + o.footprint_radius + 0.01 for o in others if o is not obj)
+            dyaw = (
+                self.rng.uniform(-max_yaw, max_yaw)
+                if tier == 1
+                else self.rng.uniform(-math.pi, math.pi)
+            )
+            clear = all(
+                np.hypot(x - o.T_world_obj[0, 3], y - o.T_world_obj[1, 3])
+                > r + o.footprint_radius + 0.01
+                for o in others
+                if o is not obj
+            )
             if clear and in_view(np.array([x, y, table_z]), r):
                 return yaw_pose(x, y, table_z, yaw0 + dyaw)
         raise RuntimeError(f"no free place on the table for '{obj.label}' after {tries} tries")
@@ -129,7 +157,9 @@ def _interpolate(A: np.ndarray, B: np.ndarray, s: float) -> np.ndarray:
     if angle < 1e-9:
         T[:3, :3] = A[:3, :3]
         return T
-    axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+    axis = np.array(
+        [R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]]
+    )
     if np.linalg.norm(axis) < 1e-9:  # 180 degrees
         M = (R_rel + np.eye(3)) / 2
         axis = M[:, int(np.argmax(np.diag(M)))]

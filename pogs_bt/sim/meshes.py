@@ -37,7 +37,9 @@ class Mesh:
     uv: np.ndarray | None = None
     image: np.ndarray | None = None  # HxWx3 float [0, 1]
     top_image: np.ndarray | None = None
-    top_extent: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1 in the object frame
+    top_extent: tuple[float, float, float, float] | None = (
+        None  # x0, y0, x1, y1 in the object frame
+    )
     parts: list[str] = field(default_factory=list)
 
     def transformed(self, T: np.ndarray) -> np.ndarray:
@@ -48,10 +50,18 @@ class Mesh:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
     def scaled(self, s: float) -> Mesh:
-        m = Mesh(self.vertices * s, self.faces, self.colour, self.texture_scale * s,
-                 self.texture_contrast, self.uv, self.image, self.top_image,
-                 None if self.top_extent is None else tuple(v * s for v in self.top_extent),
-                 list(self.parts))
+        m = Mesh(
+            self.vertices * s,
+            self.faces,
+            self.colour,
+            self.texture_scale * s,
+            self.texture_contrast,
+            self.uv,
+            self.image,
+            self.top_image,
+            None if self.top_extent is None else tuple(v * s for v in self.top_extent),
+            list(self.parts),
+        )
         return m
 
 
@@ -63,8 +73,13 @@ def merge(*meshes: Mesh, colour: tuple[float, float, float] | None = None) -> Me
         faces.append(m.faces + offset)
         offset += len(m.vertices)
     first = meshes[0]
-    return Mesh(np.concatenate(verts), np.concatenate(faces), colour or first.colour,
-                first.texture_scale, first.texture_contrast)
+    return Mesh(
+        np.concatenate(verts),
+        np.concatenate(faces),
+        colour or first.colour,
+        first.texture_scale,
+        first.texture_contrast,
+    )
 
 
 # --- generators -------------------------------------------------------------------------
@@ -72,7 +87,7 @@ def merge(*meshes: Mesh, colour: tuple[float, float, float] | None = None) -> Me
 
 def radial_solid(
     outline: np.ndarray,
-    height,  # noqa: ANN001 - callable (theta, rho) -> z, or a float
+    height,
     rings: int = 6,
     z0: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -112,15 +127,31 @@ def radial_solid(
     return np.asarray(verts, float), np.asarray(faces, np.int64)
 
 
-def box(size: tuple[float, float, float], centre=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def box(size: tuple[float, float, float], centre=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     sx, sy, sz = (s / 2 for s in size)
     v = np.array([[x, y, z] for z in (-sz, sz) for y in (-sy, sy) for x in (-sx, sx)]) + centre
-    f = np.array([[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
-                  [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]])
+    f = np.array(
+        [
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
+        ]
+    )
     return v, f
 
 
-def tube(path: np.ndarray, radius: float | np.ndarray, segments: int = 16) -> tuple[np.ndarray, np.ndarray]:
+def tube(
+    path: np.ndarray, radius: float | np.ndarray, segments: int = 16
+) -> tuple[np.ndarray, np.ndarray]:
     """A closed tube swept along a polyline (capped at both ends)."""
     path = np.asarray(path, float)
     radii = np.broadcast_to(np.asarray(radius, float), (len(path),))
@@ -158,16 +189,18 @@ def tube(path: np.ndarray, radius: float | np.ndarray, segments: int = 16) -> tu
     return np.asarray(verts), np.asarray(faces)
 
 
-def _mesh(parts: list[tuple[np.ndarray, np.ndarray]], colour, scale=0.004, contrast=0.45) -> Mesh:  # noqa: ANN001
+def _mesh(parts: list[tuple[np.ndarray, np.ndarray]], colour, scale=0.004, contrast=0.45) -> Mesh:
     verts, faces, off = [], [], 0
     for v, f in parts:
         verts.append(v)
         faces.append(f + off)
         off += len(v)
-    return Mesh(np.concatenate(verts), np.concatenate(faces).astype(np.int64), colour, scale, contrast)
+    return Mesh(
+        np.concatenate(verts), np.concatenate(faces).astype(np.int64), colour, scale, contrast
+    )
 
 
-def _outline(fn, n: int = 96) -> np.ndarray:  # noqa: ANN001
+def _outline(fn, n: int = 96) -> np.ndarray:
     th = np.linspace(0, 2 * math.pi, n, endpoint=False)
     r = fn(th)
     return np.column_stack([r * np.cos(th), r * np.sin(th)])
@@ -177,17 +210,26 @@ def _outline(fn, n: int = 96) -> np.ndarray:  # noqa: ANN001
 
 
 def jigsaw() -> Mesh:
-    """A jigsaw puzzle box lid-like piece: 14 x 10 cm with four knobs, 2.5 cm thick."""
+    """A jigsaw (the power tool): a 21 x 7.5 cm base shoe, motor housing, D-handle, blade."""
+    plate = box((0.21, 0.075, 0.012), (0.0, 0.0, 0.006))
 
     def r(th: np.ndarray) -> np.ndarray:
-        # rounded rectangle in polar form plus Gaussian knobs at the four sides
-        a, b, p = 0.07, 0.05, 6.0
-        base = (np.abs(np.cos(th) / a) ** p + np.abs(np.sin(th) / b) ** p) ** (-1 / p)
-        knobs = sum(0.018 * np.exp(-(((th - c + math.pi) % (2 * math.pi) - math.pi) ** 2) / 0.02)
-                    for c in (0.0, math.pi / 2, math.pi, 3 * math.pi / 2))
-        return base + knobs
+        c, s = np.cos(th), np.sin(th)
+        return 1.0 / np.sqrt((c / 0.095) ** 2 + (s / 0.034) ** 2)
 
-    return _mesh([radial_solid(_outline(r, 160), 0.025, rings=4)], (0.85, 0.55, 0.2), 0.004)
+    housing = radial_solid(
+        _outline(r, 96), lambda th, rho: 0.075 - 0.02 * rho**3, rings=4, z0=0.012
+    )
+    arc = np.array(
+        [
+            [x, 0.0, 0.085 + 0.05 * math.sin(math.pi * (x + 0.085) / 0.15)]
+            for x in np.linspace(-0.085, 0.065, 16)
+        ]
+    )
+    arc[0, 2] = arc[-1, 2] = 0.07  # both ends dive into the housing
+    handle = tube(arc, 0.015, 14)
+    blade = box((0.004, 0.006, 0.03), (0.11, 0.0, 0.027))
+    return _mesh([plate, housing, handle, blade], (0.15, 0.45, 0.75), 0.004)
 
 
 def clothes_iron() -> Mesh:
@@ -197,31 +239,38 @@ def clothes_iron() -> Mesh:
         # teardrop: pointed towards +x
         return 0.07 + 0.065 * np.cos(th) ** 3 * (np.cos(th) > 0) + 0.01 * np.cos(2 * th)
 
-    body = radial_solid(_outline(r, 120), lambda th, rho: 0.075 - 0.035 * rho ** 2 + 0.008 * np.cos(th),
-                        rings=6)
-    arc = np.array([[x, 0.0, 0.075 + 0.065 * math.sin(math.pi * (x + 0.06) / 0.16)]
-                    for x in np.linspace(-0.06, 0.10, 14)])
+    body = radial_solid(
+        _outline(r, 120), lambda th, rho: 0.075 - 0.035 * rho**2 + 0.008 * np.cos(th), rings=6
+    )
+    arc = np.array(
+        [
+            [x, 0.0, 0.075 + 0.065 * math.sin(math.pi * (x + 0.06) / 0.16)]
+            for x in np.linspace(-0.06, 0.10, 14)
+        ]
+    )
     handle = tube(arc, 0.016, 14)
     return _mesh([body, handle], (0.25, 0.35, 0.8), 0.004)
 
 
 def shoe() -> Mesh:
-    """A sneaker: foot-shaped outline (28 x 10 cm), sole and upper, higher at the heel."""
+    """A sneaker: foot outline 28 x 10 cm (7 cm wide at the heel), higher at the heel."""
 
     def r(th: np.ndarray) -> np.ndarray:
         c, s = np.cos(th), np.sin(th)
-        return 1.0 / np.sqrt((c / (0.14 - 0.01 * c)) ** 2 + (s / (0.048 + 0.008 * c)) ** 2)
+        return 1.0 / np.sqrt((c / (0.14 - 0.01 * c)) ** 2 + (s / (0.045 + 0.009 * c)) ** 2)
 
     def h(th: np.ndarray, rho: np.ndarray) -> np.ndarray:
         heel = 0.5 * (1 - np.cos(th))  # 1 at the heel (-x), 0 at the toe
-        return 0.035 + 0.06 * heel * (1 - 0.5 * rho ** 4) - 0.015 * rho ** 3
+        return 0.035 + 0.06 * heel * (1 - 0.5 * rho**4) - 0.015 * rho**3
 
     return _mesh([radial_solid(_outline(r, 120), h, rings=6)], (0.8, 0.15, 0.15), 0.004)
 
 
 def drill() -> Mesh:
     """A cordless drill: motor body along +x, a chuck, a pistol grip and a battery block."""
-    body = tube(np.array([[-0.09, 0, 0.19], [-0.03, 0, 0.195], [0.05, 0, 0.19]]), [0.035, 0.037, 0.032], 18)
+    body = tube(
+        np.array([[-0.09, 0, 0.19], [-0.03, 0, 0.195], [0.05, 0, 0.19]]), [0.035, 0.037, 0.032], 18
+    )
     chuck = tube(np.array([[0.05, 0, 0.19], [0.09, 0, 0.19]]), [0.018, 0.012], 14)
     bit = tube(np.array([[0.09, 0, 0.19], [0.14, 0, 0.19]]), 0.004, 8)
     grip = tube(np.array([[-0.04, 0, 0.17], [-0.05, 0, 0.11], [-0.055, 0, 0.06]]), 0.022, 14)

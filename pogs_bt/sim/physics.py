@@ -52,8 +52,11 @@ def grasp_contact(
     geometry = _object_geometry(objects)
     R, c = T_world_tcp[:3, :3], T_world_tcp[:3, 3]
     y = R[:, 1]
-    offsets = [(dx, dz) for dx in np.linspace(-pad_half_size[0], pad_half_size[0], 3)
-               for dz in np.linspace(-pad_half_size[1], pad_half_size[1], 5)]
+    offsets = [
+        (dx, dz)
+        for dx in np.linspace(-pad_half_size[0], pad_half_size[0], 3)
+        for dz in np.linspace(-pad_half_size[1], pad_half_size[1], 5)
+    ]
     hits = {}
     for side in (+1.0, -1.0):
         start = c + side * y * opening / 2
@@ -82,7 +85,9 @@ def grasp_contact(
     return GraspContact(obj, width, ang_a, ang_b)
 
 
-def settle(obj: SimObject, others: list[SimObject], table_z: float, samples: int = 400) -> np.ndarray:
+def settle(
+    obj: SimObject, others: list[SimObject], table_z: float, samples: int = 400
+) -> np.ndarray:
     """The resting pose of ``obj`` dropped from where it is: upright, same yaw and x, y."""
     T = obj.T_world_obj
     upright = yaw_pose(T[0, 3], T[1, 3], T[2, 3], yaw_of(T))
@@ -93,8 +98,9 @@ def settle(obj: SimObject, others: list[SimObject], table_z: float, samples: int
     # interior probes: the bottom points pulled towards the footprint centre (the bottom of a
     # box has only its corners; star-shaped footprints stay inside themselves)
     centre = upright[:2, 3]
-    probe_xy = np.concatenate([centre + (bottom[:, :2] - centre) * f for f in (1.0, 0.66, 0.33)]
-                              + [centre[None, :]])
+    probe_xy = np.concatenate(
+        [centre + (bottom[:, :2] - centre) * f for f in (1.0, 0.66, 0.33)] + [centre[None, :]]
+    )
     z_bottom = verts[:, 2].min()
     support = np.full(len(probe_xy), table_z)
     movers = [o for o in others if o is not obj]

@@ -58,16 +58,53 @@ class Geometry:
 
     def __init__(self) -> None:
         self.scene = o3d.t.geometry.RaycastingScene()
-        self.kinds: list[tuple[int, Mesh | None, np.ndarray]] = []  # (instance id, mesh, T_world_mesh)
+        self.kinds: list[
+            tuple[int, Mesh | None, np.ndarray]
+        ] = []  # (instance id, mesh, T_world_mesh)
+        self.boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world AABB of each mesh
+        self.table: tuple[float, float, float, float, float] | None = None  # z, x0, y0, x1, y1
 
-    def add(self, vertices_world: np.ndarray, faces: np.ndarray, instance: int,
-            mesh: Mesh | None = None, T: np.ndarray | None = None) -> None:
+    def add(
+        self,
+        vertices_world: np.ndarray,
+        faces: np.ndarray,
+        instance: int,
+        mesh: Mesh | None = None,
+        T: np.ndarray | None = None,
+    ) -> None:
+        v = np.ascontiguousarray(vertices_world, np.float32)
         gid = self.scene.add_triangles(
-            o3c.Tensor(np.ascontiguousarray(vertices_world, np.float32)),
-            o3c.Tensor(np.ascontiguousarray(faces, np.uint32)),
+            o3c.Tensor(v), o3c.Tensor(np.ascontiguousarray(faces, np.uint32))
         )
         assert gid == len(self.kinds)
         self.kinds.append((instance, mesh, np.eye(4) if T is None else T))
+        self.boxes.append((v.min(axis=0), v.max(axis=0)))
+
+    def set_table(self, z: float, bounds: tuple[float, float, float, float]) -> None:
+        """The table top: a rectangle intersected analytically (it need not be in the BVH)."""
+        self.table = (z, *bounds)
+
+    def screen_mask(self, K: Intrinsics, T_world_camera: np.ndarray) -> np.ndarray:
+        """Pixels whose rays may hit a mesh: the union of the meshes' projected boxes."""
+        mask = np.zeros((K.height, K.width), bool)
+        R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
+        for lo, hi in self.boxes:
+            corners = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+            )
+            cam = (corners - t) @ R
+            if np.any(cam[:, 2] <= 1e-3):
+                if np.all(cam[:, 2] <= 1e-3):
+                    continue  # wholly behind the camera
+                mask[:] = True  # straddles the camera plane: test every pixel
+                return mask
+            u = K.fx * cam[:, 0] / cam[:, 2] + K.cx
+            v = K.fy * cam[:, 1] / cam[:, 2] + K.cy
+            u0, u1 = int(max(0, np.floor(u.min()) - 1)), int(min(K.width, np.ceil(u.max()) + 2))
+            v0, v1 = int(max(0, np.floor(v.min()) - 1)), int(min(K.height, np.ceil(v.max()) + 2))
+            if u0 < u1 and v0 < v1:
+                mask[v0:v1, u0:u1] = True
+        return mask
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> dict[str, np.ndarray]:
         rays = np.empty((len(directions), 6), np.float32)
@@ -81,13 +118,12 @@ class Geometry:
         return {k: v.numpy() for k, v in ans.items()}
 
 
-def robot_geometry(kin, q: np.ndarray, gripper_width: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def robot_geometry(kin, q: np.ndarray, gripper_width: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Simple link shapes (tubes between DH frames, a wrist, a gripper with two fingers)."""
     frames = kin.link_frames(np.asarray(q, float))
     parts: list[tuple[np.ndarray, np.ndarray]] = []
-    origin = np.zeros(3)
     base_top = np.array([0, 0, kin.model.d[0]])
-    parts.append(tube(np.array([origin + [0, 0, 0.01], base_top]), 0.06, 14))
+    parts.append(tube(np.array([[0.0, 0.0, 0.01], base_top]), 0.06, 14))
     # shoulder offset: UR links are offset sideways along each joint axis
     p1 = frames[0][:3, 3]
     z1 = frames[0][:3, 2]
@@ -117,20 +153,19 @@ def robot_geometry(kin, q: np.ndarray, gripper_width: float) -> tuple[np.ndarray
         centre = tcp + R[:, 1] * side * (gripper_width / 2 + 0.005) - z_axis * 0.02
         fv, ff = box((0.02, 0.01, 0.06))
         parts.append((fv @ R.T + centre, ff))
-    verts, faces, off = [], [], 0
-    for v, f in parts:
-        verts.append(v)
-        faces.append(f + off)
-        off += len(v)
-    return np.concatenate(verts), np.concatenate(faces)
+    return parts  # separate parts keep the screen boxes that gate ray casting tight
 
 
 class Renderer:
     """Renders geometry for a camera; stateless apart from the texture tables."""
 
-    def __init__(self, seed: int = 0, ambient: float = 0.4,
-                 light_direction: tuple[float, float, float] = (0.3, 0.2, -1.0),
-                 table_colour=(0.78, 0.72, 0.62)) -> None:  # noqa: ANN001
+    def __init__(
+        self,
+        seed: int = 0,
+        ambient: float = 0.4,
+        light_direction: tuple[float, float, float] = (0.3, 0.2, -1.0),
+        table_colour=(0.78, 0.72, 0.62),
+    ) -> None:
         self.noise = _noise_volume(seed)
         self.wood = _wood_texture(seed)
         self.ambient = ambient
@@ -142,7 +177,9 @@ class Renderer:
     def camera_rays(self, K: Intrinsics) -> np.ndarray:
         """Ray directions in the camera frame with z = 1, so hit distance = z-depth."""
         if K not in self._rays:
-            u, v = np.meshgrid(np.arange(K.width, dtype=np.float32), np.arange(K.height, dtype=np.float32))
+            u, v = np.meshgrid(
+                np.arange(K.width, dtype=np.float32), np.arange(K.height, dtype=np.float32)
+            )
             d = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
             self._rays[K] = np.ascontiguousarray(d.reshape(-1, 3), np.float32)
         return self._rays[K]
@@ -151,42 +188,84 @@ class Renderer:
         d_cam = self.camera_rays(K)
         R = T_world_camera[:3, :3].astype(np.float32)
         t = T_world_camera[:3, 3].astype(np.float32)
-        rays = np.empty((len(d_cam), 6), np.float32)
-        rays[:, :3] = t
-        dirs = rays[:, 3:]
-        np.matmul(d_cam, R.T, out=dirs)
-        ans = geometry.cast_packed(rays)
-        t_hit = ans["t_hit"]
-        hit_idx = np.flatnonzero(np.isfinite(t_hit))
-        n = dirs.shape[0]
+        dirs = d_cam @ R.T
+        n = len(dirs)
+        best_t = np.full(n, np.inf, np.float32)
+        best_g = np.full(n, -1, np.int64)  # -1: the table (when best_t is finite)
+        normals_all: np.ndarray | None = None
+        # 1. the table top, analytically
+        if geometry.table is not None:
+            z, x0, y0, x1, y1 = geometry.table
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_tab = (z - t[2]) / dirs[:, 2]
+            ok = np.isfinite(t_tab) & (t_tab > 0)
+            px = t[0] + dirs[:, 0] * t_tab
+            py = t[1] + dirs[:, 1] * t_tab
+            ok &= (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+            best_t[ok] = t_tab[ok]
+        # 2. meshes, only for pixels their projected boxes cover
+        cand = (
+            np.flatnonzero(geometry.screen_mask(K, T_world_camera).ravel())
+            if geometry.kinds
+            else np.zeros(0, np.int64)
+        )
+        prim_ids = prim_uvs = None
+        if len(cand):
+            rays = np.empty((len(cand), 6), np.float32)
+            rays[:, :3] = t
+            rays[:, 3:] = dirs[cand]
+            ans = geometry.cast_packed(rays)
+            th = ans["t_hit"]
+            closer = np.isfinite(th) & (th < best_t[cand])
+            idx = cand[closer]
+            best_t[idx] = th[closer]
+            best_g[idx] = ans["geometry_ids"][closer].astype(np.int64)
+            normals_all = np.zeros((n, 3), np.float32)
+            normals_all[idx] = ans["primitive_normals"][closer]
+            prim_ids = np.zeros(n, np.int64)
+            prim_uvs = np.zeros((n, 2), np.float32)
+            prim_ids[idx] = ans["primitive_ids"][closer]
+            prim_uvs[idx] = ans["primitive_uvs"][closer]
+        hit_idx = np.flatnonzero(np.isfinite(best_t))
         depth = np.zeros(n, np.float32)
-        depth[hit_idx] = t_hit[hit_idx]
+        depth[hit_idx] = best_t[hit_idx]
         instance = np.full(n, NO_HIT, np.int32)
         rgb = np.zeros((n, 3), np.float32)
-        # work on hit pixels only, grouped by geometry
-        gid = ans["geometry_ids"][hit_idx]
+        gid = best_g[hit_idx]
         d = dirs[hit_idx]
-        points = t + d * t_hit[hit_idx, None]
-        normals = ans["primitive_normals"][hit_idx]
+        points = t + d * best_t[hit_idx, None]
+        if normals_all is None:
+            normals = np.zeros((len(hit_idx), 3), np.float32)
+        else:
+            normals = normals_all[hit_idx]
+        normals[gid < 0] = (0.0, 0.0, 1.0)
         facing = np.einsum("ij,ij->i", normals, d)
         normals *= np.where(facing > 0, -1.0, 1.0).astype(np.float32)[:, None]  # towards the camera
-        shade = self.ambient + (1 - self.ambient) * np.clip(normals @ -self.light.astype(np.float32), 0, 1)
+        shade = self.ambient + (1 - self.ambient) * np.clip(
+            normals @ -self.light.astype(np.float32), 0, 1
+        )
         order = np.argsort(gid, kind="stable")
         sorted_gid = gid[order]
-        starts = np.concatenate([[0], np.flatnonzero(sorted_gid[1:] != sorted_gid[:-1]) + 1])
-        ids = sorted_gid[starts] if len(order) else starts
+        starts = (
+            np.concatenate([[0], np.flatnonzero(sorted_gid[1:] != sorted_gid[:-1]) + 1])
+            if len(order)
+            else np.zeros(0, np.int64)
+        )
+        ids = sorted_gid[starts]
         bounds = [*starts[1:], len(order)]
         colour = np.empty((len(hit_idx), 3), np.float32)
         inst_hit = np.empty(len(hit_idx), np.int32)
         for g, lo, hi in zip(ids, starts, bounds, strict=True):
             rows = order[lo:hi]
+            if g < 0:
+                inst_hit[rows] = TABLE_ID
+                colour[rows] = self._table_colour(points[rows])
+                continue
             inst, mesh, T = geometry.kinds[int(g)]
             inst_hit[rows] = inst
-            if inst == TABLE_ID:
-                colour[rows] = self._table_colour(points[rows])
-            elif mesh is not None:
-                uv_hits = (ans["primitive_ids"][hit_idx[rows]], ans["primitive_uvs"][hit_idx[rows]]) \
-                    if mesh.uv is not None else (None, None)
+            if mesh is not None:
+                pix = hit_idx[rows]
+                uv_hits = (prim_ids[pix], prim_uvs[pix]) if mesh.uv is not None else (None, None)
                 colour[rows] = self._mesh_colour(mesh, T, points[rows], *uv_hits, normals[rows])
             else:
                 colour[rows] = 0.3 + 0.25 * self._solid(points[rows], 0.005)[:, None]
@@ -200,8 +279,10 @@ class Renderer:
         n = self.noise.shape[0]
         fine = np.floor(p_local / scale).astype(np.int64) % n
         coarse = (np.floor(p_local / (scale * 4.3)).astype(np.int64) + 17) % n
-        return 0.6 * self.noise[fine[:, 0], fine[:, 1], fine[:, 2]] + 0.4 * self.noise[
-            coarse[:, 0], coarse[:, 1], coarse[:, 2]]
+        return (
+            0.6 * self.noise[fine[:, 0], fine[:, 1], fine[:, 2]]
+            + 0.4 * self.noise[coarse[:, 0], coarse[:, 1], coarse[:, 2]]
+        )
 
     def _table_colour(self, p: np.ndarray) -> np.ndarray:
         n = self.wood.shape[0]  # a power of two: wrap with a mask
@@ -209,15 +290,25 @@ class Renderer:
         iy = (p[:, 1] * 500.0).astype(np.int32) & (n - 1)
         return self.table_colour[None, :] * self.wood.ravel()[iy * n + ix][:, None]
 
-    def _mesh_colour(self, mesh: Mesh, T: np.ndarray, p: np.ndarray, prim: np.ndarray,
-                     bary: np.ndarray, normals_world: np.ndarray) -> np.ndarray:
+    def _mesh_colour(
+        self,
+        mesh: Mesh,
+        T: np.ndarray,
+        p: np.ndarray,
+        prim: np.ndarray,
+        bary: np.ndarray,
+        normals_world: np.ndarray,
+    ) -> np.ndarray:
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
         p_local = (p - t) @ R
         if mesh.uv is not None and mesh.image is not None:
             prim = prim.astype(np.int64)
             tri = mesh.faces[prim]
-            uv = ((1 - bary[:, :1] - bary[:, 1:2]) * mesh.uv[tri[:, 0]] + bary[:, :1] * mesh.uv[tri[:, 1]]
-                  + bary[:, 1:2] * mesh.uv[tri[:, 2]])
+            uv = (
+                (1 - bary[:, :1] - bary[:, 1:2]) * mesh.uv[tri[:, 0]]
+                + bary[:, :1] * mesh.uv[tri[:, 1]]
+                + bary[:, 1:2] * mesh.uv[tri[:, 2]]
+            )
             h, w = mesh.image.shape[:2]
             px = np.clip((uv[:, 0] % 1.0) * (w - 1), 0, w - 1).astype(np.int64)
             py = np.clip((1 - uv[:, 1] % 1.0) * (h - 1), 0, h - 1).astype(np.int64)
@@ -229,8 +320,13 @@ class Renderer:
         if mesh.top_image is not None and mesh.top_extent is not None:
             n_local = normals_world @ R
             x0, y0, x1, y1 = mesh.top_extent
-            on = (n_local[:, 2] > 0.9) & (p_local[:, 0] >= x0) & (p_local[:, 0] <= x1) & (
-                p_local[:, 1] >= y0) & (p_local[:, 1] <= y1)
+            on = (
+                (n_local[:, 2] > 0.9)
+                & (p_local[:, 0] >= x0)
+                & (p_local[:, 0] <= x1)
+                & (p_local[:, 1] >= y0)
+                & (p_local[:, 1] <= y1)
+            )
             if on.any():
                 h, w = mesh.top_image.shape[:2]
                 px = ((p_local[on, 0] - x0) / (x1 - x0) * (w - 1)).astype(np.int64)
@@ -246,10 +342,13 @@ class SensorModel:
     statistically the same per pixel, at a tenth of the cost of fresh draws.
     """
 
-    def __init__(self, rng: np.random.Generator, noise_std: float, exposure: float,
-                 bank_size: int = 1 << 22) -> None:
+    def __init__(
+        self, rng: np.random.Generator, noise_std: float, exposure: float, bank_size: int = 1 << 22
+    ) -> None:
         self.rng, self.noise_std, self.exposure = rng, noise_std, exposure
-        self.bank = rng.standard_normal(bank_size, dtype=np.float32) * noise_std if noise_std > 0 else None
+        self.bank = (
+            rng.standard_normal(bank_size, dtype=np.float32) * noise_std if noise_std > 0 else None
+        )
 
     def apply(self, rgb: np.ndarray) -> np.ndarray:
         img = rgb * np.float32(self.exposure * 255.0)
@@ -259,5 +358,5 @@ class SensorModel:
                 img += self.rng.standard_normal(img.shape, dtype=np.float32) * self.noise_std
             else:
                 start = int(self.rng.integers(0, len(self.bank) - n))
-                img += self.bank[start:start + n].reshape(img.shape)
+                img += self.bank[start : start + n].reshape(img.shape)
         return np.clip(img, 0, 255).astype(np.uint8)

@@ -26,7 +26,9 @@ class _Strict(BaseModel):
 
 class TableSpec(_Strict):
     size: tuple[float, float] = Field((1.0, 0.9), description="Table top x, y size, m.")
-    centre: tuple[float, float] = Field((-0.55, 0.0), description="Table centre x, y, m (base frame).")
+    centre: tuple[float, float] = Field(
+        (-0.55, 0.0), description="Table centre x, y, m (base frame)."
+    )
     height: float = Field(0.0, description="Table top z, m (the robot base sits on the table).")
     colour: tuple[float, float, float] = (0.78, 0.72, 0.62)
 
@@ -91,8 +93,9 @@ def builtin_scene_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0, 0, 1.0])) -> np.ndarray:
-    """T_world_camera for an OpenCV camera at ``eye`` looking at ``target``."""
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
+    """T_world_camera for an OpenCV camera at ``eye`` looking at ``target`` (default up: +z)."""
+    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
     z = np.asarray(target, float) - eye
     z /= np.linalg.norm(z)
     x = np.cross(z, up)

@@ -22,9 +22,15 @@ from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim import physics
 from pogs_bt.sim.human import HumanScript
-from pogs_bt.sim.meshes import box
-from pogs_bt.sim.render import ROBOT_ID, TABLE_ID, Geometry, Renderer, SensorModel, robot_geometry
-from pogs_bt.sim.scene import CameraSpec, SceneSpec, SimObject, build_objects, load_scene, look_at, yaw_pose
+from pogs_bt.sim.render import ROBOT_ID, Geometry, Renderer, SensorModel, robot_geometry
+from pogs_bt.sim.scene import (
+    CameraSpec,
+    SimObject,
+    build_objects,
+    load_scene,
+    look_at,
+    yaw_pose,
+)
 from pogs_bt.world import WorldBackend, register_backend
 
 
@@ -50,14 +56,16 @@ class SimCamera(Camera):
         self.name = name
         self.spec = spec
         self.world = world
-        self.intrinsics = Intrinsics.from_fov(round(spec.width * scale), round(spec.height * scale),
-                                              spec.hfov_deg)
+        self.intrinsics = Intrinsics.from_fov(
+            round(spec.width * scale), round(spec.height * scale), spec.hfov_deg
+        )
         self.baseline = spec.baseline
         self.fps = spec.fps
         self._cache: tuple[int, StereoFrame] | None = None
         min_depth = 0.15 if spec.mount == "wrist" else 0.35
         self._stereo = SGBMStereo(
-            num_disparities=_disparities(self.intrinsics.fx, spec.baseline, min_depth))
+            num_disparities=_disparities(self.intrinsics.fx, spec.baseline, min_depth)
+        )
         if spec.mount == "static":
             if spec.xyz is None or spec.look_at is None:
                 raise ValueError(f"static camera '{name}' needs xyz and look_at")
@@ -83,7 +91,7 @@ class SimCamera(Camera):
 
     def read(self) -> StereoFrame:
         """The frame of the current frame period; rendering costs no simulated time."""
-        index = int(math.floor(self.world.clock.now() * self.fps + 1e-9))
+        index = math.floor(self.world.clock.now() * self.fps + 1e-9)
         if self._cache is not None and self._cache[0] == index:
             return self._cache[1]
         frame = self.world.render_frame(self, index / self.fps)
@@ -112,8 +120,13 @@ class GroundTruth:
 class SimWorld:
     """Services: ``robot``, ``gripper``, ``cameras``, ``human``, ``robot_settings``, ``truth``."""
 
-    def __init__(self, robot_settings: RobotSettings, clock: Clock, settings: SimSettings | None = None,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        robot_settings: RobotSettings,
+        clock: Clock,
+        settings: SimSettings | None = None,
+        seed: int = 0,
+    ) -> None:
         if not isinstance(clock, SimClock):
             raise ValueError("the sim world needs the simulated clock (world.clock: auto or sim)")
         self.settings = settings or SimSettings()
@@ -122,16 +135,26 @@ class SimWorld:
         self.rng = np.random.default_rng(seed)
         self.robot_settings = robot_settings
         kin = robot_settings.kinematics()
-        self.robot = SimRobot(kin, robot_settings.planner(kin), clock,
-                              robot_settings.pose(robot_settings.initial_pose))
-        self.gripper = SimGripper(clock, robot_settings.gripper.stroke, robot_settings.gripper.speed)
+        self.robot = SimRobot(
+            kin,
+            robot_settings.planner(kin),
+            clock,
+            robot_settings.pose(robot_settings.initial_pose),
+        )
+        self.gripper = SimGripper(
+            clock, robot_settings.gripper.stroke, robot_settings.gripper.speed
+        )
         self.spec, path = load_scene(self.settings.scene)
         self.scene_name = self.spec.scene
         self.objects: list[SimObject] = build_objects(self.spec, path.parent)
         t = self.spec.table
         self.table_z = t.height
-        self.table_bounds = (t.centre[0] - t.size[0] / 2, t.centre[1] - t.size[1] / 2,
-                             t.centre[0] + t.size[0] / 2, t.centre[1] + t.size[1] / 2)
+        self.table_bounds = (
+            t.centre[0] - t.size[0] / 2,
+            t.centre[1] - t.size[1] / 2,
+            t.centre[0] + t.size[0] / 2,
+            t.centre[1] + t.size[1] / 2,
+        )
         self.renderer = Renderer(seed, self.spec.light.ambient, self.spec.light.direction, t.colour)
         self.cameras: dict[str, SimCamera] = {
             name: SimCamera(name, spec, self, self.settings.resolution_scale)
@@ -148,8 +171,9 @@ class SimWorld:
         self.gripper.on_open = self._on_open
         clock.add_stepper(self.human.step)
         clock.add_stepper(self._carry)
-        self.sensor = SensorModel(np.random.default_rng(seed + 7), self.settings.image_noise,
-                                  self.settings.exposure)
+        self.sensor = SensorModel(
+            np.random.default_rng(seed + 7), self.settings.image_noise, self.settings.exposure
+        )
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="render")
 
     # --- scene set-up ------------------------------------------------------------------
@@ -160,9 +184,14 @@ class SimWorld:
             if obj.spec.pose == "random":
                 in_view = static_cam.sees if static_cam is not None else (lambda p, r: True)
                 obj.T_world_obj = self.human.sample_pose(
-                    obj, placed, 2, in_view, self.table_bounds, self.table_z)
-                obj.T_world_obj = yaw_pose(obj.T_world_obj[0, 3], obj.T_world_obj[1, 3], self.table_z + 0.3,
-                                           float(self.rng.uniform(-math.pi, math.pi)))
+                    obj, placed, 2, in_view, self.table_bounds, self.table_z
+                )
+                obj.T_world_obj = yaw_pose(
+                    obj.T_world_obj[0, 3],
+                    obj.T_world_obj[1, 3],
+                    self.table_z + 0.3,
+                    float(self.rng.uniform(-math.pi, math.pi)),
+                )
             else:
                 xyz = obj.spec.pose.xyz
                 z = xyz[2] if len(xyz) == 3 else self.table_z + 0.5
@@ -175,8 +204,10 @@ class SimWorld:
         for obj in self.objects:
             if obj.label == label:
                 return obj
-        raise KeyError(f"no object '{label}' in scene {self.scene_name}; "
-                       f"objects: {[o.label for o in self.objects]}")
+        raise KeyError(
+            f"no object '{label}' in scene {self.scene_name}; "
+            f"objects: {[o.label for o in self.objects]}"
+        )
 
     # --- grasping ------------------------------------------------------------------------
     def tcp_pose(self) -> np.ndarray:
@@ -184,8 +215,11 @@ class SimWorld:
 
     def _contact_width(self) -> float | None:
         contact = physics.grasp_contact(
-            [o for o in self.objects if o.movable], self.tcp_pose(), self.gripper.width(),
-            self.settings.friction)
+            [o for o in self.objects if o.movable],
+            self.tcp_pose(),
+            self.gripper.width(),
+            self.settings.friction,
+        )
         self._pending = contact
         return contact.width if contact is not None else None
 
@@ -215,15 +249,23 @@ class SimWorld:
     # --- the human -------------------------------------------------------------------------
     def perturb(self, tier: int, labels: list[str] | None = None) -> float:
         """Move movable objects (or the named ones) to new poses; returns when the hand is done."""
-        chosen = [self.object(lbl) for lbl in labels] if labels else [
-            o for o in self.objects if o.movable and not o.held]
+        chosen = (
+            [self.object(lbl) for lbl in labels]
+            if labels
+            else [o for o in self.objects if o.movable and not o.held]
+        )
         cam = self.cameras.get("static")
         end = self.clock.now()
         planned = [o for o in self.objects if o not in chosen]
         for obj in chosen:
-            goal = self.human.sample_pose(obj, planned, tier,
-                                          cam.sees if cam else (lambda p, r: True),
-                                          self.table_bounds, self.table_z)
+            goal = self.human.sample_pose(
+                obj,
+                planned,
+                tier,
+                cam.sees if cam else (lambda p, r: True),
+                self.table_bounds,
+                self.table_z,
+            )
             ghost = SimObject(obj.index, obj.spec, obj.mesh)
             ghost.T_world_obj = goal
             goal = physics.settle(ghost, [o for o in self.objects if o is not obj], self.table_z)
@@ -236,14 +278,12 @@ class SimWorld:
     # --- rendering -----------------------------------------------------------------------
     def geometry(self) -> Geometry:
         g = Geometry()
-        x0, y0, x1, y1 = self.table_bounds
-        tv, tf = box((x1 - x0, y1 - y0, 0.04), ((x0 + x1) / 2, (y0 + y1) / 2, self.table_z - 0.02))
-        g.add(tv, tf, TABLE_ID)
+        g.set_table(self.table_z, self.table_bounds)
         for obj in self.objects:
             g.add(obj.world_vertices(), obj.mesh.faces, obj.instance_id, obj.mesh, obj.T_world_obj)
         if self.settings.show_robot:
-            v, f = robot_geometry(self.robot.kin, self.robot.q, self.gripper.width())
-            g.add(v, f, ROBOT_ID)
+            for v, f in robot_geometry(self.robot.kin, self.robot.q, self.gripper.width()):
+                g.add(v, f, ROBOT_ID)
         return g
 
     def render_frame(self, camera: SimCamera, t: float) -> StereoFrame:
@@ -264,14 +304,27 @@ class SimWorld:
             depth = camera._stereo.depth(rgb_l, rgb_r, K.fx, camera.baseline)
         elif s.depth == "sensor":
             z = left.depth
-            noisy = z + self.sensor.rng.standard_normal(z.shape, dtype=np.float32) * s.depth_noise * z * z
+            noisy = (
+                z
+                + self.sensor.rng.standard_normal(z.shape, dtype=np.float32) * s.depth_noise * z * z
+            )
             depth = np.where(z > 0, noisy, 0).astype(np.float32)
         labels = {o.instance_id: o.label for o in self.objects}
         return StereoFrame(
-            t=t, left=rgb_l, right=rgb_r, intrinsics=K, baseline=camera.baseline, T_world_camera=T_left,
-            depth=depth, camera=camera.name,
-            extras={"true_depth": left.depth, "instance": left.instance, "labels": labels,
-                    "T_world_obj": self.truth.object_poses()},
+            t=t,
+            left=rgb_l,
+            right=rgb_r,
+            intrinsics=K,
+            baseline=camera.baseline,
+            T_world_camera=T_left,
+            depth=depth,
+            camera=camera.name,
+            extras={
+                "true_depth": left.depth,
+                "instance": left.instance,
+                "labels": labels,
+                "T_world_obj": self.truth.object_poses(),
+            },
         )
 
     def close(self) -> None:
