@@ -283,3 +283,31 @@ def test_sgbm_holes_are_zero_not_garbage():
     img[40:80, 60:100] = (rng.random((40, 40, 3)) * 255).astype(np.uint8)
     depth = SGBMStereo(num_disparities=32).depth(img, img, 100.0, 0.1)
     assert (depth[:10] == 0).all()
+
+
+@pytest.mark.parametrize("tier", [1, 2])
+def test_the_human_moves_the_servo_target_in_2d_or_3d(tier):
+    world = make_world("drill_servo", depth="none", seed=tier)
+    platform = world.object("platform")
+    before = platform.T_world_obj.copy()
+    end = world.perturb_target("platform", tier)
+    world.clock.advance(end + 0.1)
+    after = platform.T_world_obj
+    assert np.linalg.norm(after[:2, 3] - before[:2, 3]) > 1e-3
+    tilt = math.degrees(math.acos(np.clip(after[2, 2], -1, 1)))
+    if tier == 1:
+        assert after[2, 3] == pytest.approx(world.table_z) and tilt < 1e-6
+    else:
+        assert after[2, 3] > world.table_z + 0.02 and tilt <= 20.1
+
+
+def test_a_mission_runs_in_a_chosen_scene_with_its_seed(write):
+    from pogs_bt.runner import run_mission
+
+    path = write("m.yaml", "mission: s\nworld: {backend: sim, scene: shoe_rack, seed: 4}\n"
+                 "tree: {wait: {duration: 0.2}}\n")
+    result, run = run_mission(path, record=False)
+    assert result.exit_code == 0
+    assert run.world.scene_name == "shoe_rack" and run.world.seed == 4
+    frame = run.world.cameras["static"].read()
+    assert frame.t == pytest.approx(0.2, abs=1 / 15)

@@ -174,7 +174,7 @@ class SimWorld:
         self.sensor = SensorModel(
             np.random.default_rng(seed + 7), self.settings.image_noise, self.settings.exposure
         )
-        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="render")
+        self._pool: ThreadPoolExecutor | None = None  # made on first render, ended by close()
 
     # --- scene set-up ------------------------------------------------------------------
     def _place_objects(self) -> None:
@@ -275,6 +275,39 @@ class SimWorld:
             planned.append(proxy)
         return end
 
+    def perturb_target(self, label: str, tier: int, max_shift: float = 0.15) -> float:
+        """Move a servoing target (the marker platform): tier 1 slides it in the table plane
+        (yaw within ±30 degrees); tier 2 also lifts it up to 15 cm and tilts it up to 20
+        degrees, held in the air by the hand. Returns when the motion ends."""
+        obj = self.object(label)
+        cam = self.cameras.get("static")
+        others = [o for o in self.objects if o is not obj]
+        start = obj.T_world_obj
+        for _ in range(400):
+            shift = self.human.rng.uniform(-max_shift, max_shift, 2)
+            yaw = math.atan2(start[1, 0], start[0, 0]) + self.human.rng.uniform(-0.52, 0.52)
+            goal = yaw_pose(start[0, 3] + shift[0], start[1, 3] + shift[1], self.table_z, yaw)
+            clear = all(np.hypot(*(goal[:2, 3] - o.T_world_obj[:2, 3])) > obj.footprint_radius
+                        + o.footprint_radius for o in others)
+            x0, y0, x1, y1 = self.table_bounds
+            on_table = x0 < goal[0, 3] < x1 and y0 < goal[1, 3] < y1
+            if clear and on_table and (cam is None or cam.sees(goal[:3, 3], obj.footprint_radius)):
+                break
+        else:
+            raise RuntimeError(f"no free place to move the target '{label}'")
+        if tier >= 2:
+            lift = self.human.rng.uniform(0.03, 0.15)
+            tilt_axis = self.human.rng.normal(size=2)
+            tilt_axis /= np.linalg.norm(tilt_axis)
+            tilt = self.human.rng.uniform(-0.35, 0.35)
+            c, s_ = math.cos(tilt), math.sin(tilt)
+            kx, ky = tilt_axis
+            K = np.array([[0, 0, ky], [0, 0, -kx], [-ky, kx, 0]])
+            R_tilt = np.eye(3) + s_ * K + (1 - c) * K @ K
+            goal[:3, :3] = R_tilt @ goal[:3, :3]
+            goal[2, 3] += lift
+        return self.human.move(obj, goal, self.clock.now(), lift=0.0 if tier >= 2 else 0.02)
+
     # --- rendering -----------------------------------------------------------------------
     def geometry(self) -> Geometry:
         g = Geometry()
@@ -293,6 +326,8 @@ class SimWorld:
         T_right[:3, 3] += T_left[:3, 0] * camera.baseline
         K = camera.intrinsics
         # the two images in parallel: ray casting and numpy both release the GIL
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render")
         right_job = self._pool.submit(self.renderer.render, g, K, T_right)
         left = self.renderer.render(g, K, T_left)
         right = right_job.result()
@@ -328,7 +363,9 @@ class SimWorld:
         )
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 def _make(settings: SimSettings, mission: Any, clock: Clock) -> SimWorld:
