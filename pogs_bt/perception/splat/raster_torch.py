@@ -1,0 +1,187 @@
+"""A tile-based, differentiable Gaussian rasteriser in pure PyTorch (CPU or any device).
+
+Same maths as 3DGS / gsplat's classic mode: EWA projection with a 0.3 px² low-pass,
+per-axis 3-sigma screen extents, 16 x 16 pixel tiles, front-to-back alpha blending
+with alpha clamped to 0.99, contributions under 1/255 dropped and blending stopped
+once transmittance falls below 1e-4.
+
+How it stays fast on a CPU: Gaussians are binned to the tiles their extents touch
+and depth-sorted per tile (integer keys, no gradients); tiles are then processed in
+chunks of similar list length, so each chunk is one dense (tiles x 256 px x K)
+computation with little padding. Autograd differentiates everything from the 3D
+parameters to the pixels; ``means2d`` is a leaf of that graph (as in gsplat) so
+densification strategies can read its gradient.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+TILE = 16
+ALPHA_MIN = 1.0 / 255.0
+ALPHA_MAX = 0.99
+T_MIN = 1e-4
+
+
+def quat_to_rotmat(q: torch.Tensor) -> torch.Tensor:
+    """Unit quaternions (..., 4) wxyz -> rotation matrices (..., 3, 3)."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
+
+
+def project(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    viewmats: torch.Tensor,
+    Ks: torch.Tensor,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+    eps2d: float = 0.3,
+) -> tuple[torch.Tensor, ...]:
+    """For C cameras: screen means (C, N, 2), conics (C, N, 3), depths (C, N), radii (C, N, 2)
+    int32 (zero where culled) and visibility (C, N)."""
+    R, t = viewmats[:, :3, :3], viewmats[:, :3, 3]
+    p = torch.einsum("cij,nj->cni", R, means) + t[:, None, :]
+    z = p[..., 2]
+    zc = z.clamp(min=near)
+    fx, fy = Ks[:, 0, 0][:, None], Ks[:, 1, 1][:, None]
+    cx, cy = Ks[:, 0, 2][:, None], Ks[:, 1, 2][:, None]
+    # as gsplat/3DGS: clamp far-off-axis projections so the Jacobian stays sane
+    tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
+    tx = zc * torch.minimum(torch.maximum(p[..., 0] / zc, -(cx / fx + 0.3 * tan_x)),
+                            (width - cx) / fx + 0.3 * tan_x)
+    ty = zc * torch.minimum(torch.maximum(p[..., 1] / zc, -(cy / fy + 0.3 * tan_y)),
+                            (height - cy) / fy + 0.3 * tan_y)
+    zero = torch.zeros_like(zc)
+    J = torch.stack([fx / zc, zero, -fx * tx / (zc * zc), zero, fy / zc, -fy * ty / (zc * zc)],
+                    dim=-1).reshape(*zc.shape, 2, 3)
+    Rq = quat_to_rotmat(F.normalize(quats, dim=-1))
+    M = Rq * scales[:, None, :]
+    cov3d = M @ M.transpose(1, 2)
+    cov_cam = R[:, None] @ cov3d[None] @ R[:, None].transpose(-1, -2)
+    cov2d = J @ cov_cam @ J.transpose(-1, -2)
+    a = cov2d[..., 0, 0] + eps2d
+    b = cov2d[..., 0, 1]
+    c = cov2d[..., 1, 1] + eps2d
+    det = a * c - b * b
+    det_ok = det > 1e-12
+    inv_det = 1.0 / torch.where(det_ok, det, torch.ones_like(det))
+    conics = torch.stack([c * inv_det, -b * inv_det, a * inv_det], dim=-1)
+    means2d = torch.stack([fx * p[..., 0] / zc + cx, fy * p[..., 1] / zc + cy], dim=-1)
+    with torch.no_grad():
+        rx = torch.ceil(3.0 * torch.sqrt(a.clamp(min=0)))
+        ry = torch.ceil(3.0 * torch.sqrt(c.clamp(min=0)))
+        mx, my = means2d[..., 0], means2d[..., 1]
+        visible = (
+            (z > near) & (z < far) & det_ok
+            & (mx + rx > 0) & (mx - rx < width) & (my + ry > 0) & (my - ry < height)
+        )
+        radii = torch.stack([rx, ry], dim=-1).to(torch.int32) * visible[..., None]
+    return means2d, conics, z, radii, visible
+
+
+def _bin(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, visible: torch.Tensor,
+         width: int, height: int) -> tuple[torch.Tensor, torch.Tensor, int, int]:
+    """(tile id, Gaussian id) pairs sorted by tile then depth; and the tile grid size."""
+    ntx, nty = math.ceil(width / TILE), math.ceil(height / TILE)
+    ids = torch.nonzero(visible).squeeze(1)
+    if len(ids) == 0:
+        empty = torch.zeros(0, dtype=torch.int64, device=means2d.device)
+        return empty, empty, ntx, nty
+    m = means2d[ids].detach()
+    r = radii[ids].to(m.dtype)
+    x0 = ((m[:, 0] - r[:, 0]) / TILE).floor().clamp(0, ntx - 1).long()
+    x1 = ((m[:, 0] + r[:, 0]) / TILE).floor().clamp(0, ntx - 1).long()
+    y0 = ((m[:, 1] - r[:, 1]) / TILE).floor().clamp(0, nty - 1).long()
+    y1 = ((m[:, 1] + r[:, 1]) / TILE).floor().clamp(0, nty - 1).long()
+    nx, ny = x1 - x0 + 1, y1 - y0 + 1
+    counts = nx * ny
+    gauss = torch.repeat_interleave(torch.arange(len(ids), device=m.device), counts)
+    offsets = torch.cumsum(counts, 0) - counts
+    local = torch.arange(len(gauss), device=m.device) - offsets[gauss]
+    tx = x0[gauss] + local % nx[gauss]
+    ty = y0[gauss] + local // nx[gauss]
+    tile = ty * ntx + tx
+    depth_rank = torch.empty_like(ids)
+    depth_rank[torch.argsort(depths[ids].detach())] = torch.arange(len(ids), device=m.device)
+    key = tile * len(ids) + depth_rank[gauss]
+    order = torch.argsort(key)
+    return tile[order], ids[gauss[order]], ntx, nty
+
+
+def rasterize_camera(
+    means2d: torch.Tensor,
+    conics: torch.Tensor,
+    opacities: torch.Tensor,
+    values: torch.Tensor,
+    radii: torch.Tensor,
+    depths: torch.Tensor,
+    visible: torch.Tensor,
+    width: int,
+    height: int,
+    chunk_elements: int = 6_000_000,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Blend ``values`` (N, D) front to back: image (H, W, D) and alpha (H, W, 1)."""
+    device, dtype = values.device, values.dtype
+    D = values.shape[1]
+    tiles, gids, ntx, nty = _bin(means2d, radii, depths, visible, width, height)
+    out = torch.zeros(nty * ntx, TILE * TILE, D + 1, device=device, dtype=dtype)
+    if len(tiles) > 0:
+        uniq, counts = torch.unique_consecutive(tiles, return_counts=True)
+        starts = torch.cumsum(counts, 0) - counts
+        by_len = torch.argsort(counts, descending=True)
+        py, px = torch.meshgrid(torch.arange(TILE, device=device), torch.arange(TILE, device=device),
+                                indexing="ij")
+        pix_local = torch.stack([px.reshape(-1), py.reshape(-1)], dim=-1).to(dtype) + 0.5
+        i = 0
+        n_tiles = len(uniq)
+        results = []
+        while i < n_tiles:
+            k_max = int(counts[by_len[i]])
+            n_chunk = max(1, min(n_tiles - i, chunk_elements // (TILE * TILE * max(k_max, 1))))
+            sel = by_len[i:i + n_chunk]
+            k_max = int(counts[sel].max())
+            ar = torch.arange(k_max, device=device)
+            lens = counts[sel]
+            gather = starts[sel][:, None] + ar[None, :]
+            valid = ar[None, :] < lens[:, None]
+            gidx = gids[torch.where(valid, gather, torch.zeros_like(gather))]
+            tile_ids = uniq[sel]
+            origin = torch.stack([(tile_ids % ntx) * TILE, (tile_ids // ntx) * TILE], dim=-1).to(dtype)
+            pix = origin[:, None, :] + pix_local[None]  # (T, P, 2)
+            mu = means2d[gidx]  # (T, K, 2)
+            con = conics[gidx]
+            dx = pix[:, :, None, 0] - mu[:, None, :, 0]
+            dy = pix[:, :, None, 1] - mu[:, None, :, 1]
+            power = -0.5 * (con[:, None, :, 0] * dx * dx + con[:, None, :, 2] * dy * dy) \
+                - con[:, None, :, 1] * dx * dy
+            alpha = (opacities[gidx][:, None, :] * torch.exp(power.clamp(max=0.0))).clamp(max=ALPHA_MAX)
+            keep = valid[:, None, :] & (power <= 0) & (alpha >= ALPHA_MIN)
+            alpha = torch.where(keep, alpha, torch.zeros_like(alpha))
+            trans = torch.cumprod(1.0 - alpha, dim=-1)
+            t_excl = torch.cat([torch.ones_like(trans[..., :1]), trans[..., :-1]], dim=-1)
+            alive = (t_excl > T_MIN).detach()
+            weights = torch.where(alive, alpha * t_excl, torch.zeros_like(alpha))
+            colour = torch.einsum("tpk,tkd->tpd", weights, values[gidx])
+            acc = weights.sum(-1, keepdim=True)
+            results.append((tile_ids, torch.cat([colour, acc], dim=-1)))
+            i += n_chunk
+        all_ids = torch.cat([r[0] for r in results])
+        all_vals = torch.cat([r[1] for r in results])
+        out = out.index_put((all_ids,), all_vals)
+    img = out.reshape(nty, ntx, TILE, TILE, D + 1).permute(0, 2, 1, 3, 4).reshape(nty * TILE, ntx * TILE, D + 1)
+    img = img[:height, :width]
+    return img[..., :D], img[..., D:]

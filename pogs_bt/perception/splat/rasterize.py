@@ -1,0 +1,147 @@
+"""One rasteriser interface, two backends: ``torch`` (any device) and ``gsplat`` (CUDA).
+
+Both return the same :class:`Render`: RGB, any number of feature channels, expected
+depth and alpha for a batch of cameras, plus the ``info`` dict gsplat's
+densification strategies read (``means2d`` with its gradient, ``radii``, ``width``,
+``height``, ``n_cameras``, ``gaussian_ids``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+
+from pogs_bt.perception.splat import raster_torch
+from pogs_bt.perception.splat.sh import eval_sh
+
+Backend = Literal["torch", "gsplat"]
+
+
+@dataclass
+class Render:
+    rgb: torch.Tensor | None  # (C, H, W, 3)
+    features: torch.Tensor | None  # (C, H, W, F)
+    depth: torch.Tensor  # (C, H, W, 1): expected depth, 0 where alpha is 0
+    alpha: torch.Tensor  # (C, H, W, 1)
+    info: dict[str, Any]
+
+
+def gsplat_available() -> bool:
+    if not torch.cuda.is_available():
+        return False
+    try:
+        import gsplat  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def choose_backend(device: str | torch.device) -> Backend:
+    """``auto``/cuda devices use gsplat when it imports; everything else the torch backend."""
+    dev = torch.device(device) if not isinstance(device, torch.device) else device
+    return "gsplat" if dev.type == "cuda" and gsplat_available() else "torch"
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("device: cuda was asked for, but torch sees no CUDA GPU (use auto or cpu)")
+    return torch.device(device)
+
+
+def _colours(means: torch.Tensor, sh: torch.Tensor | None, sh_degree: int, viewmats: torch.Tensor,
+             features: torch.Tensor | None) -> torch.Tensor | None:
+    """Per-camera values to blend: (C, N, 3 + F) with view-dependent RGB from SH."""
+    C = viewmats.shape[0]
+    parts = []
+    if sh is not None:
+        R, t = viewmats[:, :3, :3], viewmats[:, :3, 3]
+        cam_pos = -torch.einsum("cji,cj->ci", R, t)  # camera centres in world
+        dirs = means[None] - cam_pos[:, None, :]
+        dirs = dirs / dirs.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+        k = (sh_degree + 1) ** 2
+        rgb = eval_sh(sh_degree, sh[None, :, :k, :].expand(C, -1, -1, -1), dirs).clamp(min=0.0)
+        parts.append(rgb)
+    if features is not None:
+        parts.append(features[None].expand(C, -1, -1))
+    return torch.cat(parts, dim=-1) if parts else None
+
+
+def rasterize(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    opacities: torch.Tensor,
+    viewmats: torch.Tensor,
+    Ks: torch.Tensor,
+    width: int,
+    height: int,
+    sh: torch.Tensor | None = None,
+    sh_degree: int = 0,
+    features: torch.Tensor | None = None,
+    backend: Backend = "torch",
+    background: torch.Tensor | None = None,
+    near: float = 0.01,
+    far: float = 1e10,
+) -> Render:
+    """Render N Gaussians into C cameras.
+
+    ``means`` (N, 3) world, ``quats`` (N, 4) wxyz (any norm), ``scales`` (N, 3) metres
+    (not log), ``opacities`` (N,) in [0, 1], ``viewmats`` (C, 4, 4) world-to-camera
+    (OpenCV), ``Ks`` (C, 3, 3); ``sh`` (N, K, 3) SH coefficients; ``features`` (N, F).
+    """
+    values = _colours(means, sh, sh_degree, viewmats, features)
+    n_rgb = 3 if sh is not None else 0
+    if backend == "gsplat":
+        return _rasterize_gsplat(means, quats, scales, opacities, viewmats, Ks, width, height, values,
+                                 n_rgb, background, near, far)
+    means2d, conics, depths, radii, visible = raster_torch.project(
+        means, quats, scales, viewmats, Ks, width, height, near, far)
+    C = viewmats.shape[0]
+    images, alphas = [], []
+    for c in range(C):
+        vals = depths[c][:, None] if values is None else torch.cat([values[c], depths[c][:, None]], -1)
+        img, alpha = raster_torch.rasterize_camera(
+            means2d[c], conics[c], opacities, vals, radii[c], depths[c], visible[c], width, height)
+        images.append(img)
+        alphas.append(alpha)
+    image = torch.stack(images)
+    alpha = torch.stack(alphas)
+    info = {"means2d": means2d, "radii": radii, "width": width, "height": height, "n_cameras": C,
+            "gaussian_ids": None, "depths": depths, "visible": visible}
+    return _split(image, alpha, n_rgb, background, info)
+
+
+def _split(image: torch.Tensor, alpha: torch.Tensor, n_rgb: int, background: torch.Tensor | None,
+           info: dict[str, Any]) -> Render:
+    acc_depth = image[..., -1:]
+    depth = torch.where(alpha > 1e-6, acc_depth / alpha.clamp(min=1e-6), torch.zeros_like(acc_depth))
+    rgb = image[..., :n_rgb] if n_rgb else None
+    if rgb is not None and background is not None:
+        rgb = rgb + (1.0 - alpha) * background
+    feats = image[..., n_rgb:-1] if image.shape[-1] - 1 > n_rgb else None
+    return Render(rgb, feats, depth, alpha, info)
+
+
+def _rasterize_gsplat(means, quats, scales, opacities, viewmats, Ks, width, height, values, n_rgb,  # noqa: ANN001
+                      background, near, far) -> Render:
+    from gsplat import rasterization
+
+    C = viewmats.shape[0]
+    if values is None:
+        values = torch.zeros(C, means.shape[0], 1, device=means.device)
+    image, alpha, info = rasterization(
+        means, quats, scales, opacities, values, viewmats, Ks, width, height,
+        near_plane=near, far_plane=far, sh_degree=None, packed=False, render_mode="RGB+ED",
+    )
+    # gsplat's ED channel is already expected depth; re-express as accumulated to share _split
+    acc = image[..., -1:] * alpha
+    image = torch.cat([image[..., :-1], acc], dim=-1)
+    if values.shape[-1] == 1 and n_rgb == 0:
+        image = image[..., -1:]
+    info = {**info, "n_cameras": C, "width": width, "height": height}
+    info.setdefault("gaussian_ids", None)
+    return _split(image, alpha, n_rgb, background, info)
