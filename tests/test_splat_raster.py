@@ -79,7 +79,8 @@ def _scene(seed=0, n=6):
 
 def _loss(params, weights, group_q=None, group_t=None):
     model = GaussianModel({k: v for k, v in params.items()}, sh_degree=0)
-    model.group_ids = torch.tensor([0, 0, 1, 1, -1, 0])
+    n = len(params["means"])
+    model.group_ids = torch.tensor([0, 0, 1, 1, -1, 0] * (n // 6) + [0] * (n % 6))
     V, K = cam()
     c = Camera(V[0], K[0], W, H)
     r = model.render([c], with_features=True, group_quats=group_q, group_trans=group_t)
@@ -88,9 +89,10 @@ def _loss(params, weights, group_q=None, group_t=None):
     return (out * weights).sum()
 
 
+@pytest.mark.parametrize("n", [6, 90])  # 90: several 32-Gaussian layers per tile
 @pytest.mark.parametrize("name", ["means", "scales", "opacities", "sh0", "features", "quats"])
-def test_gradients_match_finite_differences(name):
-    params = _scene()
+def test_gradients_match_finite_differences(name, n):
+    params = _scene(n=n)
     weights = torch.rand(1, H, W, 3 + 4 + 1 + 1, generator=torch.Generator().manual_seed(1),
                          dtype=torch.float64)
     _loss({k: v.clone() for k, v in params.items()}, weights).backward()

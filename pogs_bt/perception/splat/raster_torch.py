@@ -20,7 +20,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-TILE = 16
+TILE = 8
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.99
 T_MIN = 1e-4
@@ -122,6 +122,46 @@ def _bin(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, visib
     return tile[order], ids[gauss[order]], ntx, nty
 
 
+class _BlendLayer(torch.autograd.Function):
+    """Front-to-back blending of one layer of L depth-sorted Gaussians over P pixels.
+
+    Inputs: alpha (A, P, L), values (A, L, D), trans_in (A, P, 1). Outputs: the layer's
+    contribution (A, P, D) and the transmittance after it (A, P, 1). Gaussians met once
+    transmittance is below 1e-4 contribute nothing (gsplat's early stop) but still
+    attenuate it, so alpha = 1 - transmittance stays smooth. The backward is
+    written out (suffix sums instead of autograd through cumprod), which saves most of
+    the elementwise work of a naive autograd graph.
+    """
+
+    @staticmethod
+    def forward(ctx, alpha, values, trans_in):  # noqa: ANN001, ANN205
+        one_minus = 1.0 - alpha
+        local = torch.cumprod(one_minus, dim=-1)
+        excl = torch.cat([torch.ones_like(local[..., :1]), local[..., :-1]], dim=-1)
+        t_excl = trans_in * excl
+        live = t_excl > T_MIN
+        w = alpha * t_excl * live
+        contrib = torch.einsum("apk,akd->apd", w, values)
+        trans_out = trans_in * local[..., -1:]
+        ctx.save_for_backward(alpha, values, trans_in, w, trans_out, one_minus)
+        return contrib, trans_out
+
+    @staticmethod
+    def backward(ctx, g_contrib, g_trans):  # noqa: ANN001, ANN205
+        alpha, values, trans_in, w, trans_out, one_minus = ctx.saved_tensors
+        g_values = torch.einsum("apk,apd->akd", w, g_contrib)
+        s = torch.einsum("akd,apd->apk", values, g_contrib)  # v_k . g, per pixel
+        ws = w * s
+        # suffix sums over later Gaussians j > k, plus the transmittance's own gradient
+        total = ws.sum(-1, keepdim=True)
+        after = total - torch.cumsum(ws, dim=-1)
+        tail = after + trans_out * g_trans
+        t_excl_live = (w / alpha.clamp(min=1e-12)) * (alpha > 0)
+        g_alpha = t_excl_live * s - tail / one_minus.clamp(min=1e-6)
+        g_trans_in = (total + trans_out * g_trans) / trans_in.clamp(min=1e-12)
+        return g_alpha, g_values, g_trans_in
+
+
 def rasterize_camera(
     means2d: torch.Tensor,
     conics: torch.Tensor,
@@ -132,56 +172,68 @@ def rasterize_camera(
     visible: torch.Tensor,
     width: int,
     height: int,
-    chunk_elements: int = 6_000_000,
+    layer: int = 32,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Blend ``values`` (N, D) front to back: image (H, W, D) and alpha (H, W, 1)."""
+    """Blend ``values`` (N, D) front to back: image (H, W, D) and alpha (H, W, 1).
+
+    Every tile walks its depth-sorted list ``layer`` Gaussians at a time, carrying its
+    pixels' transmittance; a tile leaves the walk once all its pixels are saturated
+    (transmittance < 1e-4). Opaque surfaces are thus paid for only down to where they
+    hide everything, as gsplat's per-pixel early exit does.
+    """
     device, dtype = values.device, values.dtype
     D = values.shape[1]
+    P = TILE * TILE
     tiles, gids, ntx, nty = _bin(means2d, radii, depths, visible, width, height)
-    out = torch.zeros(nty * ntx, TILE * TILE, D + 1, device=device, dtype=dtype)
+    n_all = nty * ntx
+    colour_acc = torch.zeros(n_all, P, D, device=device, dtype=dtype)
+    alpha_acc = torch.zeros(n_all, P, 1, device=device, dtype=dtype)
     if len(tiles) > 0:
         uniq, counts = torch.unique_consecutive(tiles, return_counts=True)
         starts = torch.cumsum(counts, 0) - counts
-        by_len = torch.argsort(counts, descending=True)
         py, px = torch.meshgrid(torch.arange(TILE, device=device), torch.arange(TILE, device=device),
                                 indexing="ij")
         pix_local = torch.stack([px.reshape(-1), py.reshape(-1)], dim=-1).to(dtype) + 0.5
-        i = 0
-        n_tiles = len(uniq)
-        results = []
-        while i < n_tiles:
-            k_max = int(counts[by_len[i]])
-            n_chunk = max(1, min(n_tiles - i, chunk_elements // (TILE * TILE * max(k_max, 1))))
-            sel = by_len[i:i + n_chunk]
-            k_max = int(counts[sel].max())
-            ar = torch.arange(k_max, device=device)
-            lens = counts[sel]
-            gather = starts[sel][:, None] + ar[None, :]
-            valid = ar[None, :] < lens[:, None]
-            gidx = gids[torch.where(valid, gather, torch.zeros_like(gather))]
-            tile_ids = uniq[sel]
-            origin = torch.stack([(tile_ids % ntx) * TILE, (tile_ids // ntx) * TILE], dim=-1).to(dtype)
-            pix = origin[:, None, :] + pix_local[None]  # (T, P, 2)
-            mu = means2d[gidx]  # (T, K, 2)
-            con = conics[gidx]
-            dx = pix[:, :, None, 0] - mu[:, None, :, 0]
-            dy = pix[:, :, None, 1] - mu[:, None, :, 1]
+        origin = torch.stack([(uniq % ntx) * TILE, (uniq // ntx) * TILE], dim=-1).to(dtype)
+        pix_x = (origin[:, None, 0] + pix_local[None, :, 0])[:, :, None]  # (T, P, 1)
+        pix_y = (origin[:, None, 1] + pix_local[None, :, 1])[:, :, None]
+        trans = torch.ones(len(uniq), P, 1, device=device, dtype=dtype)  # of the active tiles
+        ar = torch.arange(layer, device=device)
+        active = torch.arange(len(uniq), device=device)
+        contributions: list[tuple[torch.Tensor, torch.Tensor]] = []
+        finished: list[tuple[torch.Tensor, torch.Tensor]] = []
+        px_all, py_all = pix_x, pix_y
+        offset = 0
+        while len(active) > 0:
+            lens = (counts[active] - offset).clamp(min=0, max=layer)
+            slot = ar[None, :] < lens[:, None]  # (A, L)
+            gather = (starts[active][:, None] + offset + ar[None, :]).clamp(max=len(gids) - 1)
+            g = gids[gather]
+            mu = means2d[g]
+            con = conics[g]
+            dx = px_all - mu[:, None, :, 0]
+            dy = py_all - mu[:, None, :, 1]
             power = -0.5 * (con[:, None, :, 0] * dx * dx + con[:, None, :, 2] * dy * dy) \
                 - con[:, None, :, 1] * dx * dy
-            alpha = (opacities[gidx][:, None, :] * torch.exp(power.clamp(max=0.0))).clamp(max=ALPHA_MAX)
-            keep = valid[:, None, :] & (power <= 0) & (alpha >= ALPHA_MIN)
-            alpha = torch.where(keep, alpha, torch.zeros_like(alpha))
-            trans = torch.cumprod(1.0 - alpha, dim=-1)
-            t_excl = torch.cat([torch.ones_like(trans[..., :1]), trans[..., :-1]], dim=-1)
-            alive = (t_excl > T_MIN).detach()
-            weights = torch.where(alive, alpha * t_excl, torch.zeros_like(alpha))
-            colour = torch.einsum("tpk,tkd->tpd", weights, values[gidx])
-            acc = weights.sum(-1, keepdim=True)
-            results.append((tile_ids, torch.cat([colour, acc], dim=-1)))
-            i += n_chunk
-        all_ids = torch.cat([r[0] for r in results])
-        all_vals = torch.cat([r[1] for r in results])
-        out = out.index_put((all_ids,), all_vals)
-    img = out.reshape(nty, ntx, TILE, TILE, D + 1).permute(0, 2, 1, 3, 4).reshape(nty * TILE, ntx * TILE, D + 1)
+            alpha = (opacities[g][:, None, :] * torch.exp(power.clamp(max=0.0))).clamp(max=ALPHA_MAX)
+            alpha = alpha * (slot[:, None, :] & (power <= 0) & (alpha >= ALPHA_MIN))
+            contrib, trans = _BlendLayer.apply(alpha, values[g], trans)
+            contributions.append((active, contrib))
+            offset += layer
+            still = (counts[active] > offset) & (trans.detach().amax(dim=(1, 2)) > T_MIN)
+            if not bool(still.all()):
+                finished.append((active[~still], trans[~still]))
+                active, trans = active[still], trans[still]
+                px_all, py_all = px_all[still], py_all[still]
+        ids = torch.cat([c[0] for c in contributions])
+        vals = torch.cat([c[1] for c in contributions])
+        colour_tiles = torch.zeros(len(uniq), P, D, device=device, dtype=dtype).index_add(0, ids, vals)
+        done_ids = torch.cat([f[0] for f in finished])
+        done_t = torch.cat([f[1] for f in finished])
+        trans_tiles = torch.ones(len(uniq), P, 1, device=device, dtype=dtype).index_copy(0, done_ids, done_t)
+        colour_acc = colour_acc.index_copy(0, uniq, colour_tiles)
+        alpha_acc = alpha_acc.index_copy(0, uniq, 1.0 - trans_tiles)
+    img = torch.cat([colour_acc, alpha_acc], dim=-1)
+    img = img.reshape(nty, ntx, TILE, TILE, D + 1).permute(0, 2, 1, 3, 4).reshape(nty * TILE, ntx * TILE, D + 1)
     img = img[:height, :width]
     return img[..., :D], img[..., D:]

@@ -1,0 +1,113 @@
+"""Synthetic training datasets from the simulator: views on a hemisphere around the table.
+
+For benchmarks and tests of the splat engine without the robot's scan (the ``scan``
+behaviour captures through the arm and the wrist camera instead). Depth is the
+stereo (SGBM) depth of each view, or the true depth when asked; the seed cloud is
+the back-projected depth of all views, voxel-downsampled.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pogs_bt.clock import SimClock
+from pogs_bt.motion.config import RobotSettings
+from pogs_bt.perception.cameras import Intrinsics
+from pogs_bt.perception.splat.dataset import write_frame_files, write_transforms
+from pogs_bt.perception.splat.ply import write_points
+from pogs_bt.perception.stereo import SGBMStereo
+from pogs_bt.sim.scene import look_at
+from pogs_bt.sim.world import SimSettings, SimWorld
+
+
+def voxel_downsample(points: np.ndarray, colours: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    counts = np.bincount(inverse).astype(np.float64)
+    mean_p = np.stack([np.bincount(inverse, points[:, i]) for i in range(3)], 1) / counts[:, None]
+    mean_c = np.stack([np.bincount(inverse, colours[:, i]) for i in range(3)], 1) / counts[:, None]
+    return mean_p.astype(np.float32), mean_c.astype(np.float32)
+
+
+def backproject(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,
+                stride: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    ys, xs = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+    z = depth[ys, xs]
+    ok = z > 0
+    xs, ys, z = xs[ok], ys[ok], z[ok]
+    cam = np.stack([(xs - K[0, 2]) / K[0, 0] * z, (ys - K[1, 2]) / K[1, 1] * z, z], axis=1)
+    pts = cam @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
+    col = rgb[ys, xs].astype(np.float32) / 255.0
+    return pts, col
+
+
+def hemisphere_poses(centre: np.ndarray, n: int, radius: float, elevation_deg: tuple[float, float],
+                     seed: int = 0) -> list[np.ndarray]:
+    """Camera poses looking at ``centre`` from a spiral over the hemisphere (golden angle)."""
+    poses = []
+    lo, hi = (math.radians(e) for e in elevation_deg)
+    for i in range(n):
+        elev = lo + (hi - lo) * (i + 0.5) / n
+        az = i * math.pi * (3 - math.sqrt(5)) + seed
+        eye = centre + radius * np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az),
+                                          math.sin(elev)])
+        poses.append(look_at(eye, centre))
+    return poses
+
+
+def make_orbit_dataset(
+    scene: str,
+    out: Path,
+    n_views: int = 24,
+    radius: float = 0.75,
+    elevation_deg: tuple[float, float] = (30.0, 70.0),
+    width: int = 320,
+    height: int = 180,
+    hfov_deg: float = 70.0,
+    depth: str = "stereo",
+    baseline: float = 0.12,
+    seed: int = 0,
+    voxel: float = 0.004,
+    max_points: int = 40000,
+) -> Path:
+    """Render a posed dataset of ``scene``; returns the transforms.json path."""
+    world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=scene, depth="none", show_robot=False),
+                     seed)
+    out.mkdir(parents=True, exist_ok=True)
+    K = Intrinsics.from_fov(width, height, hfov_deg)
+    stereo = SGBMStereo(num_disparities=int(math.ceil(K.fx * baseline / 0.3 / 16) * 16))
+    t = world.spec.table
+    centre = np.array([*np.mean([o.T_world_obj[:2, 3] for o in world.objects], axis=0), t.height + 0.05])
+    poses = hemisphere_poses(centre, n_views, radius, elevation_deg, seed)
+    frames, all_p, all_c = [], [], []
+    for i, T in enumerate(poses):
+        g = world.geometry()
+        left = world.renderer.render(g, K, T)
+        rgb = world.sensor.apply(left.rgb)
+        if depth == "stereo":
+            T_r = T.copy()
+            T_r[:3, 3] += T[:3, 0] * baseline
+            right = world.sensor.apply(world.renderer.render(g, K, T_r).rgb)
+            d = stereo.depth(rgb, right, K.fx, baseline)
+        else:
+            d = left.depth
+        frames.append(write_frame_files(out, i, rgb, d))
+        p, c = backproject(d, rgb, K.K, T)
+        all_p.append(p)
+        all_c.append(c)
+    pts, cols = np.concatenate(all_p), np.concatenate(all_c)
+    x0, y0, x1, y1 = world.table_bounds
+    inside = ((pts[:, 0] > x0 - 0.02) & (pts[:, 0] < x1 + 0.02) & (pts[:, 1] > y0 - 0.02)
+              & (pts[:, 1] < y1 + 0.02) & (pts[:, 2] > t.height - 0.02) & (pts[:, 2] < t.height + 0.5))
+    pts, cols = voxel_downsample(pts[inside], cols[inside], voxel)
+    if len(pts) > max_points:
+        keep = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
+        pts, cols = pts[keep], cols[keep]
+    write_points(out / "points.ply", pts, cols)
+    world.close()
+    return write_transforms(out, frames, K.K, width, height, poses, "points.ply",
+                            extra={"scene": scene, "depth_source": depth})
