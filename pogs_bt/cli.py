@@ -340,6 +340,10 @@ def _parser() -> argparse.ArgumentParser:
     p = sim_sub.add_parser("scenes", help="list the built-in scenes and assets")
     p.set_defaults(fn=cmd_sim_scenes)
 
+    from pogs_bt.perception.splat.cli import register as register_splat
+
+    register_splat(sub)
+
     return parser
 
 

@@ -304,8 +304,11 @@ def test_the_human_moves_the_servo_target_in_2d_or_3d(tier):
 def test_a_mission_runs_in_a_chosen_scene_with_its_seed(write):
     from pogs_bt.runner import run_mission
 
-    path = write("m.yaml", "mission: s\nworld: {backend: sim, scene: shoe_rack, seed: 4}\n"
-                 "tree: {wait: {duration: 0.2}}\n")
+    path = write(
+        "m.yaml",
+        "mission: s\nworld: {backend: sim, scene: shoe_rack, seed: 4}\n"
+        "tree: {wait: {duration: 0.2}}\n",
+    )
     result, run = run_mission(path, record=False)
     assert result.exit_code == 0
     assert run.world.scene_name == "shoe_rack" and run.world.seed == 4

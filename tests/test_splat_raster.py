@@ -73,8 +73,15 @@ def _scene(seed=0, n=6):
     logit_op = torch.randn(n, generator=g, dtype=torch.float64) * 0.5
     sh0 = torch.randn(n, 1, 3, generator=g, dtype=torch.float64) * 0.5
     feats = torch.randn(n, 4, generator=g, dtype=torch.float64)
-    return dict(means=means, quats=quats, scales=log_scales, opacities=logit_op, sh0=sh0,
-                shN=torch.zeros(n, 0, 3, dtype=torch.float64), features=feats)
+    return dict(
+        means=means,
+        quats=quats,
+        scales=log_scales,
+        opacities=logit_op,
+        sh0=sh0,
+        shN=torch.zeros(n, 0, 3, dtype=torch.float64),
+        features=feats,
+    )
 
 
 def _loss(params, weights, group_q=None, group_t=None):
@@ -93,8 +100,9 @@ def _loss(params, weights, group_q=None, group_t=None):
 @pytest.mark.parametrize("name", ["means", "scales", "opacities", "sh0", "features", "quats"])
 def test_gradients_match_finite_differences(name, n):
     params = _scene(n=n)
-    weights = torch.rand(1, H, W, 3 + 4 + 1 + 1, generator=torch.Generator().manual_seed(1),
-                         dtype=torch.float64)
+    weights = torch.rand(
+        1, H, W, 3 + 4 + 1 + 1, generator=torch.Generator().manual_seed(1), dtype=torch.float64
+    )
     _loss({k: v.clone() for k, v in params.items()}, weights).backward()
     analytic = _loss.model.params[name].grad.flatten()
     eps = 1e-6
@@ -106,12 +114,17 @@ def test_gradients_match_finite_differences(name, n):
         plus[name].view(-1)[i] += eps
         minus[name].view(-1)[i] -= eps
         numeric = (_loss(plus, weights) - _loss(minus, weights)) / (2 * eps)
-        assert analytic[i].item() == pytest.approx(numeric.item(), rel=1e-4, abs=1e-6), (name, int(i))
+        assert analytic[i].item() == pytest.approx(numeric.item(), rel=1e-4, abs=1e-6), (
+            name,
+            int(i),
+        )
 
 
 def test_gradients_of_group_poses_match_finite_differences():
     params = _scene()
-    weights = torch.rand(1, H, W, 9, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    weights = torch.rand(
+        1, H, W, 9, generator=torch.Generator().manual_seed(3), dtype=torch.float64
+    )
     q = torch.tensor([[0.99, 0.05, -0.03, 0.08], [1.0, 0.0, 0.02, -0.04]], dtype=torch.float64)
     t = torch.tensor([[0.01, -0.02, 0.03], [-0.02, 0.01, 0.0]], dtype=torch.float64)
     qv, tv = q.clone().requires_grad_(True), t.clone().requires_grad_(True)
@@ -124,7 +137,9 @@ def test_gradients_of_group_poses_match_finite_differences():
             minus.view(-1)[i] -= eps
             args_p = (plus, t) if which == "q" else (q, plus)
             args_m = (minus, t) if which == "q" else (q, minus)
-            numeric = (_loss(params, weights, *args_p) - _loss(params, weights, *args_m)) / (2 * eps)
+            numeric = (_loss(params, weights, *args_p) - _loss(params, weights, *args_m)) / (
+                2 * eps
+            )
             assert grad.view(-1)[i].item() == pytest.approx(numeric.item(), rel=1e-4, abs=1e-6)
 
 
@@ -136,12 +151,19 @@ def test_group_transform_moves_only_its_group():
     t = torch.tensor([[0.1, 0, 0], [0, 0, 0]], dtype=torch.float64)
     means, _ = model.transformed(q, t)
     m0 = params["means"]
-    assert torch.allclose(means[[0, 1, 5]], m0[[0, 1, 5]] + torch.tensor([0.1, 0, 0], dtype=torch.float64))
+    assert torch.allclose(
+        means[[0, 1, 5]], m0[[0, 1, 5]] + torch.tensor([0.1, 0, 0], dtype=torch.float64)
+    )
     assert torch.allclose(means[4], m0[4])
     rot = means[2]
     c, s = math.cos(1.0), math.sin(1.0)
-    assert torch.allclose(rot, torch.tensor([c * m0[2, 0] - s * m0[2, 1], s * m0[2, 0] + c * m0[2, 1],
-                                             m0[2, 2]], dtype=torch.float64))
+    assert torch.allclose(
+        rot,
+        torch.tensor(
+            [c * m0[2, 0] - s * m0[2, 1], s * m0[2, 0] + c * m0[2, 1], m0[2, 2]],
+            dtype=torch.float64,
+        ),
+    )
 
 
 def test_info_carries_what_densification_needs():
@@ -163,7 +185,7 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
     torch.manual_seed(0)
     n = 2000
     dev = "cuda"
-    means = (torch.randn(n, 3, device=dev) * 0.3 + torch.tensor([0, 0, 2.0], device=dev))
+    means = torch.randn(n, 3, device=dev) * 0.3 + torch.tensor([0, 0, 2.0], device=dev)
     quats = torch.randn(n, 4, device=dev)
     scales = torch.rand(n, 3, device=dev) * 0.03 + 0.01
     op = torch.rand(n, device=dev) * 0.8 + 0.1

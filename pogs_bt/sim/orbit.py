@@ -23,7 +23,9 @@ from pogs_bt.sim.scene import look_at
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 
-def voxel_downsample(points: np.ndarray, colours: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+def voxel_downsample(
+    points: np.ndarray, colours: np.ndarray, voxel: float
+) -> tuple[np.ndarray, np.ndarray]:
     keys = np.floor(points / voxel).astype(np.int64)
     _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
@@ -33,9 +35,10 @@ def voxel_downsample(points: np.ndarray, colours: np.ndarray, voxel: float) -> t
     return mean_p.astype(np.float32), mean_c.astype(np.float32)
 
 
-def backproject(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray,
-                stride: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    ys, xs = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+def backproject(
+    depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, stride: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    ys, xs = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
     z = depth[ys, xs]
     ok = z > 0
     xs, ys, z = xs[ok], ys[ok], z[ok]
@@ -45,16 +48,18 @@ def backproject(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_world_camer
     return pts, col
 
 
-def hemisphere_poses(centre: np.ndarray, n: int, radius: float, elevation_deg: tuple[float, float],
-                     seed: int = 0) -> list[np.ndarray]:
+def hemisphere_poses(
+    centre: np.ndarray, n: int, radius: float, elevation_deg: tuple[float, float], seed: int = 0
+) -> list[np.ndarray]:
     """Camera poses looking at ``centre`` from a spiral over the hemisphere (golden angle)."""
     poses = []
     lo, hi = (math.radians(e) for e in elevation_deg)
     for i in range(n):
         elev = lo + (hi - lo) * (i + 0.5) / n
         az = i * math.pi * (3 - math.sqrt(5)) + seed
-        eye = centre + radius * np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az),
-                                          math.sin(elev)])
+        eye = centre + radius * np.array(
+            [math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)]
+        )
         poses.append(look_at(eye, centre))
     return poses
 
@@ -75,13 +80,16 @@ def make_orbit_dataset(
     max_points: int = 40000,
 ) -> Path:
     """Render a posed dataset of ``scene``; returns the transforms.json path."""
-    world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=scene, depth="none", show_robot=False),
-                     seed)
+    world = SimWorld(
+        RobotSettings(), SimClock(), SimSettings(scene=scene, depth="none", show_robot=False), seed
+    )
     out.mkdir(parents=True, exist_ok=True)
     K = Intrinsics.from_fov(width, height, hfov_deg)
     stereo = SGBMStereo(num_disparities=int(math.ceil(K.fx * baseline / 0.3 / 16) * 16))
     t = world.spec.table
-    centre = np.array([*np.mean([o.T_world_obj[:2, 3] for o in world.objects], axis=0), t.height + 0.05])
+    centre = np.array(
+        [*np.mean([o.T_world_obj[:2, 3] for o in world.objects], axis=0), t.height + 0.05]
+    )
     poses = hemisphere_poses(centre, n_views, radius, elevation_deg, seed)
     frames, all_p, all_c = [], [], []
     for i, T in enumerate(poses):
@@ -101,13 +109,27 @@ def make_orbit_dataset(
         all_c.append(c)
     pts, cols = np.concatenate(all_p), np.concatenate(all_c)
     x0, y0, x1, y1 = world.table_bounds
-    inside = ((pts[:, 0] > x0 - 0.02) & (pts[:, 0] < x1 + 0.02) & (pts[:, 1] > y0 - 0.02)
-              & (pts[:, 1] < y1 + 0.02) & (pts[:, 2] > t.height - 0.02) & (pts[:, 2] < t.height + 0.5))
+    inside = (
+        (pts[:, 0] > x0 - 0.02)
+        & (pts[:, 0] < x1 + 0.02)
+        & (pts[:, 1] > y0 - 0.02)
+        & (pts[:, 1] < y1 + 0.02)
+        & (pts[:, 2] > t.height - 0.02)
+        & (pts[:, 2] < t.height + 0.5)
+    )
     pts, cols = voxel_downsample(pts[inside], cols[inside], voxel)
     if len(pts) > max_points:
         keep = np.random.default_rng(seed).choice(len(pts), max_points, replace=False)
         pts, cols = pts[keep], cols[keep]
     write_points(out / "points.ply", pts, cols)
     world.close()
-    return write_transforms(out, frames, K.K, width, height, poses, "points.ply",
-                            extra={"scene": scene, "depth_source": depth})
+    return write_transforms(
+        out,
+        frames,
+        K.K,
+        width,
+        height,
+        poses,
+        "points.ply",
+        extra={"scene": scene, "depth_source": depth},
+    )

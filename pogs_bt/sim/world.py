@@ -287,8 +287,11 @@ class SimWorld:
             shift = self.human.rng.uniform(-max_shift, max_shift, 2)
             yaw = math.atan2(start[1, 0], start[0, 0]) + self.human.rng.uniform(-0.52, 0.52)
             goal = yaw_pose(start[0, 3] + shift[0], start[1, 3] + shift[1], self.table_z, yaw)
-            clear = all(np.hypot(*(goal[:2, 3] - o.T_world_obj[:2, 3])) > obj.footprint_radius
-                        + o.footprint_radius for o in others)
+            clear = all(
+                np.hypot(*(goal[:2, 3] - o.T_world_obj[:2, 3]))
+                > obj.footprint_radius + o.footprint_radius
+                for o in others
+            )
             x0, y0, x1, y1 = self.table_bounds
             on_table = x0 < goal[0, 3] < x1 and y0 < goal[1, 3] < y1
             if clear and on_table and (cam is None or cam.sees(goal[:3, 3], obj.footprint_radius)):

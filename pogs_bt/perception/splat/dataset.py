@@ -83,22 +83,31 @@ def load_dataset(root: str | Path) -> Dataset:
             raise ValueError(f"{path}: frame {i} lacks {missing} (neither per frame nor global)")
         K = np.array([[get("fl_x"), 0, get("cx")], [0, get("fl_y"), get("cy")], [0, 0, 1.0]])
         c2w = np.asarray(f["transform_matrix"], float)
-        frames.append(Frame(
-            image_path=root / f["file_path"],
-            T_world_camera=c2w @ GL_TO_CV,
-            K=K, width=int(get("w")), height=int(get("h")),
-            depth_path=root / f["depth_file_path"] if f.get("depth_file_path") else None,
-            feature_path=root / f["feature_file_path"] if f.get("feature_file_path") else None,
-            meta={k: v for k, v in f.items() if k not in ("file_path", "transform_matrix")},
-        ))
+        frames.append(
+            Frame(
+                image_path=root / f["file_path"],
+                T_world_camera=c2w @ GL_TO_CV,
+                K=K,
+                width=int(get("w")),
+                height=int(get("h")),
+                depth_path=root / f["depth_file_path"] if f.get("depth_file_path") else None,
+                feature_path=root / f["feature_file_path"] if f.get("feature_file_path") else None,
+                meta={k: v for k, v in f.items() if k not in ("file_path", "transform_matrix")},
+            )
+        )
     if not frames:
         raise ValueError(f"{path}: no frames")
     ply = root / meta["ply_file_path"] if meta.get("ply_file_path") else None
     return Dataset(root, frames, ply, meta)
 
 
-def write_frame_files(root: Path, index: int, rgb: np.ndarray, depth: np.ndarray | None = None,
-                      features: np.ndarray | None = None) -> dict[str, str]:
+def write_frame_files(
+    root: Path,
+    index: int,
+    rgb: np.ndarray,
+    depth: np.ndarray | None = None,
+    features: np.ndarray | None = None,
+) -> dict[str, str]:
     """Write one view's files; returns the frame's path keys (relative to root)."""
     (root / "images").mkdir(parents=True, exist_ok=True)
     entry = {"file_path": f"images/{index:04d}.png"}
@@ -116,15 +125,35 @@ def write_frame_files(root: Path, index: int, rgb: np.ndarray, depth: np.ndarray
     return entry
 
 
-def write_transforms(root: Path, frames: list[dict], K: np.ndarray, width: int, height: int,
-                     T_world_cameras: list[np.ndarray], ply_file: str | None = None,
-                     extra: dict | None = None) -> Path:
+def write_transforms(
+    root: Path,
+    frames: list[dict],
+    K: np.ndarray,
+    width: int,
+    height: int,
+    T_world_cameras: list[np.ndarray],
+    ply_file: str | None = None,
+    extra: dict | None = None,
+) -> Path:
     """transforms.json for frames written with :func:`write_frame_files`."""
-    out = {"camera_model": "OPENCV", "fl_x": float(K[0, 0]), "fl_y": float(K[1, 1]),
-           "cx": float(K[0, 2]), "cy": float(K[1, 2]), "w": int(width), "h": int(height),
-           "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0, **(extra or {})}
-    out["frames"] = [{**f, "transform_matrix": (np.asarray(T) @ GL_TO_CV).tolist()}
-                     for f, T in zip(frames, T_world_cameras, strict=True)]
+    out = {
+        "camera_model": "OPENCV",
+        "fl_x": float(K[0, 0]),
+        "fl_y": float(K[1, 1]),
+        "cx": float(K[0, 2]),
+        "cy": float(K[1, 2]),
+        "w": int(width),
+        "h": int(height),
+        "k1": 0.0,
+        "k2": 0.0,
+        "p1": 0.0,
+        "p2": 0.0,
+        **(extra or {}),
+    }
+    out["frames"] = [
+        {**f, "transform_matrix": (np.asarray(T) @ GL_TO_CV).tolist()}
+        for f, T in zip(frames, T_world_cameras, strict=True)
+    ]
     if ply_file:
         out["ply_file_path"] = ply_file
     path = root / "transforms.json"

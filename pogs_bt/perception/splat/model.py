@@ -27,12 +27,15 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Hamilton product of wxyz quaternions (..., 4)."""
     aw, ax, ay, az = a.unbind(-1)
     bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], dim=-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
 
 
 def nearest_neighbour_distance(points: torch.Tensor, k: int = 3, chunk: int = 2048) -> torch.Tensor:
@@ -40,11 +43,11 @@ def nearest_neighbour_distance(points: torch.Tensor, k: int = 3, chunk: int = 20
     n = len(points)
     out = torch.empty(n, dtype=points.dtype, device=points.device)
     for start in range(0, n, chunk):
-        q = points[start:start + chunk]
+        q = points[start : start + chunk]
         d = torch.cdist(q, points)
         d[torch.arange(len(q)), torch.arange(start, start + len(q))] = float("inf")
         kk = min(k, max(1, n - 1))
-        out[start:start + chunk] = d.topk(kk, largest=False).values.mean(dim=1)
+        out[start : start + chunk] = d.topk(kk, largest=False).values.mean(dim=1)
     return out
 
 
@@ -58,11 +61,21 @@ class Camera:
     height: int
 
     @classmethod
-    def from_pose(cls, T_world_camera: np.ndarray, K: np.ndarray, width: int, height: int,
-                  device: torch.device | str = "cpu") -> Camera:
+    def from_pose(
+        cls,
+        T_world_camera: np.ndarray,
+        K: np.ndarray,
+        width: int,
+        height: int,
+        device: torch.device | str = "cpu",
+    ) -> Camera:
         view = np.linalg.inv(np.asarray(T_world_camera, float))
-        return cls(torch.tensor(view, dtype=torch.float32, device=device),
-                   torch.tensor(np.asarray(K, float), dtype=torch.float32, device=device), width, height)
+        return cls(
+            torch.tensor(view, dtype=torch.float32, device=device),
+            torch.tensor(np.asarray(K, float), dtype=torch.float32, device=device),
+            width,
+            height,
+        )
 
     def scaled(self, factor: float) -> Camera:
         K = self.K.clone()
@@ -75,16 +88,26 @@ class Camera:
 class GaussianModel:
     """Gaussians as a ParameterDict plus object groups."""
 
-    def __init__(self, params: dict[str, torch.Tensor], sh_degree: int = 3,
-                 group_ids: torch.Tensor | None = None) -> None:
+    def __init__(
+        self,
+        params: dict[str, torch.Tensor],
+        sh_degree: int = 3,
+        group_ids: torch.Tensor | None = None,
+    ) -> None:
         self.params = torch.nn.ParameterDict(
-            {k: v if isinstance(v, torch.nn.Parameter) else torch.nn.Parameter(v)
-             for k, v in params.items()})
+            {
+                k: v if isinstance(v, torch.nn.Parameter) else torch.nn.Parameter(v)
+                for k, v in params.items()
+            }
+        )
         self.max_sh_degree = sh_degree
         self.active_sh_degree = sh_degree
         n = len(self.params["means"])
-        self.group_ids = group_ids if group_ids is not None else torch.full(
-            (n,), -1, dtype=torch.long, device=self.params["means"].device)
+        self.group_ids = (
+            group_ids
+            if group_ids is not None
+            else torch.full((n,), -1, dtype=torch.long, device=self.params["means"].device)
+        )
 
     # --- construction -------------------------------------------------------------------
     @classmethod
@@ -110,7 +133,9 @@ class GaussianModel:
             "means": pts,
             "quats": quats,
             "scales": torch.log(dist)[:, None].repeat(1, 3),
-            "opacities": torch.full((n,), math.log(initial_opacity / (1 - initial_opacity)), device=device),
+            "opacities": torch.full(
+                (n,), math.log(initial_opacity / (1 - initial_opacity)), device=device
+            ),
             "sh0": rgb_to_sh0(rgb)[:, None, :],
             "shN": shN,
         }
@@ -135,8 +160,9 @@ class GaussianModel:
         return torch.cat([self.params["sh0"], self.params["shN"]], dim=1)
 
     # --- rendering ----------------------------------------------------------------------
-    def transformed(self, group_quats: torch.Tensor | None = None,
-                    group_trans: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def transformed(
+        self, group_quats: torch.Tensor | None = None, group_trans: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Means and quats with each group's rigid transform applied (about the world origin).
 
         ``group_quats`` (G, 4) wxyz and ``group_trans`` (G, 3): group g's Gaussians move by
@@ -177,12 +203,29 @@ class GaussianModel:
         sh = self.sh() if with_rgb else None
         feats = p["features"] if (with_features and "features" in p) else None
         if mask is not None:
-            means, quats, scales, opacities = means[mask], quats[mask], scales[mask], opacities[mask]
+            means, quats, scales, opacities = (
+                means[mask],
+                quats[mask],
+                scales[mask],
+                opacities[mask],
+            )
             sh = sh[mask] if sh is not None else None
             feats = feats[mask] if feats is not None else None
         viewmats = torch.stack([c.viewmat for c in cameras])
         Ks = torch.stack([c.K for c in cameras])
         w, h = cameras[0].width, cameras[0].height
-        return rasterize(means, quats, scales, opacities, viewmats, Ks, w, h, sh=sh,
-                         sh_degree=self.active_sh_degree, features=feats, backend=backend,
-                         background=background)
+        return rasterize(
+            means,
+            quats,
+            scales,
+            opacities,
+            viewmats,
+            Ks,
+            w,
+            h,
+            sh=sh,
+            sh_degree=self.active_sh_degree,
+            features=feats,
+            backend=backend,
+            background=background,
+        )

@@ -10,16 +10,31 @@ from pathlib import Path
 
 import numpy as np
 
-_TYPES = {"float": "f4", "float32": "f4", "double": "f8", "float64": "f8", "uchar": "u1",
-          "uint8": "u1", "char": "i1", "int8": "i1", "ushort": "u2", "uint16": "u2", "short": "i2",
-          "int16": "i2", "uint": "u4", "uint32": "u4", "int": "i4", "int32": "i4"}
+_TYPES = {
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+    "uchar": "u1",
+    "uint8": "u1",
+    "char": "i1",
+    "int8": "i1",
+    "ushort": "u2",
+    "uint16": "u2",
+    "short": "i2",
+    "int16": "i2",
+    "uint": "u4",
+    "uint32": "u4",
+    "int": "i4",
+    "int32": "i4",
+}
 
 
 def read_vertices(path: str | Path) -> dict[str, np.ndarray]:
     """The vertex element's properties by name."""
     data = Path(path).read_bytes()
     end = data.index(b"end_header") + len(b"end_header")
-    end += 2 if data[end:end + 2] == b"\r\n" else 1
+    end += 2 if data[end : end + 2] == b"\r\n" else 1
     header = data[:end].decode("ascii").splitlines()
     fmt = next(line.split()[1] for line in header if line.startswith("format"))
     count, props, in_vertex = 0, [], False
@@ -38,7 +53,9 @@ def read_vertices(path: str | Path) -> dict[str, np.ndarray]:
         return {name: body[:, i].astype(t) for i, (name, t) in enumerate(props)}
     if fmt != "binary_little_endian":
         raise ValueError(f"{path}: PLY format {fmt} is not supported")
-    arr = np.frombuffer(data, dtype=np.dtype([(n, "<" + t) for n, t in props]), count=count, offset=end)
+    arr = np.frombuffer(
+        data, dtype=np.dtype([(n, "<" + t) for n, t in props]), count=count, offset=end
+    )
     return {name: np.array(arr[name]) for name, _ in props}
 
 
@@ -70,5 +87,14 @@ def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 def write_points(path: str | Path, xyz: np.ndarray, rgb: np.ndarray) -> None:
     rgb8 = np.clip(np.asarray(rgb) * 255.0, 0, 255).astype(np.uint8)
-    write_vertices(path, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-                          "red": rgb8[:, 0], "green": rgb8[:, 1], "blue": rgb8[:, 2]})
+    write_vertices(
+        path,
+        {
+            "x": xyz[:, 0],
+            "y": xyz[:, 1],
+            "z": xyz[:, 2],
+            "red": rgb8[:, 0],
+            "green": rgb8[:, 1],
+            "blue": rgb8[:, 2],
+        },
+    )

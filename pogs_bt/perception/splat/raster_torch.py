@@ -31,9 +31,15 @@ def quat_to_rotmat(q: torch.Tensor) -> torch.Tensor:
     w, x, y, z = q.unbind(-1)
     return torch.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         dim=-1,
     ).reshape(*q.shape[:-1], 3, 3)
@@ -61,13 +67,16 @@ def project(
     cx, cy = Ks[:, 0, 2][:, None], Ks[:, 1, 2][:, None]
     # as gsplat/3DGS: clamp far-off-axis projections so the Jacobian stays sane
     tan_x, tan_y = 0.5 * width / fx, 0.5 * height / fy
-    tx = zc * torch.minimum(torch.maximum(p[..., 0] / zc, -(cx / fx + 0.3 * tan_x)),
-                            (width - cx) / fx + 0.3 * tan_x)
-    ty = zc * torch.minimum(torch.maximum(p[..., 1] / zc, -(cy / fy + 0.3 * tan_y)),
-                            (height - cy) / fy + 0.3 * tan_y)
+    tx = zc * torch.minimum(
+        torch.maximum(p[..., 0] / zc, -(cx / fx + 0.3 * tan_x)), (width - cx) / fx + 0.3 * tan_x
+    )
+    ty = zc * torch.minimum(
+        torch.maximum(p[..., 1] / zc, -(cy / fy + 0.3 * tan_y)), (height - cy) / fy + 0.3 * tan_y
+    )
     zero = torch.zeros_like(zc)
-    J = torch.stack([fx / zc, zero, -fx * tx / (zc * zc), zero, fy / zc, -fy * ty / (zc * zc)],
-                    dim=-1).reshape(*zc.shape, 2, 3)
+    J = torch.stack(
+        [fx / zc, zero, -fx * tx / (zc * zc), zero, fy / zc, -fy * ty / (zc * zc)], dim=-1
+    ).reshape(*zc.shape, 2, 3)
     Rq = quat_to_rotmat(F.normalize(quats, dim=-1))
     M = Rq * scales[:, None, :]
     cov3d = M @ M.transpose(1, 2)
@@ -86,15 +95,26 @@ def project(
         ry = torch.ceil(3.0 * torch.sqrt(c.clamp(min=0)))
         mx, my = means2d[..., 0], means2d[..., 1]
         visible = (
-            (z > near) & (z < far) & det_ok
-            & (mx + rx > 0) & (mx - rx < width) & (my + ry > 0) & (my - ry < height)
+            (z > near)
+            & (z < far)
+            & det_ok
+            & (mx + rx > 0)
+            & (mx - rx < width)
+            & (my + ry > 0)
+            & (my - ry < height)
         )
         radii = torch.stack([rx, ry], dim=-1).to(torch.int32) * visible[..., None]
     return means2d, conics, z, radii, visible
 
 
-def _bin(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, visible: torch.Tensor,
-         width: int, height: int) -> tuple[torch.Tensor, torch.Tensor, int, int]:
+def _bin(
+    means2d: torch.Tensor,
+    radii: torch.Tensor,
+    depths: torch.Tensor,
+    visible: torch.Tensor,
+    width: int,
+    height: int,
+) -> tuple[torch.Tensor, torch.Tensor, int, int]:
     """(tile id, Gaussian id) pairs sorted by tile then depth; and the tile grid size."""
     ntx, nty = math.ceil(width / TILE), math.ceil(height / TILE)
     ids = torch.nonzero(visible).squeeze(1)
@@ -122,44 +142,77 @@ def _bin(means2d: torch.Tensor, radii: torch.Tensor, depths: torch.Tensor, visib
     return tile[order], ids[gauss[order]], ntx, nty
 
 
-class _BlendLayer(torch.autograd.Function):
-    """Front-to-back blending of one layer of L depth-sorted Gaussians over P pixels.
+class _Layer(torch.autograd.Function):
+    """One layer of L depth-sorted Gaussians over the P pixels of A tiles, fused.
 
-    Inputs: alpha (A, P, L), values (A, L, D), trans_in (A, P, 1). Outputs: the layer's
-    contribution (A, P, D) and the transmittance after it (A, P, 1). Gaussians met once
-    transmittance is below 1e-4 contribute nothing (gsplat's early stop) but still
-    attenuate it, so alpha = 1 - transmittance stays smooth. The backward is
-    written out (suffix sums instead of autograd through cumprod), which saves most of
-    the elementwise work of a naive autograd graph.
+    Forward: Gaussian falloff at each pixel, alpha (clamped to 0.99, dropped under
+    1/255), front-to-back blending from the incoming transmittance. Backward is
+    written out (suffix sums, recomputed falloff) so that no (A, P, L) intermediate
+    beyond alpha and the weights is kept, and autograd sees only the gathers.
+    Gaussians met once transmittance is below 1e-4 contribute nothing (gsplat's early
+    stop) but still attenuate it, so alpha = 1 - transmittance stays smooth.
+
+    Inputs: means2d (A, L, 2), conics (A, L, 3), opacities (A, L), values (A, L, D),
+    trans_in (A, P, 1); constants pixels (A, P, 2) and slot (A, L) (real entries).
+    Outputs: contribution (A, P, D), transmittance after the layer (A, P, 1).
     """
 
     @staticmethod
-    def forward(ctx, alpha, values, trans_in):  # noqa: ANN001, ANN205
+    def _falloff(mu, con, pix):
+        dx = pix[:, :, None, 0] - mu[:, None, :, 0]
+        dy = pix[:, :, None, 1] - mu[:, None, :, 1]
+        power = (
+            -0.5 * (con[:, None, :, 0] * dx * dx + con[:, None, :, 2] * dy * dy)
+            - con[:, None, :, 1] * dx * dy
+        )
+        return dx, dy, power
+
+    @staticmethod
+    def forward(ctx, mu, con, op, values, trans_in, pix, slot):
+        _, _, power = _Layer._falloff(mu, con, pix)
+        raw = op[:, None, :] * torch.exp(power.clamp(max=0.0))
+        keep = slot[:, None, :] & (power <= 0) & (raw >= ALPHA_MIN)
+        alpha = raw.clamp(max=ALPHA_MAX) * keep
         one_minus = 1.0 - alpha
         local = torch.cumprod(one_minus, dim=-1)
         excl = torch.cat([torch.ones_like(local[..., :1]), local[..., :-1]], dim=-1)
         t_excl = trans_in * excl
-        live = t_excl > T_MIN
-        w = alpha * t_excl * live
+        w = alpha * t_excl * (t_excl > T_MIN)
         contrib = torch.einsum("apk,akd->apd", w, values)
         trans_out = trans_in * local[..., -1:]
-        ctx.save_for_backward(alpha, values, trans_in, w, trans_out, one_minus)
+        ctx.save_for_backward(mu, con, op, values, trans_in, pix, alpha, w, trans_out)
         return contrib, trans_out
 
     @staticmethod
-    def backward(ctx, g_contrib, g_trans):  # noqa: ANN001, ANN205
-        alpha, values, trans_in, w, trans_out, one_minus = ctx.saved_tensors
+    def backward(ctx, g_contrib, g_trans):
+        mu, con, op, values, trans_in, pix, alpha, w, trans_out = ctx.saved_tensors
         g_values = torch.einsum("apk,apd->akd", w, g_contrib)
-        s = torch.einsum("akd,apd->apk", values, g_contrib)  # v_k . g, per pixel
+        s = torch.einsum("akd,apd->apk", values, g_contrib)
         ws = w * s
-        # suffix sums over later Gaussians j > k, plus the transmittance's own gradient
         total = ws.sum(-1, keepdim=True)
-        after = total - torch.cumsum(ws, dim=-1)
-        tail = after + trans_out * g_trans
-        t_excl_live = (w / alpha.clamp(min=1e-12)) * (alpha > 0)
-        g_alpha = t_excl_live * s - tail / one_minus.clamp(min=1e-6)
+        tail = total - torch.cumsum(ws, dim=-1) + trans_out * g_trans
+        t_excl_live = w / alpha.clamp(min=1e-12)
+        g_alpha = t_excl_live * s - tail / (1.0 - alpha)
         g_trans_in = (total + trans_out * g_trans) / trans_in.clamp(min=1e-12)
-        return g_alpha, g_values, g_trans_in
+        # through alpha = op * exp(power), where not clamped and kept
+        g_alpha = g_alpha * ((alpha > 0) & (alpha < ALPHA_MAX))
+        dx, dy, power = _Layer._falloff(mu, con, pix)
+        falloff = torch.exp(power.clamp(max=0.0))
+        g_op = (g_alpha * falloff).sum(1)
+        g_power = g_alpha * alpha  # d alpha / d power = op * falloff = alpha (unclamped here)
+        a, b, c = con[:, None, :, 0], con[:, None, :, 1], con[:, None, :, 2]
+        g_mu = torch.stack(
+            [(g_power * (a * dx + b * dy)).sum(1), (g_power * (c * dy + b * dx)).sum(1)], dim=-1
+        )
+        g_con = torch.stack(
+            [
+                (g_power * (-0.5 * dx * dx)).sum(1),
+                (g_power * (-dx * dy)).sum(1),
+                (g_power * (-0.5 * dy * dy)).sum(1),
+            ],
+            dim=-1,
+        )
+        return g_mu, g_con, g_op, g_values, g_trans_in, None, None
 
 
 def rasterize_camera(
@@ -191,8 +244,9 @@ def rasterize_camera(
     if len(tiles) > 0:
         uniq, counts = torch.unique_consecutive(tiles, return_counts=True)
         starts = torch.cumsum(counts, 0) - counts
-        py, px = torch.meshgrid(torch.arange(TILE, device=device), torch.arange(TILE, device=device),
-                                indexing="ij")
+        py, px = torch.meshgrid(
+            torch.arange(TILE, device=device), torch.arange(TILE, device=device), indexing="ij"
+        )
         pix_local = torch.stack([px.reshape(-1), py.reshape(-1)], dim=-1).to(dtype) + 0.5
         origin = torch.stack([(uniq % ntx) * TILE, (uniq // ntx) * TILE], dim=-1).to(dtype)
         pix_x = (origin[:, None, 0] + pix_local[None, :, 0])[:, :, None]  # (T, P, 1)
@@ -209,15 +263,10 @@ def rasterize_camera(
             slot = ar[None, :] < lens[:, None]  # (A, L)
             gather = (starts[active][:, None] + offset + ar[None, :]).clamp(max=len(gids) - 1)
             g = gids[gather]
-            mu = means2d[g]
-            con = conics[g]
-            dx = px_all - mu[:, None, :, 0]
-            dy = py_all - mu[:, None, :, 1]
-            power = -0.5 * (con[:, None, :, 0] * dx * dx + con[:, None, :, 2] * dy * dy) \
-                - con[:, None, :, 1] * dx * dy
-            alpha = (opacities[g][:, None, :] * torch.exp(power.clamp(max=0.0))).clamp(max=ALPHA_MAX)
-            alpha = alpha * (slot[:, None, :] & (power <= 0) & (alpha >= ALPHA_MIN))
-            contrib, trans = _BlendLayer.apply(alpha, values[g], trans)
+            pix = torch.stack([px_all[..., 0], py_all[..., 0]], dim=-1)
+            contrib, trans = _Layer.apply(
+                means2d[g], conics[g], opacities[g], values[g], trans, pix, slot
+            )
             contributions.append((active, contrib))
             offset += layer
             still = (counts[active] > offset) & (trans.detach().amax(dim=(1, 2)) > T_MIN)
@@ -227,13 +276,21 @@ def rasterize_camera(
                 px_all, py_all = px_all[still], py_all[still]
         ids = torch.cat([c[0] for c in contributions])
         vals = torch.cat([c[1] for c in contributions])
-        colour_tiles = torch.zeros(len(uniq), P, D, device=device, dtype=dtype).index_add(0, ids, vals)
+        colour_tiles = torch.zeros(len(uniq), P, D, device=device, dtype=dtype).index_add(
+            0, ids, vals
+        )
         done_ids = torch.cat([f[0] for f in finished])
         done_t = torch.cat([f[1] for f in finished])
-        trans_tiles = torch.ones(len(uniq), P, 1, device=device, dtype=dtype).index_copy(0, done_ids, done_t)
+        trans_tiles = torch.ones(len(uniq), P, 1, device=device, dtype=dtype).index_copy(
+            0, done_ids, done_t
+        )
         colour_acc = colour_acc.index_copy(0, uniq, colour_tiles)
         alpha_acc = alpha_acc.index_copy(0, uniq, 1.0 - trans_tiles)
     img = torch.cat([colour_acc, alpha_acc], dim=-1)
-    img = img.reshape(nty, ntx, TILE, TILE, D + 1).permute(0, 2, 1, 3, 4).reshape(nty * TILE, ntx * TILE, D + 1)
+    img = (
+        img.reshape(nty, ntx, TILE, TILE, D + 1)
+        .permute(0, 2, 1, 3, 4)
+        .reshape(nty * TILE, ntx * TILE, D + 1)
+    )
     img = img[:height, :width]
     return img[..., :D], img[..., D:]

@@ -48,12 +48,19 @@ def resolve_device(device: str) -> torch.device:
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("device: cuda was asked for, but torch sees no CUDA GPU (use auto or cpu)")
+        raise RuntimeError(
+            "device: cuda was asked for, but torch sees no CUDA GPU (use auto or cpu)"
+        )
     return torch.device(device)
 
 
-def _colours(means: torch.Tensor, sh: torch.Tensor | None, sh_degree: int, viewmats: torch.Tensor,
-             features: torch.Tensor | None) -> torch.Tensor | None:
+def _colours(
+    means: torch.Tensor,
+    sh: torch.Tensor | None,
+    sh_degree: int,
+    viewmats: torch.Tensor,
+    features: torch.Tensor | None,
+) -> torch.Tensor | None:
     """Per-camera values to blend: (C, N, 3 + F) with view-dependent RGB from SH."""
     C = viewmats.shape[0]
     parts = []
@@ -96,29 +103,61 @@ def rasterize(
     values = _colours(means, sh, sh_degree, viewmats, features)
     n_rgb = 3 if sh is not None else 0
     if backend == "gsplat":
-        return _rasterize_gsplat(means, quats, scales, opacities, viewmats, Ks, width, height, values,
-                                 n_rgb, background, near, far)
+        return _rasterize_gsplat(
+            means,
+            quats,
+            scales,
+            opacities,
+            viewmats,
+            Ks,
+            width,
+            height,
+            values,
+            n_rgb,
+            background,
+            near,
+            far,
+        )
     means2d, conics, depths, radii, visible = raster_torch.project(
-        means, quats, scales, viewmats, Ks, width, height, near, far)
+        means, quats, scales, viewmats, Ks, width, height, near, far
+    )
     C = viewmats.shape[0]
     images, alphas = [], []
     for c in range(C):
-        vals = depths[c][:, None] if values is None else torch.cat([values[c], depths[c][:, None]], -1)
+        vals = (
+            depths[c][:, None] if values is None else torch.cat([values[c], depths[c][:, None]], -1)
+        )
         img, alpha = raster_torch.rasterize_camera(
-            means2d[c], conics[c], opacities, vals, radii[c], depths[c], visible[c], width, height)
+            means2d[c], conics[c], opacities, vals, radii[c], depths[c], visible[c], width, height
+        )
         images.append(img)
         alphas.append(alpha)
     image = torch.stack(images)
     alpha = torch.stack(alphas)
-    info = {"means2d": means2d, "radii": radii, "width": width, "height": height, "n_cameras": C,
-            "gaussian_ids": None, "depths": depths, "visible": visible}
+    info = {
+        "means2d": means2d,
+        "radii": radii,
+        "width": width,
+        "height": height,
+        "n_cameras": C,
+        "gaussian_ids": None,
+        "depths": depths,
+        "visible": visible,
+    }
     return _split(image, alpha, n_rgb, background, info)
 
 
-def _split(image: torch.Tensor, alpha: torch.Tensor, n_rgb: int, background: torch.Tensor | None,
-           info: dict[str, Any]) -> Render:
+def _split(
+    image: torch.Tensor,
+    alpha: torch.Tensor,
+    n_rgb: int,
+    background: torch.Tensor | None,
+    info: dict[str, Any],
+) -> Render:
     acc_depth = image[..., -1:]
-    depth = torch.where(alpha > 1e-6, acc_depth / alpha.clamp(min=1e-6), torch.zeros_like(acc_depth))
+    depth = torch.where(
+        alpha > 1e-6, acc_depth / alpha.clamp(min=1e-6), torch.zeros_like(acc_depth)
+    )
     rgb = image[..., :n_rgb] if n_rgb else None
     if rgb is not None and background is not None:
         rgb = rgb + (1.0 - alpha) * background
@@ -126,16 +165,41 @@ def _split(image: torch.Tensor, alpha: torch.Tensor, n_rgb: int, background: tor
     return Render(rgb, feats, depth, alpha, info)
 
 
-def _rasterize_gsplat(means, quats, scales, opacities, viewmats, Ks, width, height, values, n_rgb,  # noqa: ANN001
-                      background, near, far) -> Render:
+def _rasterize_gsplat(
+    means,
+    quats,
+    scales,
+    opacities,
+    viewmats,
+    Ks,
+    width,
+    height,
+    values,
+    n_rgb,
+    background,
+    near,
+    far,
+) -> Render:
     from gsplat import rasterization
 
     C = viewmats.shape[0]
     if values is None:
         values = torch.zeros(C, means.shape[0], 1, device=means.device)
     image, alpha, info = rasterization(
-        means, quats, scales, opacities, values, viewmats, Ks, width, height,
-        near_plane=near, far_plane=far, sh_degree=None, packed=False, render_mode="RGB+ED",
+        means,
+        quats,
+        scales,
+        opacities,
+        values,
+        viewmats,
+        Ks,
+        width,
+        height,
+        near_plane=near,
+        far_plane=far,
+        sh_degree=None,
+        packed=False,
+        render_mode="RGB+ED",
     )
     # gsplat's ED channel is already expected depth; re-express as accumulated to share _split
     acc = image[..., -1:] * alpha

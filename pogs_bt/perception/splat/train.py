@@ -57,6 +57,7 @@ class TrainConfig:
     prune_opacity: float = 0.005
     max_gaussians: int = 60_000
     initial_opacity: float = 0.5
+    initial_scale: float = 0.5  # times the mean 3-NN distance: less overlap, faster on a CPU
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     holdout_every: int = 8
     report_every: int = 25
@@ -68,12 +69,27 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     # CPU-friendly: half-resolution views, SH degree 1, few steps.
-    "fast": {"steps": 1500, "resolution_scale": 0.5, "sh_degree": 1, "refine_start": 200,
-             "refine_stop": 1100, "refine_every": 100, "max_gaussians": 60_000},
+    "fast": {
+        "steps": 1500,
+        "resolution_scale": 0.5,
+        "sh_degree": 1,
+        "refine_start": 200,
+        "refine_stop": 1100,
+        "refine_every": 100,
+        "max_gaussians": 60_000,
+    },
     # The POGS/splatfacto-like schedule for a GPU.
-    "full": {"steps": 7000, "resolution_scale": 1.0, "sh_degree": 3, "sh_increase_every": 1000,
-             "refine_start": 500, "refine_stop": 5000, "refine_every": 100, "reset_every": 3000,
-             "max_gaussians": 400_000},
+    "full": {
+        "steps": 7000,
+        "resolution_scale": 1.0,
+        "sh_degree": 3,
+        "sh_increase_every": 1000,
+        "refine_start": 500,
+        "refine_stop": 5000,
+        "refine_every": 100,
+        "reset_every": 3000,
+        "max_gaussians": 400_000,
+    },
 }
 
 
@@ -89,9 +105,11 @@ def make_config(preset: str = "fast", **overrides: Any) -> TrainConfig:
 # --- losses ---------------------------------------------------------------------------
 
 
-def _gaussian_window(size: int = 11, sigma: float = 1.5, device: torch.device | None = None) -> torch.Tensor:
+def _gaussian_window(
+    size: int = 11, sigma: float = 1.5, device: torch.device | None = None
+) -> torch.Tensor:
     x = torch.arange(size, dtype=torch.float32, device=device) - size // 2
-    g = torch.exp(-(x ** 2) / (2 * sigma ** 2))
+    g = torch.exp(-(x**2) / (2 * sigma**2))
     g = g / g.sum()
     return (g[:, None] * g[None, :])[None, None]
 
@@ -103,11 +121,11 @@ def ssim(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     w = _gaussian_window(device=a.device)
     pad = w.shape[-1] // 2
     mu_x, mu_y = F.conv2d(x, w, padding=pad), F.conv2d(y, w, padding=pad)
-    sxx = F.conv2d(x * x, w, padding=pad) - mu_x ** 2
-    syy = F.conv2d(y * y, w, padding=pad) - mu_y ** 2
+    sxx = F.conv2d(x * x, w, padding=pad) - mu_x**2
+    syy = F.conv2d(y * y, w, padding=pad) - mu_y**2
     sxy = F.conv2d(x * y, w, padding=pad) - mu_x * mu_y
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    s = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x ** 2 + mu_y ** 2 + c1) * (sxx + syy + c2))
+    c1, c2 = 0.01**2, 0.03**2
+    s = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x**2 + mu_y**2 + c1) * (sxx + syy + c2))
     return s.mean()
 
 
@@ -137,7 +155,9 @@ class View:
     features: torch.Tensor | None
 
 
-def load_views(dataset: Dataset, indices: list[int], scale: float, device: torch.device) -> list[View]:
+def load_views(
+    dataset: Dataset, indices: list[int], scale: float, device: torch.device
+) -> list[View]:
     import cv2
 
     views = []
@@ -152,11 +172,14 @@ def load_views(dataset: Dataset, indices: list[int], scale: float, device: torch
             d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
         feats = f.features()
         cam = Camera.from_pose(f.T_world_camera, f.K, f.width, f.height, device).scaled(w / f.width)
-        views.append(View(
-            cam, torch.tensor(rgb, device=device),
-            torch.tensor(d, device=device)[..., None] if d is not None else None,
-            torch.tensor(feats, device=device) if feats is not None else None,
-        ))
+        views.append(
+            View(
+                cam,
+                torch.tensor(rgb, device=device),
+                torch.tensor(d, device=device)[..., None] if d is not None else None,
+                torch.tensor(feats, device=device) if feats is not None else None,
+            )
+        )
     return views
 
 
@@ -204,24 +227,42 @@ def train(
         if dataset.ply_path is None:
             raise ValueError("the dataset names no seed point cloud (ply_file_path)")
         xyz, rgb = read_points(dataset.ply_path)
-        model = GaussianModel.from_points(xyz, rgb, feature_dim, config.sh_degree,
-                                          config.initial_opacity, device)
+        model = GaussianModel.from_points(
+            xyz,
+            rgb,
+            feature_dim,
+            config.sh_degree,
+            config.initial_opacity,
+            device,
+            config.initial_scale,
+        )
     model.active_sh_degree = 0
     extent = scene_extent(dataset)
-    lrs = {"means": config.lr_means * extent, "scales": config.lr_scales, "quats": config.lr_quats,
-           "opacities": config.lr_opacities, "sh0": config.lr_sh0, "shN": config.lr_shN,
-           "features": config.lr_features}
+    lrs = {
+        "means": config.lr_means * extent,
+        "scales": config.lr_scales,
+        "quats": config.lr_quats,
+        "opacities": config.lr_opacities,
+        "sh0": config.lr_sh0,
+        "shN": config.lr_shN,
+        "features": config.lr_features,
+    }
     optimizers = {k: torch.optim.Adam([p], lr=lrs[k], eps=1e-15) for k, p in model.params.items()}
     strategy = DefaultStrategy(
-        prune_opa=config.prune_opacity, grow_grad2d=config.grow_grad2d,
-        refine_start_iter=config.refine_start, refine_stop_iter=config.refine_stop,
-        refine_every=config.refine_every, reset_every=config.reset_every, verbose=False,
+        prune_opa=config.prune_opacity,
+        grow_grad2d=config.grow_grad2d,
+        refine_start_iter=config.refine_start,
+        refine_stop_iter=config.refine_stop,
+        refine_every=config.refine_every,
+        reset_every=config.reset_every,
+        verbose=False,
     )
     strategy.check_sanity(model.params, optimizers)
     state = strategy.initialize_state(scene_scale=extent)
     background = torch.tensor(config.background, device=device, dtype=torch.float32)
     means_scheduler = torch.optim.lr_scheduler.ExponentialLR(
-        optimizers["means"], gamma=0.01 ** (1.0 / max(config.steps, 1)))
+        optimizers["means"], gamma=0.01 ** (1.0 / max(config.steps, 1))
+    )
     history: list[dict[str, float]] = []
     t0 = time.monotonic()
     step = 0
@@ -232,17 +273,22 @@ def train(
         if step > 0 and step % config.sh_increase_every == 0:
             model.active_sh_degree = min(model.active_sh_degree + 1, model.max_sh_degree)
         view = views[int(rng.integers(len(views)))]
-        out = model.render([view.camera], backend=backend, with_features=feature_dim > 0,
-                           background=background)
+        out = model.render(
+            [view.camera], backend=backend, with_features=feature_dim > 0, background=background
+        )
         rgb = out.rgb[0]
         l1 = (rgb - view.rgb).abs().mean()
         loss = (1 - config.ssim_lambda) * l1 + config.ssim_lambda * (1 - ssim(rgb, view.rgb))
         if view.depth is not None and config.depth_lambda > 0:
-            loss = loss + config.depth_lambda * depth_loss(out.depth[0], view.depth, config.depth_outlier)
+            loss = loss + config.depth_lambda * depth_loss(
+                out.depth[0], view.depth, config.depth_outlier
+            )
         if feature_dim and view.features is not None and config.feature_lambda > 0:
             rendered = out.features[0].permute(2, 0, 1)[None]
             target = view.features.permute(2, 0, 1)[None]
-            rendered = F.interpolate(rendered, size=target.shape[-2:], mode="bilinear", align_corners=False)
+            rendered = F.interpolate(
+                rendered, size=target.shape[-2:], mode="bilinear", align_corners=False
+            )
             loss = loss + config.feature_lambda * F.mse_loss(rendered, target)
         if config.opacity_reg > 0:
             loss = loss + config.opacity_reg * torch.sigmoid(model.params["opacities"]).mean()
@@ -255,22 +301,35 @@ def train(
             opt.zero_grad(set_to_none=True)
         means_scheduler.step()
         if model.num_gaussians < config.max_gaussians:  # at the budget, densification pauses
-            strategy.step_post_backward(model.params, optimizers, state, step, out.info, packed=False)
+            strategy.step_post_backward(
+                model.params, optimizers, state, step, out.info, packed=False
+            )
         if len(model.group_ids) != model.num_gaussians:
-            model.group_ids = torch.full((model.num_gaussians,), -1, dtype=torch.long, device=device)
+            model.group_ids = torch.full(
+                (model.num_gaussians,), -1, dtype=torch.long, device=device
+            )
         if step % config.report_every == 0 or step == config.steps - 1:
             last_psnr = psnr(rgb.detach(), view.rgb)
-            record = {"step": step, "loss": float(loss.item()), "psnr": last_psnr,
-                      "gaussians": model.num_gaussians, "seconds": time.monotonic() - t0}
+            record = {
+                "step": step,
+                "loss": float(loss.item()),
+                "psnr": last_psnr,
+                "gaussians": model.num_gaussians,
+                "seconds": time.monotonic() - t0,
+            }
             history.append(record)
             if progress is not None:
                 progress({**record, "total": config.steps})
     heldout = evaluate(model, test_views, backend, background) if test_views else None
-    return TrainResult(model, config, step + 1, time.monotonic() - t0, last_psnr, heldout, history, backend)
+    return TrainResult(
+        model, config, step + 1, time.monotonic() - t0, last_psnr, heldout, history, backend
+    )
 
 
 @torch.no_grad()
-def evaluate(model: GaussianModel, views: list[View], backend: str, background: torch.Tensor) -> float:
+def evaluate(
+    model: GaussianModel, views: list[View], backend: str, background: torch.Tensor
+) -> float:
     """Mean PSNR over held-out views."""
     scores = []
     for v in views:
