@@ -27,7 +27,7 @@ def voxel_downsample(
     points: np.ndarray, colours: np.ndarray, voxel: float
 ) -> tuple[np.ndarray, np.ndarray]:
     keys = np.floor(points / voxel).astype(np.int64)
-    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    _, _first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
     counts = np.bincount(inverse).astype(np.float64)
     mean_p = np.stack([np.bincount(inverse, points[:, i]) for i in range(3)], 1) / counts[:, None]

@@ -185,7 +185,7 @@ class _Layer(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g_contrib, g_trans):
-        mu, con, op, values, trans_in, pix, alpha, w, trans_out = ctx.saved_tensors
+        mu, con, _op, values, trans_in, pix, alpha, w, trans_out = ctx.saved_tensors
         g_values = torch.einsum("apk,apd->akd", w, g_contrib)
         s = torch.einsum("akd,apd->apk", values, g_contrib)
         ws = w * s
