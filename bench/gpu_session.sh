@@ -25,7 +25,7 @@ if [ "$STAGE" = check ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | tail -15 | tee "$OUT/gpu_tests.txt"
   python bench/train.py --feature-bench 2>&1 | tee "$OUT/feature_bench.txt"
 elif [ "$STAGE" = train ]; then
-  python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | tail -6 | tee "$OUT/gpu_tests.txt"
+  python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
   python bench/train.py --dataset "$DATASET" --presets full --backends gsplat 2>&1 | tail -6 | tee "$OUT/train_full.txt"
   python bench/train.py --dataset "$DATASET" --presets fast --backends gsplat torch --device cuda 2>&1 \
     | tail -6 | tee "$OUT/train_fast.txt"

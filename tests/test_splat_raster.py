@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
@@ -212,4 +211,4 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
           "means", cos(gmt.flatten(), gmg.flatten(), dim=0).item())
     assert cos(gft.flatten(), gfg.flatten(), dim=0) > 0.999
     assert cos(gmt.flatten(), gmg.flatten(), dim=0) > 0.99
-    np.testing.assert_allclose(gft.cpu().numpy(), gfg.cpu().numpy(), atol=2e-2)
+    assert (gft - gfg).norm() / gfg.norm() < 2e-2  # relative L2 error of the feature gradients

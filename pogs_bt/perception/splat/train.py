@@ -68,27 +68,28 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU-friendly: half-resolution views, SH degree 1, few steps.
+    # CPU-friendly: views at 0.4 scale (256 x 144 from 640 x 360), SH degree 1, 600 steps.
     "fast": {
-        "steps": 1500,
-        "resolution_scale": 0.5,
+        "steps": 600,
+        "resolution_scale": 0.4,
         "sh_degree": 1,
-        "refine_start": 200,
-        "refine_stop": 1100,
-        "refine_every": 100,
-        "max_gaussians": 60_000,
+        "sh_increase_every": 300,
+        "refine_start": 100,
+        "refine_stop": 450,
+        "refine_every": 50,
+        "max_gaussians": 45_000,
     },
-    # The POGS/splatfacto-like schedule for a GPU.
+    # A GPU schedule (splatfacto-like, shortened): full resolution, SH degree 3.
     "full": {
-        "steps": 7000,
+        "steps": 4000,
         "resolution_scale": 1.0,
         "sh_degree": 3,
-        "sh_increase_every": 1000,
-        "refine_start": 500,
-        "refine_stop": 5000,
+        "sh_increase_every": 800,
+        "refine_start": 300,
+        "refine_stop": 3000,
         "refine_every": 100,
-        "reset_every": 3000,
-        "max_gaussians": 400_000,
+        "reset_every": 2000,
+        "max_gaussians": 250_000,
     },
 }
 
