@@ -248,9 +248,7 @@ def train(
         "shN": config.lr_shN,
         "features": config.lr_features,
     }
-    fused = device.type == "cuda"  # one kernel per step instead of one per tensor op
-    optimizers = {k: torch.optim.Adam([p], lr=lrs[k], eps=1e-15, fused=fused)
-                  for k, p in model.params.items()}
+    optimizers = {k: torch.optim.Adam([p], lr=lrs[k], eps=1e-15) for k, p in model.params.items()}
     strategy = DefaultStrategy(
         prune_opa=config.prune_opacity,
         grow_grad2d=config.grow_grad2d,
