@@ -10,7 +10,13 @@ import torch
 
 from pogs_bt.cli import main
 from pogs_bt.perception.splat.dataset import load_dataset
-from pogs_bt.perception.splat.io import FORMAT_VERSION, ModelFormatError, export_ply, load_model, save_model
+from pogs_bt.perception.splat.io import (
+    FORMAT_VERSION,
+    ModelFormatError,
+    export_ply,
+    load_model,
+    save_model,
+)
 from pogs_bt.perception.splat.model import GaussianModel
 from pogs_bt.perception.splat.ply import read_points, read_vertices
 from pogs_bt.perception.splat.train import make_config, ssim, train
@@ -144,3 +150,21 @@ def test_cli_trains_renders_and_exports(small_dataset, tmp_path, capsys):
     assert main(["splat", "render", str(out), "--view", "99", "-o", str(png)]) != 0
     assert main(["splat", "train", str(tmp_path / "nowhere"), "-o", str(out)]) == 2
     assert main(["splat", "export", str(out), "-o", str(tmp_path / "x.ply")]) == 0
+
+
+def test_training_runs_as_a_cancellable_job_with_progress(small_dataset):
+    import time
+
+    from pogs_bt.jobs import JobState
+    from pogs_bt.perception.splat.train import train_job
+
+    job = train_job(small_dataset, make_config("fast", steps=10_000, report_every=1, device="cpu"))
+    job.start()
+    deadline = time.monotonic() + 60
+    while "step" not in job.message and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "PSNR" in job.message and job.progress is not None
+    job.cancel()
+    assert job.join(30)
+    assert job.state in (JobState.CANCELLED, JobState.SUCCEEDED)
+    assert job.result is None or job.result.steps < 10_000

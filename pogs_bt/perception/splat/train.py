@@ -68,14 +68,14 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # CPU-friendly: views at 0.4 scale (256 x 144 from 640 x 360), SH degree 1, 600 steps.
+    # CPU-friendly: views at 0.4 scale (256 x 144 from 640 x 360), SH degree 1, 500 steps.
     "fast": {
-        "steps": 600,
+        "steps": 500,
         "resolution_scale": 0.4,
         "sh_degree": 1,
-        "sh_increase_every": 300,
+        "sh_increase_every": 250,
         "refine_start": 100,
-        "refine_stop": 450,
+        "refine_stop": 380,
         "refine_every": 50,
         "max_gaussians": 45_000,
     },
@@ -337,6 +337,22 @@ def evaluate(
         out = model.render([v.camera], backend=backend, background=background)
         scores.append(psnr(out.rgb[0], v.rgb))
     return float(np.mean(scores))
+
+
+def train_job(dataset: Dataset, config: TrainConfig, model: GaussianModel | None = None):
+    """Training as a cancellable compute job (see pogs_bt.jobs): progress and a sentence
+    for the behaviour's feedback; cancelling stops between steps."""
+    from pogs_bt.jobs import JobContext, ThreadJob
+
+    def run(ctx: JobContext) -> TrainResult:
+        def report(rec: dict[str, float]) -> None:
+            ctx.report(rec["step"] / max(rec["total"], 1),
+                       f"step {rec['step']}/{rec['total']} loss {rec['loss']:.3f} "
+                       f"PSNR {rec['psnr']:.1f} dB {rec['gaussians']} Gaussians")
+
+        return train(dataset, config, model, progress=report, should_stop=lambda: ctx.cancelled)
+
+    return ThreadJob("train splat", run)
 
 
 def config_dict(config: TrainConfig) -> dict[str, Any]:
