@@ -206,9 +206,15 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
     assert (ft - fg).abs().max() < 1e-2 and (ft - fg).abs().mean() < 2e-4
     assert (at - ag).abs().max() < 1e-2 and (at - ag).abs().mean() < 2e-4
     cos = torch.nn.functional.cosine_similarity
-    print("max/mean |image diff|", (ft - fg).abs().max().item(), (ft - fg).abs().mean().item(),
-          "grad cosine features", cos(gft.flatten(), gfg.flatten(), dim=0).item(),
-          "means", cos(gmt.flatten(), gmg.flatten(), dim=0).item())
+    print(
+        "max/mean |image diff|",
+        (ft - fg).abs().max().item(),
+        (ft - fg).abs().mean().item(),
+        "grad cosine features",
+        cos(gft.flatten(), gfg.flatten(), dim=0).item(),
+        "means",
+        cos(gmt.flatten(), gmg.flatten(), dim=0).item(),
+    )
     assert cos(gft.flatten(), gfg.flatten(), dim=0) > 0.999
     assert cos(gmt.flatten(), gmg.flatten(), dim=0) > 0.99
     assert (gft - gfg).norm() / gfg.norm() < 2e-2  # relative L2 error of the feature gradients

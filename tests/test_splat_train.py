@@ -26,8 +26,16 @@ from pogs_bt.sim.orbit import make_orbit_dataset
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("ds")
-    make_orbit_dataset("iron_shelf", out, n_views=10, width=128, height=72, depth="true",
-                       max_points=4000, voxel=0.008)
+    make_orbit_dataset(
+        "iron_shelf",
+        out,
+        n_views=10,
+        width=128,
+        height=72,
+        depth="true",
+        max_points=4000,
+        voxel=0.008,
+    )
     return load_dataset(out)
 
 
@@ -48,8 +56,17 @@ def test_dataset_round_trips_poses_intrinsics_depth_and_points(small_dataset):
 
 
 def test_training_reduces_the_loss_and_densifies(small_dataset):
-    cfg = make_config("fast", steps=120, resolution_scale=1.0, refine_start=20, refine_stop=100,
-                      refine_every=20, report_every=10, holdout_every=5, device="cpu")
+    cfg = make_config(
+        "fast",
+        steps=120,
+        resolution_scale=1.0,
+        refine_start=20,
+        refine_stop=100,
+        refine_every=20,
+        report_every=10,
+        holdout_every=5,
+        device="cpu",
+    )
     seen = []
     result = train(small_dataset, cfg, progress=seen.append)
     first, last = result.history[0], result.history[-1]
@@ -86,8 +103,16 @@ def test_feature_distillation_learns_teacher_features(small_dataset, tmp_path):
         f["feature_file_path"] = f"features/{i:04d}.npy"
     (root / "transforms.json").write_text(json.dumps(meta))
     ds = load_dataset(root)
-    cfg = make_config("fast", steps=150, resolution_scale=1.0, refine_start=1000, report_every=50,
-                      device="cpu", feature_lambda=1.0, lr_features=0.02)
+    cfg = make_config(
+        "fast",
+        steps=150,
+        resolution_scale=1.0,
+        refine_start=1000,
+        report_every=50,
+        device="cpu",
+        feature_lambda=1.0,
+        lr_features=0.02,
+    )
     result = train(ds, cfg)
     assert result.model.feature_dim == 2
     from pogs_bt.perception.splat.model import Camera
@@ -122,9 +147,11 @@ def test_export_is_a_standard_3dgs_ply(tmp_path):
     model = GaussianModel.from_points(np.random.rand(20, 3), np.random.rand(20, 3), sh_degree=3)
     path = export_ply(model, tmp_path / "s.ply")
     v = read_vertices(path)
-    expected = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + [
-        f"f_rest_{i}" for i in range(45)] + ["opacity", "scale_0", "scale_1", "scale_2",
-                                            "rot_0", "rot_1", "rot_2", "rot_3"]
+    expected = (
+        ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+        + [f"f_rest_{i}" for i in range(45)]
+        + ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    )
     assert list(v) == expected
     assert np.allclose(v["x"], model.params["means"][:, 0].detach().numpy())
     assert np.allclose(v["scale_0"], model.params["scales"][:, 0].detach().numpy())
@@ -138,8 +165,24 @@ def test_ssim_is_one_for_identical_images_and_lower_for_noise():
 
 def test_cli_trains_renders_and_exports(small_dataset, tmp_path, capsys):
     out = tmp_path / "model"
-    assert main(["splat", "train", str(small_dataset.root), "--preset", "fast", "-o", str(out),
-                 "--set", "steps=30", "--set", "resolution_scale=1.0"]) == 0
+    assert (
+        main(
+            [
+                "splat",
+                "train",
+                str(small_dataset.root),
+                "--preset",
+                "fast",
+                "-o",
+                str(out),
+                "--set",
+                "steps=30",
+                "--set",
+                "resolution_scale=1.0",
+            ]
+        )
+        == 0
+    )
     assert (out / "model.safetensors").is_file() and (out / "splat.ply").is_file()
     assert "held-out PSNR" in capsys.readouterr().out
     png = tmp_path / "v.png"

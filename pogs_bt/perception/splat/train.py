@@ -346,9 +346,11 @@ def train_job(dataset: Dataset, config: TrainConfig, model: GaussianModel | None
 
     def run(ctx: JobContext) -> TrainResult:
         def report(rec: dict[str, float]) -> None:
-            ctx.report(rec["step"] / max(rec["total"], 1),
-                       f"step {rec['step']}/{rec['total']} loss {rec['loss']:.3f} "
-                       f"PSNR {rec['psnr']:.1f} dB {rec['gaussians']} Gaussians")
+            ctx.report(
+                rec["step"] / max(rec["total"], 1),
+                f"step {rec['step']}/{rec['total']} loss {rec['loss']:.3f} "
+                f"PSNR {rec['psnr']:.1f} dB {rec['gaussians']} Gaussians",
+            )
 
         return train(dataset, config, model, progress=report, should_stop=lambda: ctx.cancelled)
 
