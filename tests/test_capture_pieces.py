@@ -110,3 +110,39 @@ def test_fusion_with_no_points_in_the_box_says_what_to_check(views):
     _, vs = views
     with pytest.raises(ValueError, match="hand-eye"):
         fuse(vs, FusionSettings(workspace_min=(5, 5, 5), workspace_max=(6, 6, 6)))
+
+
+def test_scan_behaviour_captures_a_dataset_the_splat_engine_reads(write, tmp_path):
+    from pogs_bt.perception.splat.dataset import load_dataset
+    from pogs_bt.runner import run_mission
+
+    path = write(
+        "m.yaml",
+        """
+mission: scan_test
+world: {backend: sim, scene: iron_shelf}
+tree:
+  sequence:
+    children:
+      - scan: {name: scan, n_views: 6, settle_s: 0.1, dataset: "{ds}"}
+      - check: {key: ds, op: exists}
+""",
+    )
+    result, run = run_mission(path, out=tmp_path / "run")
+    assert result.exit_code == 0, result.message
+    ds = load_dataset(tmp_path / "run/scan")
+    wrist = [f for f in ds.frames if f.meta.get("camera") == "wrist"]
+    static = [f for f in ds.frames if f.meta.get("camera") == "static"]
+    assert len(wrist) >= 4 and len(static) == 1
+    assert static[0].width == 640 and wrist[0].depth() is not None
+    # each wrist pose is where the arm's kinematics put the camera, looking at the centre
+    for f in wrist:
+        d = f.depth()
+        assert (d > 0).mean() > 0.2
+    metrics = run.runtime.metrics["scan"]
+    assert metrics["views"] == len(wrist) and metrics["points"] > 1000
+    xyz, _ = __import__("pogs_bt.perception.splat.ply", fromlist=["read_points"]).read_points(
+        ds.ply_path
+    )
+    x0, y0, x1, y1 = run.world.table_bounds
+    assert np.all((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] <= y1))

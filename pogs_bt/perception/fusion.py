@@ -28,6 +28,7 @@ class FusionSettings:
     min_cluster_size: int = 40  # smaller clusters above the table are floaters
     max_depth: float = 2.0
     stride: int = 2  # back-project every n-th pixel
+    max_points: int = 60_000  # the splat seed: a random subset beyond this
 
 
 @dataclass
@@ -121,6 +122,8 @@ def fuse(
         stats["floaters_removed"] = int(small.sum())
         stats["clusters"] = int((sizes >= s.min_cluster_size).sum())
     keep = np.flatnonzero(~drop)
+    if len(keep) > s.max_points:
+        keep = np.sort(np.random.default_rng(0).choice(keep, s.max_points, replace=False))
     cloud = cloud.select_by_index(keep)
     is_table = is_table[keep]
     stats["kept"] = len(cloud.points)

@@ -1,0 +1,98 @@
+"""Perception behaviours: ``scan`` (capture a dataset with the wrist camera)."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt.behaviors.base import JobBehaviour, NodeParams, OutputKey
+from pogs_bt.jobs import Job
+from pogs_bt.perception.capture import ScanJob, ScanSettings
+from pogs_bt.perception.fusion import FusionSettings
+from pogs_bt.plugins import behavior
+
+
+@behavior
+class Scan(JobBehaviour):
+    type_name = "scan"
+    summary = (
+        "Move the wrist camera over a hemisphere of views, capture stereo, fuse, save a dataset."
+    )
+
+    class Params(NodeParams):
+        n_views: int = Field(35, ge=3, le=200, description="Views planned on the hemisphere.")
+        radius: float = Field(
+            0.45, gt=0.1, le=1.0, description="Camera distance from the centre, m."
+        )
+        elevation_deg: tuple[float, float] = Field((35.0, 75.0), description="Elevation band, deg.")
+        centre: tuple[float, float, float] | None = Field(
+            None, description="Workspace centre, m (default: the table's centre, 5 cm up)."
+        )
+        settle_s: float = Field(0.2, ge=0, description="Wait at each view before capturing, s.")
+        speed_scale: float | None = Field(
+            None, gt=0, le=1, description="Arm speed during the scan."
+        )
+        static_camera: bool = Field(True, description="Also capture the static camera.")
+        directory: str = Field(
+            "", description="Where to write the dataset (default: run dir/scan)."
+        )
+        dataset: OutputKey = Field("scan_dataset", description="Written: the dataset folder.")
+
+    def make_job(self) -> Job:
+        p = self.params()
+        world = self.rt.world
+        centre = p.centre
+        bounds = getattr(world, "table_bounds", None)
+        if centre is None:
+            if bounds is None:
+                centre = (-0.55, 0.0, 0.05)
+            else:
+                centre = (
+                    (bounds[0] + bounds[2]) / 2,
+                    (bounds[1] + bounds[3]) / 2,
+                    getattr(world, "table_z", 0.0) + 0.05,
+                )
+        fusion = FusionSettings()
+        if bounds is not None:
+            z = getattr(world, "table_z", 0.0)
+            fusion.workspace_min = (bounds[0], bounds[1], z - 0.03)
+            fusion.workspace_max = (bounds[2], bounds[3], z + 0.45)
+        out = (
+            Path(p.directory)
+            if p.directory
+            else (
+                (self.rt.run_dir / "scan")
+                if self.rt.run_dir
+                else Path(tempfile.mkdtemp(prefix="pogs-scan-"))
+            )
+        )
+        settings = ScanSettings(
+            p.n_views,
+            p.radius,
+            tuple(p.elevation_deg),
+            tuple(centre),
+            p.settle_s,
+            p.speed_scale,
+            p.static_camera,
+            fusion,
+        )
+        return ScanJob(
+            self.rt.service("robot"), self.rt.service("cameras"), out, settings, track=self.rt.jobs
+        )
+
+    def on_success(self, result: Any) -> Status:
+        self.write("dataset", str(result.dataset))
+        self.rt.metrics["scan"] = {
+            "views": result.views,
+            "dropped_views": result.dropped,
+            "points": result.points,
+            **result.stats,
+        }
+        self.emit(
+            "scan_done", dataset=str(result.dataset), views=result.views, points=result.points
+        )
+        return Status.SUCCESS

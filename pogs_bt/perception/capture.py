@@ -1,0 +1,217 @@
+"""The scan: move the wrist camera through planned views, capture, fuse, save a dataset.
+
+One :class:`ScanJob` (a stepped job, so the arm moves on the run's clock) runs the
+stages: plan the views (on a worker thread), then for each view move there, let the
+arm settle, capture a stereo frame (rendering/stereo matching on a worker thread, so
+in simulation the clock holds still meanwhile); then the static camera; then fuse the
+depth into ``points.ply`` and write ``transforms.json``. Camera poses come from
+forward kinematics and the hand-eye transform, never from the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob, ThreadJob
+from pogs_bt.motion.safety import SafetyViolation
+from pogs_bt.motion.trajectory import PlanningError
+from pogs_bt.perception.fusion import FusionSettings, fuse
+from pogs_bt.perception.scan_plan import ScanPlan, plan_scan
+from pogs_bt.perception.splat.dataset import write_frame_files, write_transforms
+from pogs_bt.perception.splat.ply import write_points
+
+
+@dataclass
+class ScanSettings:
+    n_views: int = 35
+    radius: float = 0.45
+    elevation_deg: tuple[float, float] = (35.0, 75.0)
+    centre: tuple[float, float, float] = (-0.55, 0.0, 0.05)
+    settle_s: float = 0.2
+    speed_scale: float | None = None
+    include_static: bool = True
+    fusion: FusionSettings = field(default_factory=FusionSettings)
+
+
+@dataclass
+class ScanResult:
+    dataset: Path
+    views: int
+    dropped: int
+    points: int
+    stats: dict[str, Any]
+
+
+class ScanJob(SteppedJob):
+    def __init__(
+        self,
+        robot: Any,
+        cameras: dict[str, Any],
+        out: Path,
+        settings: ScanSettings,
+        track: Any = None,
+    ) -> None:
+        super().__init__("scan")
+        self.robot, self.cameras, self.out, self.s = robot, cameras, Path(out), settings
+        self.track = track  # JobTracker, so sub-jobs hold simulated time while they compute
+        self.stage = "plan"
+        self.sub: Job | None = None
+        self.plan: ScanPlan | None = None
+        self.index = 0
+        self.settle_until = 0.0
+        self.frames: list[dict] = []
+        self.poses: list[np.ndarray] = []
+        self.views: list[tuple] = []
+
+    def _start(self, job: Job) -> None:
+        self.sub = job
+        if self.track is not None:
+            self.track.add(job)
+        job.start()
+
+    def _sub_state(self, now: float) -> JobState:
+        assert self.sub is not None
+        state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
+        if state is JobState.FAILED:
+            raise JobFailed(f"scan {self.stage}: {self.sub.message}")
+        return state
+
+    def cancel(self) -> None:
+        if self.sub is not None and not self.sub.state.done:
+            self.sub.cancel()
+        super().cancel()
+
+    def step(self, now: float) -> bool:
+        if self.stage == "plan":
+            if self.sub is None:
+                q0 = self.robot.state().q
+                kin, limits = self.robot.kin, self.robot.planner.limits
+                self._start(
+                    ThreadJob(
+                        "plan views",
+                        lambda ctx: plan_scan(
+                            kin,
+                            limits,
+                            np.asarray(self.s.centre),
+                            q0,
+                            self.s.n_views,
+                            self.s.radius,
+                            self.s.elevation_deg,
+                            self.robot.planner.finger_half_width,
+                        ),
+                    )
+                )
+                self.message = "planning views"
+                return False
+            if self._sub_state(now) is not JobState.SUCCEEDED:
+                return False
+            self.plan = self.sub.result
+            if not self.plan.views:
+                raise JobFailed("scan: no planned view is reachable; move the centre or the radius")
+            self.stage, self.sub = "move", None
+        if self.stage == "move":
+            view = self.plan.views[self.index]
+            if self.sub is None:
+                planner = self.robot.planner
+                if self.s.speed_scale:
+                    planner = planner.scaled(self.s.speed_scale)
+                try:
+                    traj = planner.joint_move(self.robot.state().q, view.q)
+                except (PlanningError, SafetyViolation) as exc:
+                    raise JobFailed(f"scan view {self.index + 1}: {exc}") from None
+                self._start(self.robot.execute(traj, name=f"scan view {self.index + 1}"))
+            if self._sub_state(now) is not JobState.SUCCEEDED:
+                self.message = f"moving to view {self.index + 1}/{len(self.plan.views)}"
+                self.progress = self.index / (len(self.plan.views) + 2)
+                return False
+            self.stage, self.sub, self.settle_until = "capture", None, now + self.s.settle_s
+        if self.stage == "capture":
+            if now < self.settle_until:
+                return False
+            if self.sub is None:
+                cam = self.cameras["wrist"]
+                q = self.robot.state().q
+                T = self.robot.kin.fk_camera(q)  # the pose from kinematics, not from the sim
+                self._start(ThreadJob("capture", lambda ctx: (cam.read(), T)))
+            if self._sub_state(now) is not JobState.SUCCEEDED:
+                return False
+            frame, T = self.sub.result
+            self._record(frame, T)
+            self.index += 1
+            self.sub = None
+            if self.index < len(self.plan.views):
+                self.stage = "move"
+                return False
+            self.stage = "static" if self.s.include_static and "static" in self.cameras else "fuse"
+        if self.stage == "static":
+            if self.sub is None:
+                cam = self.cameras["static"]
+                self._start(
+                    ThreadJob("capture static", lambda ctx: (cam.read(), cam.T_world_camera()))
+                )
+            if self._sub_state(now) is not JobState.SUCCEEDED:
+                return False
+            self._record(*self.sub.result)
+            self.stage, self.sub = "fuse", None
+        if self.stage == "fuse":
+            if self.sub is None:
+                self.message = "fusing depth"
+                self._start(ThreadJob("fuse", lambda ctx: fuse(self.views, self.s.fusion)))
+            if self._sub_state(now) is not JobState.SUCCEEDED:
+                return False
+            fused = self.sub.result
+            write_points(self.out / "points.ply", fused.points, fused.colours)
+            first = self.frames[0]
+            K = np.array(
+                [[first["fl_x"], 0, first["cx"]], [0, first["fl_y"], first["cy"]], [0, 0, 1]]
+            )
+            path = write_transforms(
+                self.out,
+                self.frames,
+                K,
+                first["w"],
+                first["h"],
+                self.poses,
+                "points.ply",
+                extra={"source": "pogs-bt scan"},
+            )
+            self.result = ScanResult(
+                path.parent,
+                len(self.plan.views),
+                len(self.plan.dropped),
+                len(fused.points),
+                fused.stats,
+            )
+            self.message = f"{len(self.frames)} frames, {len(fused.points)} points"
+            self.progress = 1.0
+            return True
+        return False
+
+    def _record(self, frame: Any, T: np.ndarray) -> None:
+        depth = frame.depth
+        if depth is None:
+            raise JobFailed(
+                f"camera {frame.camera} gives no depth; set world.depth: stereo or sensor"
+            )
+        i = len(self.frames)
+        entry = write_frame_files(self.out, i, frame.left, depth)
+        K = frame.intrinsics
+        entry.update(
+            {
+                "fl_x": K.fx,
+                "fl_y": K.fy,
+                "cx": K.cx,
+                "cy": K.cy,
+                "w": K.width,
+                "h": K.height,
+                "camera": frame.camera,
+                "t": frame.t,
+            }
+        )
+        self.frames.append(entry)
+        self.poses.append(T)
+        self.views.append((depth, frame.left, K.K, T))
