@@ -59,6 +59,30 @@ class StereoFrame:
     extras: dict = field(default_factory=dict)  # simulator ground truth lives here, metrics only
 
 
+def look_at(
+    eye: np.ndarray, target: np.ndarray, roll: float = 0.0, up: np.ndarray | None = None
+) -> np.ndarray:
+    """T_world_camera for an OpenCV camera at ``eye`` looking at ``target``.
+
+    x is horizontal (right of the view direction, world up = +z by default) before
+    ``roll`` (rad) turns the camera about its optical axis.
+    """
+    eye = np.asarray(eye, float)
+    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    c, s = np.cos(roll), np.sin(roll)
+    x, y = c * x + s * y, -s * x + c * y
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
 class Camera(ABC):
     name: str
     intrinsics: Intrinsics

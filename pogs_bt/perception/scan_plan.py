@@ -19,6 +19,7 @@ import numpy as np
 from pogs_bt.motion.kinematics import URKinematics, invert
 from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
 from pogs_bt.motion.trajectory import JointTrajectory
+from pogs_bt.perception.cameras import look_at
 
 
 @dataclass(frozen=True)
@@ -40,20 +41,22 @@ class ScanPlan:
         return [v.T_world_camera for v in self.views]
 
 
-def _look_at(eye: np.ndarray, target: np.ndarray, roll: float) -> np.ndarray:
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    up = np.array([0.0, 0.0, 1.0])
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c, s = math.cos(roll), math.sin(roll)
-    x, y = c * x + s * y, -s * x + c * y
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
+def hemisphere_eyes(
+    centre: np.ndarray,
+    n: int,
+    radius: float,
+    elevation_deg: tuple[float, float],
+    phase: float = 0.0,
+):
+    """(eye, elevation rad, azimuth rad) of n views on a golden-angle spiral over the band."""
+    lo, hi = (math.radians(e) for e in elevation_deg)
+    for i in range(n):
+        elev = lo + (hi - lo) * (i + 0.5) / n
+        az = i * math.pi * (3 - math.sqrt(5)) + phase
+        offset = np.array(
+            [math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)]
+        )
+        yield np.asarray(centre, float) + radius * offset, elev, az
 
 
 def _static_ok(kin: URKinematics, q: np.ndarray, limits: SafetyLimits, half_width: float) -> str:
@@ -121,19 +124,13 @@ def plan_scan(
 ) -> ScanPlan:
     centre = np.asarray(centre, float)
     T_camera_flange = invert(kin.T_flange_camera)
-    lo, hi = (math.radians(e) for e in elevation_deg)
     candidates: list[tuple[np.ndarray, np.ndarray, float, float]] = []
     dropped: list[tuple[np.ndarray, str]] = []
-    for i in range(n_views):
-        elev = lo + (hi - lo) * (i + 0.5) / n_views
-        az = i * math.pi * (3 - math.sqrt(5))
-        eye = centre + radius * np.array(
-            [math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)]
-        )
+    for eye, elev, az in hemisphere_eyes(centre, n_views, radius, elevation_deg):
         best: tuple[np.ndarray, np.ndarray] | None = None
         why = "no IK solution within the joint limits"
         for roll in rolls_deg:
-            T_cam = _look_at(eye, centre, math.radians(roll))
+            T_cam = look_at(eye, centre, math.radians(roll))
             T_tcp = T_cam @ T_camera_flange @ kin.T_flange_tcp
             sols = kin.ik(T_tcp, q_start)
             for q in sols:
@@ -146,7 +143,7 @@ def plan_scan(
             if best is not None:
                 break
         if best is None:
-            dropped.append((_look_at(eye, centre, 0.0), why))
+            dropped.append((look_at(eye, centre, 0.0), why))
         else:
             candidates.append((best[0], best[1], math.degrees(elev), math.degrees(az) % 360))
     order = order_tour(q_start, [c[1] for c in candidates])

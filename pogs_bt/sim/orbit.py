@@ -15,11 +15,12 @@ import numpy as np
 
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
-from pogs_bt.perception.cameras import Intrinsics
+from pogs_bt.perception.cameras import Intrinsics, look_at
+from pogs_bt.perception.fusion import backproject
+from pogs_bt.perception.scan_plan import hemisphere_eyes
 from pogs_bt.perception.splat.dataset import write_frame_files, write_transforms
 from pogs_bt.perception.splat.ply import write_points
 from pogs_bt.perception.stereo import SGBMStereo
-from pogs_bt.sim.scene import look_at
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 
@@ -35,33 +36,14 @@ def voxel_downsample(
     return mean_p.astype(np.float32), mean_c.astype(np.float32)
 
 
-def backproject(
-    depth: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_world_camera: np.ndarray, stride: int = 2
-) -> tuple[np.ndarray, np.ndarray]:
-    ys, xs = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
-    z = depth[ys, xs]
-    ok = z > 0
-    xs, ys, z = xs[ok], ys[ok], z[ok]
-    cam = np.stack([(xs - K[0, 2]) / K[0, 0] * z, (ys - K[1, 2]) / K[1, 1] * z, z], axis=1)
-    pts = cam @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]
-    col = rgb[ys, xs].astype(np.float32) / 255.0
-    return pts, col
-
-
 def hemisphere_poses(
     centre: np.ndarray, n: int, radius: float, elevation_deg: tuple[float, float], seed: int = 0
 ) -> list[np.ndarray]:
-    """Camera poses looking at ``centre`` from a spiral over the hemisphere (golden angle)."""
-    poses = []
-    lo, hi = (math.radians(e) for e in elevation_deg)
-    for i in range(n):
-        elev = lo + (hi - lo) * (i + 0.5) / n
-        az = i * math.pi * (3 - math.sqrt(5)) + seed
-        eye = centre + radius * np.array(
-            [math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)]
-        )
-        poses.append(look_at(eye, centre))
-    return poses
+    """Camera poses looking at ``centre`` from a spiral over the hemisphere."""
+    return [
+        look_at(eye, centre)
+        for eye, _, _ in hemisphere_eyes(centre, n, radius, elevation_deg, seed)
+    ]
 
 
 def make_orbit_dataset(
@@ -104,7 +86,7 @@ def make_orbit_dataset(
         else:
             d = left.depth
         frames.append(write_frame_files(out, i, rgb, d))
-        p, c = backproject(d, rgb, K.K, T)
+        p, c = backproject(d, rgb, K.K, T, stride=2)
         all_p.append(p)
         all_c.append(c)
     pts, cols = np.concatenate(all_p), np.concatenate(all_c)

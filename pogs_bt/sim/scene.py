@@ -93,21 +93,6 @@ def builtin_scene_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
-    """T_world_camera for an OpenCV camera at ``eye`` looking at ``target`` (default up: +z)."""
-    up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, float)
-    z = np.asarray(target, float) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.array([1.0, 0, 0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
-    return T
-
-
 def yaw_pose(x: float, y: float, z: float, yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     T = np.eye(4)

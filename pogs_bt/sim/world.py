@@ -18,7 +18,7 @@ from pogs_bt.clock import Clock, SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import SimGripper
 from pogs_bt.motion.robot import SimRobot
-from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame
+from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame, look_at
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim import physics
 from pogs_bt.sim.human import HumanScript
@@ -28,7 +28,6 @@ from pogs_bt.sim.scene import (
     SimObject,
     build_objects,
     load_scene,
-    look_at,
     yaw_pose,
 )
 from pogs_bt.world import WorldBackend, register_backend
