@@ -81,17 +81,16 @@ class Registry:
             aliases=tuple(getattr(cls, "aliases", ())),
         )
         existing = self.types.get(name)
-        if existing is not None and existing.cls is not cls:
-            if (
-                existing.cls.__qualname__ == cls.__qualname__
-                and existing.origin == node_type.origin
-            ):
-                pass  # the same module imported again (e.g. reloaded): take the newer class
-            else:
-                raise PogsError(
-                    f"node type '{name}' is registered twice: by {existing.origin}."
-                    f"{existing.cls.__qualname__} and by {node_type.origin}.{cls.__qualname__}"
-                )
+        # the same class from a module imported again (a reload) replaces the old one
+        reloaded = existing is not None and (existing.cls.__qualname__, existing.origin) == (
+            cls.__qualname__,
+            node_type.origin,
+        )
+        if existing is not None and existing.cls is not cls and not reloaded:
+            raise PogsError(
+                f"node type '{name}' is registered twice: by {existing.origin}."
+                f"{existing.cls.__qualname__} and by {node_type.origin}.{cls.__qualname__}"
+            )
         self.types[name] = node_type
         for alias in node_type.aliases:
             self.aliases[alias] = name

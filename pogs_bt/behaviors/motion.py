@@ -7,6 +7,7 @@ stops the arm within its limits.
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from typing import Any, Literal
 
 import numpy as np
@@ -37,8 +38,9 @@ class _MotionBehaviour(JobBehaviour):
         planner: MotionPlanner = self.rt.service("robot").planner
         return planner.scaled(speed_scale) if speed_scale else planner
 
+    @abstractmethod
     def plan(self) -> JointTrajectory:
-        raise PlanningError("no motion")
+        """The checked trajectory for this activation; PlanningError when there is none."""
 
     def make_job(self) -> Job:
         robot = self.rt.service("robot")

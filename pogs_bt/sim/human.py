@@ -27,7 +27,7 @@ class _Motion:
     duration: float
     lift: float
     on_done: Callable[[], None] | None = None
-    relative_to_gripper: bool = False
+    apply: Callable[[np.ndarray], None] | None = None  # set: moves a held tool (T_tcp_obj)
 
 
 @dataclass
@@ -89,10 +89,7 @@ class HumanScript:
         c, s = math.cos(angle), math.sin(angle)
         Ry = np.array([[c, 0, s, 0], [0, 1, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1.0]])
         goal = Ry @ start
-        m = _Motion(obj, start, goal, now, duration, 0.0, None, relative_to_gripper=True)
-        m.on_done = None
-        self._apply_grip = apply
-        self.motions.append(m)
+        self.motions.append(_Motion(obj, start, goal, now, duration, 0.0, None, apply))
         self.log.append({"t": now, "object": obj.label, "turn_deg": math.degrees(angle)})
         return now + duration
 
@@ -103,8 +100,8 @@ class HumanScript:
             u = min(1.0, (t_to - m.t0) / m.duration)
             s = u * u * (3 - 2 * u)  # smooth start and stop
             T = _interpolate(m.start, m.goal, s)
-            if m.relative_to_gripper:
-                self._apply_grip(T)
+            if m.apply is not None:
+                m.apply(T)
             else:
                 T[2, 3] += m.lift * math.sin(math.pi * u)
                 m.obj.T_world_obj = T
