@@ -1,0 +1,63 @@
+"""Offline visual encoders and the PCA basis that is saved with the model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pogs_bt.perception.encoders import ColourGradientEncoder, FeaturePCA, RGBEncoder, make_encoder
+
+
+def _texture(seed: int, size: int = 64, stripes: bool = True) -> np.ndarray:
+    """A patch of mean colour (0.5, 0.4, 0.3): striped, or flat."""
+    base = np.array([0.5, 0.4, 0.3], np.float32)
+    img = np.tile(base, (size, size, 1))
+    if stripes:
+        x = np.arange(size)[None, :, None]
+        img = img + 0.25 * np.sign(np.sin(2 * np.pi * x / 8.0)).astype(np.float32)
+    return np.clip(img, 0, 1)
+
+
+@pytest.mark.parametrize("encoder", [RGBEncoder(), ColourGradientEncoder()], ids=["rgb", "cg"])
+def test_encoders_give_a_map_at_their_stride(encoder):
+    out = encoder.encode(np.random.default_rng(0).random((72, 128, 3)).astype(np.float32))
+    assert out.shape[:2] == (72 // encoder.stride, 128 // encoder.stride)
+    assert out.dtype == np.float32 and np.isfinite(out).all()
+
+
+def test_colour_gradient_tells_texture_apart_where_colour_cannot():
+    striped, flat = _texture(0, stripes=True), _texture(0, stripes=False)
+    for enc, should_differ in ((RGBEncoder(), False), (ColourGradientEncoder(), True)):
+        a = enc.encode(striped)[4:-4, 4:-4].reshape(-1, enc.encode(striped).shape[-1]).mean(0)
+        b = enc.encode(flat)[4:-4, 4:-4].reshape(-1, a.shape[0]).mean(0)
+        gap = float(np.linalg.norm(a - b))
+        assert (gap > 0.2) is should_differ, (enc.name, gap)
+
+
+def test_stripe_orientation_is_encoded():
+    vertical = _texture(0)
+    horizontal = np.ascontiguousarray(np.transpose(vertical, (1, 0, 2)))
+    enc = ColourGradientEncoder()
+    a = enc.encode(vertical)[4:-4, 4:-4].mean((0, 1))
+    b = enc.encode(horizontal)[4:-4, 4:-4].mean((0, 1))
+    assert np.linalg.norm(a - b) > 0.2
+
+
+def test_pca_reduces_saves_and_loads(tmp_path):
+    rng = np.random.default_rng(1)
+    latent = rng.normal(size=(4000, 3))
+    mixing = rng.normal(size=(3, 18))
+    maps = [(latent @ mixing + 0.01 * rng.normal(size=(4000, 18))).reshape(40, 100, 18)]
+    pca = FeaturePCA.fit(maps, 8)
+    assert pca.components.shape == (8, 18)
+    assert pca.explained[:3].sum() > 0.99  # three true dimensions
+    out = pca.transform(maps[0])
+    assert out.shape == (40, 100, 8)
+    pca.save(tmp_path / "pca.npz")
+    again = FeaturePCA.load(tmp_path / "pca.npz")
+    assert np.allclose(again.transform(maps[0]), out)
+
+
+def test_unknown_encoder_names_the_available_ones():
+    with pytest.raises(KeyError, match="colour_gradient"):
+        make_encoder("dino")
