@@ -146,3 +146,31 @@ tree:
     )
     x0, y0, x1, y1 = run.world.table_bounds
     assert np.all((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 1] >= y0) & (xyz[:, 1] <= y1))
+
+
+def test_scan_then_train_splat_in_one_mission(write, tmp_path):
+    from pogs_bt.perception.splat.io import load_model
+    from pogs_bt.runner import run_mission
+
+    path = write(
+        "m.yaml",
+        """
+mission: scan_train
+world: {backend: sim, scene: iron_shelf, resolution_scale: 0.25}
+tree:
+  sequence:
+    children:
+      - scan: {n_views: 8, settle_s: 0.05, static_camera: false, dataset: "{ds}"}
+      - train_splat: {dataset: "{ds}", steps: 15, model: "{model}"}
+""",
+    )
+    result, run = run_mission(path, out=tmp_path / "run")
+    assert result.exit_code == 0, result.message
+    model, meta = load_model(tmp_path / "run/splat")
+    assert model.num_gaussians > 100 and meta["preset"] == "fast"
+    splat = run.runtime.metrics["splat"]
+    assert splat["steps"] == 15 and splat["backend"] == "torch"
+    # simulated time held still while training ran (a compute job)
+    started = [e for e in run.runtime.events.events if e["event"] == "job_started"]
+    train_t = next(e["t"] for e in started if e["job"] == "train splat")
+    assert run.runtime.clock.now() - train_t < 0.2

@@ -96,3 +96,66 @@ class Scan(JobBehaviour):
             "scan_done", dataset=str(result.dataset), views=result.views, points=result.points
         )
         return Status.SUCCESS
+
+
+@behavior
+class TrainSplat(JobBehaviour):
+    type_name = "train_splat"
+    summary = "Train a Gaussian splat on a captured dataset (a compute job); save the model."
+
+    class Params(NodeParams):
+        dataset: str = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
+        preset: str = Field("fast", description="Training preset: fast (CPU) or full (GPU).")
+        steps: int | None = Field(None, ge=1, description="Override the preset's steps.")
+        device: str = Field("auto", description="auto, cpu or cuda.")
+        directory: str = Field("", description="Where to save the model (default: run dir/splat).")
+        model: OutputKey = Field("splat_model", description="Written: the model folder.")
+
+    def make_job(self) -> Job:
+        from pogs_bt.perception.splat.dataset import load_dataset
+        from pogs_bt.perception.splat.train import make_config, train_job
+
+        p = self.params()
+        overrides: dict[str, Any] = {"device": p.device}
+        if p.steps:
+            overrides["steps"] = p.steps
+        self._config = make_config(p.preset, **overrides)
+        self._dataset = load_dataset(p.dataset)
+        self._out = (
+            Path(p.directory)
+            if p.directory
+            else (
+                (self.rt.run_dir / "splat")
+                if self.rt.run_dir
+                else Path(tempfile.mkdtemp(prefix="pogs-splat-"))
+            )
+        )
+        return train_job(self._dataset, self._config)
+
+    def on_success(self, result: Any) -> Status:
+        from pogs_bt.perception.splat.io import export_ply, save_model
+        from pogs_bt.perception.splat.train import config_dict
+
+        save_model(
+            result.model,
+            self._out,
+            {
+                "preset": self._config.preset,
+                "backend": result.backend,
+                "config": config_dict(self._config),
+                "heldout_psnr": result.heldout_psnr,
+            },
+        )
+        export_ply(result.model, self._out / "splat.ply")
+        self.write("model", str(self._out))
+        self.rt.metrics["splat"] = {
+            "steps": result.steps,
+            "train_seconds": round(result.seconds, 1),
+            "gaussians": result.model.num_gaussians,
+            "heldout_psnr": result.heldout_psnr,
+            "backend": result.backend,
+        }
+        self.feedback_message = (
+            f"held-out PSNR {result.heldout_psnr:.1f} dB" if result.heldout_psnr else "trained"
+        )
+        return Status.SUCCESS
