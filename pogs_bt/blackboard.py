@@ -74,10 +74,6 @@ def declare_key(name: str, type_: Any, description: str, prefix: bool = False) -
     return key
 
 
-def well_known_keys() -> dict[str, WellKnownKey]:
-    return dict(_WELL_KNOWN)
-
-
 def is_well_known(absolute: str) -> bool:
     head = storage_key(absolute)
     if head in _WELL_KNOWN:
@@ -121,8 +117,3 @@ def read(absolute: str, default: Any = None) -> Any:
 
 def exists(absolute: str) -> bool:
     return py_trees.blackboard.Blackboard.exists(storage_key(absolute))
-
-
-def snapshot() -> dict[str, Any]:
-    """All keys and values, for run records and the live view."""
-    return dict(py_trees.blackboard.Blackboard.storage)

@@ -218,3 +218,16 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
     assert cos(gft.flatten(), gfg.flatten(), dim=0) > 0.999
     assert cos(gmt.flatten(), gmg.flatten(), dim=0) > 0.99
     assert (gft - gfg).norm() / gfg.norm() < 2e-2  # relative L2 error of the feature gradients
+
+
+def test_mask_renders_only_the_chosen_gaussians():
+    params = {k: v.float() for k, v in _scene().items()}
+    model = GaussianModel(params, sh_degree=0)
+    keep = torch.tensor([True, False, True, False, True, False])
+    sub = GaussianModel({k: v[keep] for k, v in params.items()}, sh_degree=0)
+    V, K = cam(torch.float32)
+    c = Camera(V[0], K[0], W, H)
+    with torch.no_grad():
+        masked = model.render([c], with_features=True, mask=keep)
+        alone = sub.render([c], with_features=True)
+    assert torch.allclose(masked.rgb, alone.rgb) and torch.allclose(masked.features, alone.features)

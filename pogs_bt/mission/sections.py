@@ -8,7 +8,6 @@ Schema includes it, so a new subsystem adds settings without touching the loader
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -23,17 +22,11 @@ class Section:
 
 
 _SECTIONS: dict[str, Section] = {}
-_LOADERS: list[Callable[[], None]] = []
 
 
 def register_section(name: str, model: type[BaseModel], description: str) -> type[BaseModel]:
     _SECTIONS[name] = Section(name, model, description, model.__module__)
     return model
-
-
-def add_section_loader(loader: Callable[[], None]) -> None:
-    """Subsystems whose import is heavy register a loader instead of registering at import."""
-    _LOADERS.append(loader)
 
 
 def sections() -> dict[str, Section]:
@@ -45,9 +38,6 @@ def _ensure_builtin_sections() -> None:
     # Importing a subsystem's config module registers its section(s).
     import pogs_bt.motion.config
     import pogs_bt.world  # noqa: F401
-
-    for loader in list(_LOADERS):
-        loader()
 
 
 class ExecutiveSettings(BaseModel):

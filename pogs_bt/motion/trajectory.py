@@ -60,14 +60,6 @@ class JointTrajectory:
         w = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
         return (1 - w) * self.q[i] + w * self.q[i + 1], (1 - w) * self.qd[i] + w * self.qd[i + 1]
 
-    def to_dict(self) -> dict[str, list]:
-        return {
-            "t": self.t.tolist(),
-            "q": self.q.tolist(),
-            "qd": self.qd.tolist(),
-            "kind": self.kind,
-        }
-
 
 def _sample_ruckig(
     traj: Trajectory, dt: float, time_scale: float = 1.0

@@ -33,16 +33,6 @@ class Intrinsics:
         fx = width / 2 / np.tan(np.radians(hfov_deg) / 2)
         return cls(width, height, fx, fx, (width - 1) / 2, (height - 1) / 2)
 
-    def scaled(self, factor: float) -> Intrinsics:
-        return Intrinsics(
-            round(self.width * factor),
-            round(self.height * factor),
-            self.fx * factor,
-            self.fy * factor,
-            (self.cx + 0.5) * factor - 0.5,
-            (self.cy + 0.5) * factor - 0.5,
-        )
-
 
 @dataclass
 class StereoFrame:

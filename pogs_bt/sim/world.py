@@ -265,12 +265,13 @@ class SimWorld:
                 self.table_bounds,
                 self.table_z,
             )
-            ghost = SimObject(obj.index, obj.spec, obj.mesh)
-            ghost.T_world_obj = goal
-            goal = physics.settle(ghost, [o for o in self.objects if o is not obj], self.table_z)
-            end = self.human.move(obj, goal, self.clock.now())
+            # a stand-in at the goal: settled there, and kept so later goals keep clear of it
             proxy = SimObject(obj.index, obj.spec, obj.mesh)
             proxy.T_world_obj = goal
+            proxy.T_world_obj = physics.settle(
+                proxy, [o for o in self.objects if o is not obj], self.table_z
+            )
+            end = self.human.move(obj, proxy.T_world_obj, self.clock.now())
             planned.append(proxy)
         return end
 
