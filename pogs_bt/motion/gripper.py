@@ -61,7 +61,9 @@ class SimGripper(Gripper):
 
     ``contact_width`` is supplied by the simulated world: called with nothing, it
     returns the opening at which the fingers would touch an object now (None when
-    nothing lies between them).
+    nothing lies between them). It is asked once per close, when the fingers start
+    moving: the answer cannot change while they close (nothing else moves then), and
+    asking on every clock sub-step would cast the contact rays hundreds of times.
     """
 
     def __init__(self, clock: SimClock, stroke: float = 0.085, speed: float = 0.1) -> None:
@@ -71,6 +73,7 @@ class SimGripper(Gripper):
         self._target = stroke
         self._holding = False
         self._settled = True
+        self._contact: tuple[float | None] | None = None  # this close's answer, once asked
         self.contact_width: Callable[[], float | None] = lambda: None
         self.on_close: Callable[[float], None] = lambda width: None
         self.on_open: Callable[[], None] = lambda: None
@@ -86,6 +89,7 @@ class SimGripper(Gripper):
     def close(self, speed: float | None = None, force: float | None = None) -> Job:
         self.speed = speed or self.speed
         self._settled = False
+        self._contact = None
         return _GripperMotion(self, 0.0, "close gripper")
 
     def width(self) -> float:
@@ -99,7 +103,9 @@ class SimGripper(Gripper):
             return
         step = self.speed * (t1 - t0)
         if self._target < self._width:
-            stop_at = self.contact_width()
+            if self._contact is None:
+                self._contact = (self.contact_width(),)
+            stop_at = self._contact[0]
             floor = max(self._target, stop_at if stop_at is not None else -1.0)
             self._width = max(floor, self._width - step)
             if self._width <= floor + 1e-12:
