@@ -19,9 +19,11 @@ import numpy as np
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob, ThreadJob
 from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import PlanningError
+from pogs_bt.perception.cameras import StereoFrame
 from pogs_bt.perception.fusion import FusionSettings, fuse
+from pogs_bt.perception.masks import MaskSource, TabletopMasks
 from pogs_bt.perception.scan_plan import ScanPlan, plan_scan
-from pogs_bt.perception.splat.dataset import write_frame_files, write_transforms
+from pogs_bt.perception.splat.dataset import write_frame_files, write_masks, write_transforms
 from pogs_bt.perception.splat.ply import write_points
 
 
@@ -35,6 +37,9 @@ class ScanSettings:
     speed_scale: float | None = None
     include_static: bool = True
     fusion: FusionSettings = field(default_factory=FusionSettings)
+    # instance masks per view for the grouping field: a detector run on every capture,
+    # "tabletop" (label-free, from depth above the fused table plane), or None
+    masks: MaskSource | str | None = None
 
 
 @dataclass
@@ -160,7 +165,7 @@ class ScanJob(SteppedJob):
         if self.stage == "fuse":
             if self.sub is None:
                 self.message = "fusing depth"
-                self._start(ThreadJob("fuse", lambda ctx: fuse(self.views, self.s.fusion)))
+                self._start(ThreadJob("fuse", lambda ctx: self._fuse()))
             if self._sub_state(now) is not JobState.SUCCEEDED:
                 return False
             fused = self.sub.result
@@ -177,7 +182,11 @@ class ScanJob(SteppedJob):
                 first["h"],
                 self.poses,
                 "points.ply",
-                extra={"source": "pogs-bt scan"},
+                extra={
+                    "source": "pogs-bt scan",
+                    "table_plane": [float(x) for x in fused.plane],
+                    "masks": self._mask_kind(),
+                },
             )
             self.result = ScanResult(
                 path.parent,
@@ -212,6 +221,32 @@ class ScanJob(SteppedJob):
                 "t": frame.t,
             }
         )
+        if isinstance(self.s.masks, MaskSource):
+            dets = self.s.masks.detect(frame)
+            entry.update(write_masks(self.out, i, [d.mask for d in dets], [d.label for d in dets]))
         self.frames.append(entry)
         self.poses.append(T)
         self.views.append((depth, frame.left, K.K, T))
+
+    def _fuse(self) -> Any:
+        fused = fuse(self.views, self.s.fusion)
+        if self.s.masks == "tabletop":
+            self._tabletop_masks(fused.plane)
+        return fused
+
+    def _mask_kind(self) -> str:
+        m = self.s.masks
+        return "none" if m is None else m if isinstance(m, str) else type(m).__name__
+
+    def _tabletop_masks(self, plane: np.ndarray) -> None:
+        """Label-free masks once the table plane is known (runs on the fuse worker's result)."""
+        source = TabletopMasks(plane)
+        from pogs_bt.perception.cameras import Intrinsics
+
+        for i, (depth, rgb, K, T) in enumerate(self.views):
+            intr = Intrinsics(depth.shape[1], depth.shape[0], K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+            frame = StereoFrame(0.0, rgb, rgb, intr, 0.0, T, depth)
+            dets = source.detect(frame)
+            self.frames[i].update(
+                write_masks(self.out, i, [d.mask for d in dets], [""] * len(dets))
+            )

@@ -15,10 +15,11 @@ import numpy as np
 
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
-from pogs_bt.perception.cameras import Intrinsics, look_at
+from pogs_bt.perception.cameras import Intrinsics, StereoFrame, look_at
 from pogs_bt.perception.fusion import backproject
+from pogs_bt.perception.masks import SimDetector, SimDetectorErrors
 from pogs_bt.perception.scan_plan import hemisphere_eyes
-from pogs_bt.perception.splat.dataset import write_frame_files, write_transforms
+from pogs_bt.perception.splat.dataset import write_frame_files, write_masks, write_transforms
 from pogs_bt.perception.splat.ply import write_points
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim.world import SimSettings, SimWorld
@@ -60,8 +61,12 @@ def make_orbit_dataset(
     seed: int = 0,
     voxel: float = 0.004,
     max_points: int = 40000,
+    masks: SimDetectorErrors | None = None,
 ) -> Path:
-    """Render a posed dataset of ``scene``; returns the transforms.json path."""
+    """Render a posed dataset of ``scene``; returns the transforms.json path.
+
+    ``masks``: also write simulated detector masks per view with these errors.
+    """
     world = SimWorld(
         RobotSettings(), SimClock(), SimSettings(scene=scene, depth="none", show_robot=False), seed
     )
@@ -74,6 +79,8 @@ def make_orbit_dataset(
     )
     poses = hemisphere_poses(centre, n_views, radius, elevation_deg, seed)
     frames, all_p, all_c = [], [], []
+    detector = SimDetector(masks, seed) if masks is not None else None
+    labels = {o.instance_id: o.label for o in world.objects}
     for i, T in enumerate(poses):
         g = world.geometry()
         left = world.renderer.render(g, K, T)
@@ -86,6 +93,19 @@ def make_orbit_dataset(
         else:
             d = left.depth
         frames.append(write_frame_files(out, i, rgb, d))
+        if detector is not None:
+            frame = StereoFrame(
+                0.0,
+                rgb,
+                rgb,
+                K,
+                baseline,
+                T,
+                d,
+                extras={"instance": left.instance, "labels": labels},
+            )
+            dets = detector.detect(frame)
+            frames[-1].update(write_masks(out, i, [x.mask for x in dets], [x.label for x in dets]))
         p, c = backproject(d, rgb, K.K, T, stride=2)
         all_p.append(p)
         all_c.append(c)
@@ -113,5 +133,9 @@ def make_orbit_dataset(
         height,
         poses,
         "points.ply",
-        extra={"scene": scene, "depth_source": depth},
+        extra={
+            "scene": scene,
+            "depth_source": depth,
+            "table_plane": [0.0, 0.0, 1.0, -float(t.height)],
+        },
     )

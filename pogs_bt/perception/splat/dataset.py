@@ -30,6 +30,7 @@ class Frame:
     height: int
     depth_path: Path | None = None
     feature_path: Path | None = None
+    mask_path: Path | None = None
     meta: dict = field(default_factory=dict)
 
     def image(self) -> np.ndarray:
@@ -52,6 +53,18 @@ class Frame:
 
     def features(self) -> np.ndarray | None:
         return None if self.feature_path is None else np.load(self.feature_path).astype(np.float32)
+
+    def masks(self) -> tuple[list[np.ndarray], list[str]]:
+        """Instance masks (H, W) bool and their labels ("" when unlabelled); none when absent."""
+        if self.mask_path is None:
+            return [], []
+        with np.load(self.mask_path) as d:
+            packed, shape = d["packed"], tuple(d["shape"])
+            labels = [str(x) for x in d["labels"]]
+        n = int(np.prod(shape))
+        flat = np.unpackbits(packed, count=n) if n else np.zeros(0, np.uint8)
+        stack = flat.reshape(shape).astype(bool)
+        return list(stack), labels
 
 
 @dataclass
@@ -92,6 +105,7 @@ def load_dataset(root: str | Path) -> Dataset:
                 height=int(get("h")),
                 depth_path=root / f["depth_file_path"] if f.get("depth_file_path") else None,
                 feature_path=root / f["feature_file_path"] if f.get("feature_file_path") else None,
+                mask_path=root / f["mask_file_path"] if f.get("mask_file_path") else None,
                 meta={k: v for k, v in f.items() if k not in ("file_path", "transform_matrix")},
             )
         )
@@ -119,10 +133,46 @@ def write_frame_files(
         mm = np.clip(np.nan_to_num(depth) * 1000.0, 0, 65535).astype(np.uint16)
         cv2.imwrite(str(root / entry["depth_file_path"]), mm)
     if features is not None:
-        (root / "features").mkdir(exist_ok=True)
-        entry["feature_file_path"] = f"features/{index:04d}.npy"
-        np.save(root / entry["feature_file_path"], features.astype(np.float16))
+        entry.update(write_features(root, index, features))
     return entry
+
+
+def write_features(root: Path, index: int, features: np.ndarray) -> dict[str, str]:
+    (root / "features").mkdir(parents=True, exist_ok=True)
+    rel = f"features/{index:04d}.npy"
+    np.save(root / rel, features.astype(np.float16))
+    return {"feature_file_path": rel}
+
+
+def write_masks(
+    root: Path, index: int, masks: list[np.ndarray], labels: list[str]
+) -> dict[str, str]:
+    """One view's instance masks, bit-packed (masks may overlap, so not an id image)."""
+    (root / "masks").mkdir(parents=True, exist_ok=True)
+    rel = f"masks/{index:04d}.npz"
+    if masks:
+        stack = np.stack([np.asarray(m, bool) for m in masks])
+    else:
+        stack = np.zeros((0, 0, 0), bool)
+    np.savez_compressed(
+        root / rel,
+        packed=np.packbits(stack.ravel()),
+        shape=np.array(stack.shape),
+        labels=np.array(labels, dtype=str),
+    )
+    return {"mask_file_path": rel}
+
+
+def update_frames(
+    root: Path, entries: dict[int, dict[str, str]], extra: dict | None = None
+) -> None:
+    """Add keys to frames of an existing transforms.json (features, masks written later)."""
+    path = Path(root) / "transforms.json"
+    meta = json.loads(path.read_text(encoding="utf-8"))
+    for i, e in entries.items():
+        meta["frames"][i].update(e)
+    meta.update(extra or {})
+    path.write_text(json.dumps(meta, indent=1), encoding="utf-8")
 
 
 def write_transforms(

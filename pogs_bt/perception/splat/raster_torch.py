@@ -294,3 +294,79 @@ def rasterize_camera(
     )
     img = img[:height, :width]
     return img[..., :D], img[..., D:]
+
+
+@torch.no_grad()
+def top_weights(
+    means2d: torch.Tensor,
+    conics: torch.Tensor,
+    opacities: torch.Tensor,
+    radii: torch.Tensor,
+    depths: torch.Tensor,
+    visible: torch.Tensor,
+    width: int,
+    height: int,
+    k: int = 16,
+    layer: int = 32,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``k`` largest blending weights of every pixel and whose they are.
+
+    Returns ids (H, W, k) int64 (-1: no Gaussian) and weights (H, W, k). For fixed
+    geometry any per-Gaussian value renders as ``sum(weights * value[ids])``, which is
+    how grouping trains many steps on one rasterisation per view. The same walk as
+    :func:`rasterize_camera`, without gradients.
+    """
+    device, dtype = means2d.device, means2d.dtype
+    P = TILE * TILE
+    tiles, gids, ntx, nty = _bin(means2d, radii, depths, visible, width, height)
+    n_all = nty * ntx
+    out_w = torch.zeros(n_all, P, k, device=device, dtype=dtype)
+    out_i = torch.full((n_all, P, k), -1, device=device, dtype=torch.int64)
+    if len(tiles) > 0:
+        uniq, counts = torch.unique_consecutive(tiles, return_counts=True)
+        starts = torch.cumsum(counts, 0) - counts
+        py, px = torch.meshgrid(
+            torch.arange(TILE, device=device), torch.arange(TILE, device=device), indexing="ij"
+        )
+        pix_local = torch.stack([px.reshape(-1), py.reshape(-1)], dim=-1).to(dtype) + 0.5
+        origin = torch.stack([(uniq % ntx) * TILE, (uniq // ntx) * TILE], dim=-1).to(dtype)
+        pix = origin[:, None, :] + pix_local[None]  # (T, P, 2)
+        trans = torch.ones(len(uniq), P, 1, device=device, dtype=dtype)
+        best_w = torch.zeros(len(uniq), P, k, device=device, dtype=dtype)
+        best_i = torch.full((len(uniq), P, k), -1, device=device, dtype=torch.int64)
+        ar = torch.arange(layer, device=device)
+        active = torch.arange(len(uniq), device=device)
+        offset = 0
+        while len(active) > 0:
+            lens = (counts[active] - offset).clamp(min=0, max=layer)
+            slot = ar[None, :] < lens[:, None]
+            gather = (starts[active][:, None] + offset + ar[None, :]).clamp(max=len(gids) - 1)
+            g = gids[gather]
+            _, _, power = _Layer._falloff(means2d[g], conics[g], pix[active])
+            raw = opacities[g][:, None, :] * torch.exp(power.clamp(max=0.0))
+            keep = slot[:, None, :] & (power <= 0) & (raw >= ALPHA_MIN)
+            alpha = raw.clamp(max=ALPHA_MAX) * keep
+            local = torch.cumprod(1.0 - alpha, dim=-1)
+            excl = torch.cat([torch.ones_like(local[..., :1]), local[..., :-1]], dim=-1)
+            t_excl = trans[active] * excl
+            w = alpha * t_excl * (t_excl > T_MIN)
+            cand_w = torch.cat([best_w[active], w], dim=-1)
+            cand_i = torch.cat([best_i[active], g[:, None, :].expand(-1, P, -1)], dim=-1)
+            top_w, top_j = cand_w.topk(k, dim=-1)
+            best_w[active] = top_w
+            best_i[active] = torch.where(top_w > 0, cand_i.gather(-1, top_j), -1)
+            trans[active] = trans[active] * local[..., -1:]
+            offset += layer
+            still = (counts[active] > offset) & (trans[active].amax(dim=(1, 2)) > T_MIN)
+            active = active[still]
+        out_w = out_w.index_copy(0, uniq, best_w)
+        out_i = out_i.index_copy(0, uniq, best_i)
+
+    def image(t: torch.Tensor) -> torch.Tensor:
+        return (
+            t.reshape(nty, ntx, TILE, TILE, k)
+            .permute(0, 2, 1, 3, 4)
+            .reshape(nty * TILE, ntx * TILE, k)[:height, :width]
+        )
+
+    return image(out_i), image(out_w)

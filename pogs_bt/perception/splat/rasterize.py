@@ -209,3 +209,30 @@ def _rasterize_gsplat(
     info = {**info, "n_cameras": C, "width": width, "height": height}
     info.setdefault("gaussian_ids", None)
     return _split(image, alpha, n_rgb, background, info)
+
+
+@torch.no_grad()
+def pixel_weights(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    opacities: torch.Tensor,
+    viewmat: torch.Tensor,
+    K: torch.Tensor,
+    width: int,
+    height: int,
+    k: int = 16,
+    near: float = 0.01,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each pixel's ``k`` strongest Gaussians (ids (H, W, k), -1 none) and blending weights.
+
+    With geometry held fixed, any per-Gaussian value then renders as a weighted gather,
+    which is exact up to the dropped weak contributions (``1 - weights.sum(-1)`` minus the
+    transmittance left, per pixel).
+    """
+    means2d, conics, depths, radii, visible = raster_torch.project(
+        means, quats, scales, viewmat[None], K[None], width, height, near, 1e10
+    )
+    return raster_torch.top_weights(
+        means2d[0], conics[0], opacities, radii[0], depths[0], visible[0], width, height, k
+    )
