@@ -145,7 +145,7 @@ def object_frame(
     centre = (points * w[:, None]).sum(0)
     xy = points[:, :2] - centre[:2]
     cov = (xy * w[:, None]).T @ xy
-    evals, evecs = np.linalg.eigh(cov)
+    _evals, evecs = np.linalg.eigh(cov)
     x = evecs[:, 1]
     proj = xy @ x
     skew = float((w * proj**3).sum())

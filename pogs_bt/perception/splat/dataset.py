@@ -150,10 +150,7 @@ def write_masks(
     """One view's instance masks, bit-packed (masks may overlap, so not an id image)."""
     (root / "masks").mkdir(parents=True, exist_ok=True)
     rel = f"masks/{index:04d}.npz"
-    if masks:
-        stack = np.stack([np.asarray(m, bool) for m in masks])
-    else:
-        stack = np.zeros((0, 0, 0), bool)
+    stack = np.stack([np.asarray(m, bool) for m in masks]) if masks else np.zeros((0, 0, 0), bool)
     np.savez_compressed(
         root / rel,
         packed=np.packbits(stack.ravel()),
