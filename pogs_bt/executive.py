@@ -169,6 +169,8 @@ class Executive:
                 self._halt()
                 return self._result(Outcome.CANCELLED, self._stop_reason)
             try:
+                for ticker in list(self.runtime.tickers):
+                    ticker(clock.now())
                 self.tree.tick()
             except Exception as exc:
                 node = _raising_node(exc.__traceback__)

@@ -66,6 +66,11 @@ def execute(run: Run, context: AbstractContextManager[Any] | None = None) -> tup
         with context or nullcontext():
             result = run.executive.run()
     finally:
+        for fin in run.runtime.finalizers:
+            try:
+                fin()
+            except Exception as exc:  # a failed plot must not hide the run's records
+                run.runtime.metrics.setdefault("finalizer_errors", []).append(repr(exc))
         close = getattr(run.world, "close", None)
         if callable(close):
             close()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,13 @@ class Runtime:
     jobs: JobTracker = field(default_factory=JobTracker)
     mission: Any = None
     events: EventLog = None  # type: ignore[assignment]
+    # services behaviours create during the run (the scene model, the tracker), by name
+    services: dict[str, Any] = field(default_factory=dict)
+    # called with the clock's time before every tree tick (services that run beside the
+    # tree, like tracking, start their work here)
+    tickers: list[Callable[[float], None]] = field(default_factory=list)
+    # called once when the run ends, before metrics are written (plots, summaries)
+    finalizers: list[Callable[[], None]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.events is None:
@@ -83,6 +91,8 @@ class Runtime:
         """A named service of the world (robot, gripper, tracker ...), or a clear error."""
         from pogs_bt.errors import PogsError
 
+        if name in self.services:
+            return self.services[name]
         world = self.world
         if world is None or not hasattr(world, name):
             raise PogsError(

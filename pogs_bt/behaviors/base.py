@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 from pogs_bt import blackboard
 from pogs_bt.blackboard import Scope
 from pogs_bt.errors import PogsError
-from pogs_bt.jobs import Job, JobState, SteppedJob
+from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
 from pogs_bt.refs import Ref, Template, render_template
 from pogs_bt.runtime import Runtime
 
@@ -237,12 +237,29 @@ class PogsBehaviour(py_trees.behaviour.Behaviour):
 
     # -- blackboard ----------------------------------------------------------------
     def _read_absolute(self, absolute: str, what: str = "key") -> Any:
+        head, _, path = absolute.partition(".")
         try:
-            return self._client.get(absolute)
+            value = self._client.get(head)
         except KeyError:
             raise NodeError(
-                f"{self.pogs_path}: {what} reads blackboard key {absolute}, which is not set"
+                f"{self.pogs_path}: {what} reads blackboard key {head}, which is not set"
             ) from None
+        for part in path.split(".") if path else ():
+            # dotted access walks mappings by key and objects by attribute
+            if isinstance(value, dict) and part in value:
+                value = value[part]
+            elif hasattr(value, part):
+                value = getattr(value, part)
+            else:
+                raise NodeError(
+                    f"{self.pogs_path}: {what} reads {absolute}, but {head} has no '{part}'"
+                    + (
+                        f" (it has: {', '.join(map(str, value))})"
+                        if isinstance(value, dict)
+                        else ""
+                    )
+                )
+        return value
 
     def _key(self, key: str) -> str:
         if key in self.node.keys:
@@ -303,7 +320,13 @@ class JobBehaviour(PogsBehaviour):
         return Status.FAILURE
 
     def initialise(self) -> None:
-        self.job = self.make_job()
+        try:
+            self.job = self.make_job()
+        except JobFailed as exc:  # bad input found before starting: a FAILURE, not a crash
+            self.job = None
+            self.feedback_message = str(exc)
+            self.emit("job_failed", job=self.type_name, message=str(exc))
+            return
         self.rt.jobs.add(self.job)
         self.job.start()
         self.feedback_message = f"started {self.job.name}"

@@ -10,7 +10,7 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams, OutputKey
-from pogs_bt.jobs import Job
+from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.perception.capture import ScanJob, ScanSettings
 from pogs_bt.perception.fusion import FusionSettings
 from pogs_bt.plugins import behavior
@@ -37,6 +37,16 @@ class Scan(JobBehaviour):
             None, gt=0, le=1, description="Arm speed during the scan."
         )
         static_camera: bool = Field(True, description="Also capture the static camera.")
+        masks: str = Field(
+            "sim_detector",
+            description="Instance masks per view: sim_detector (simulator only), tabletop "
+            "(label-free, from depth above the table) or none.",
+        )
+        mask_miss_rate: float = Field(0.0, ge=0, le=1, description="sim_detector: masks missed.")
+        mask_edge_px: int = Field(0, ge=-10, le=10, description="sim_detector: erode(-)/dilate(+).")
+        mask_merge_rate: float = Field(
+            0.0, ge=0, le=1, description="sim_detector: touching masks merged."
+        )
         directory: str = Field(
             "", description="Where to write the dataset (default: run dir/scan)."
         )
@@ -79,10 +89,27 @@ class Scan(JobBehaviour):
             p.speed_scale,
             p.static_camera,
             fusion,
+            self._mask_source(p),
         )
         return ScanJob(
             self.rt.service("robot"), self.rt.service("cameras"), out, settings, track=self.rt.jobs
         )
+
+    def _mask_source(self, p: Any) -> Any:
+        from pogs_bt.perception.masks import SimDetector, SimDetectorErrors
+
+        if p.masks == "none":
+            return None
+        if p.masks == "tabletop":
+            return "tabletop"
+        if p.masks == "sim_detector":
+            if not hasattr(self.rt.world, "truth"):
+                raise JobFailed(
+                    "masks: sim_detector needs the simulator; use tabletop on real hardware"
+                )
+            errors = SimDetectorErrors(p.mask_miss_rate, p.mask_edge_px, p.mask_merge_rate)
+            return SimDetector(errors, seed=getattr(self.rt.world, "seed", 0))
+        raise JobFailed(f"unknown masks '{p.masks}'; use sim_detector, tabletop or none")
 
     def on_success(self, result: Any) -> Status:
         self.write("dataset", str(result.dataset))

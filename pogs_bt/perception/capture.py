@@ -23,7 +23,12 @@ from pogs_bt.perception.cameras import StereoFrame
 from pogs_bt.perception.fusion import FusionSettings, fuse
 from pogs_bt.perception.masks import MaskSource, TabletopMasks
 from pogs_bt.perception.scan_plan import ScanPlan, plan_scan
-from pogs_bt.perception.splat.dataset import write_frame_files, write_masks, write_transforms
+from pogs_bt.perception.splat.dataset import (
+    write_frame_files,
+    write_ignore,
+    write_masks,
+    write_transforms,
+)
 from pogs_bt.perception.splat.ply import write_points
 
 
@@ -49,6 +54,23 @@ class ScanResult:
     dropped: int
     points: int
     stats: dict[str, Any]
+
+
+def self_pixels(frame: StereoFrame) -> np.ndarray | None:
+    """Pixels showing the robot itself (the wrist camera sees the fingers), or None.
+
+    The simulator labels them; a real camera gives a fixed mask image through
+    ``frame.extras['self_mask']`` (the fingers sit still in the wrist camera's view).
+    """
+    if "self_mask" in frame.extras:
+        return np.asarray(frame.extras["self_mask"], bool)
+    if "instance" in frame.extras:
+        robot = frame.extras["instance"] == -2
+        if robot.any():
+            import cv2
+
+            return cv2.dilate(robot.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    return None
 
 
 class ScanJob(SteppedJob):
@@ -207,7 +229,12 @@ class ScanJob(SteppedJob):
                 f"camera {frame.camera} gives no depth; set world.depth: stereo or sensor"
             )
         i = len(self.frames)
+        ignore = self_pixels(frame)
+        if ignore is not None:
+            depth = np.where(ignore, 0.0, depth).astype(np.float32)
         entry = write_frame_files(self.out, i, frame.left, depth)
+        if ignore is not None:
+            entry.update(write_ignore(self.out, i, ignore))
         K = frame.intrinsics
         entry.update(
             {

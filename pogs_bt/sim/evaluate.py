@@ -67,3 +67,47 @@ def grouping_scores(found: np.ndarray, truth: np.ndarray, truth_labels: list[str
         "objects_true": len(per_object),
         "per_object": per_object,
     }
+
+
+def phrasings(label: str) -> list[str]:
+    """Ways a person names an object: bare, with articles, the head noun of a compound."""
+    words = label.split()
+    out = [label, f"the {label}", f"a {label}", f"pick up the {label}"]
+    if len(words) > 1:
+        out += [words[-1], f"the {words[-1]}"]
+    return out
+
+
+def query_accuracy(model, world, scores: dict, threshold: float = 0.3) -> dict:
+    """Resolve phrasings of every true object's label against the model's objects.
+
+    A query is right when the object it resolves to is the one grouping matched to the
+    true object (``scores['per_object']``), so the chain clustering -> labels ->
+    matching is scored as a whole.
+    """
+    from pogs_bt.perception.language import NoMatch, resolve
+
+    labels = {o.label: o for o in model.objects if o.label}
+    results = []
+    for true_label, found in scores["per_object"].items():
+        for q in phrasings(true_label):
+            try:
+                m = resolve(q, list(labels), threshold)
+                ok = labels[m.label].id == found["found"]
+            except NoMatch:
+                ok = False
+            results.append({"query": q, "true": true_label, "ok": ok})
+    n_ok = sum(r["ok"] for r in results)
+    return {
+        "query_accuracy": n_ok / max(len(results), 1),
+        "queries": len(results),
+        "failed": [r["query"] for r in results if not r["ok"]],
+    }
+
+
+def evaluate_scene_model(model, world) -> dict:
+    """Grouping and query scores of a scene model against the sim world's truth."""
+    means = model.splat.params["means"].detach().cpu().numpy()
+    truth, labels = true_object_of_points(means, world.objects, world.table_z)
+    scores = grouping_scores(model.splat.group_ids.cpu().numpy(), truth, labels)
+    return {**scores, **query_accuracy(model, world, scores)}

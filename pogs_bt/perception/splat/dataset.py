@@ -31,6 +31,7 @@ class Frame:
     depth_path: Path | None = None
     feature_path: Path | None = None
     mask_path: Path | None = None
+    ignore_path: Path | None = None  # pixels not of the scene (the robot's own fingers)
     meta: dict = field(default_factory=dict)
 
     def image(self) -> np.ndarray:
@@ -50,6 +51,15 @@ class Frame:
         if raw is None:
             raise FileNotFoundError(f"cannot read depth {self.depth_path}")
         return raw.astype(np.float32) / 1000.0
+
+    def ignore(self) -> np.ndarray | None:
+        """(H, W) bool: pixels that show no part of the scene (train on the rest)."""
+        if self.ignore_path is None:
+            return None
+        img = cv2.imread(str(self.ignore_path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise FileNotFoundError(f"cannot read ignore mask {self.ignore_path}")
+        return img > 127
 
     def features(self) -> np.ndarray | None:
         return None if self.feature_path is None else np.load(self.feature_path).astype(np.float32)
@@ -106,6 +116,7 @@ def load_dataset(root: str | Path) -> Dataset:
                 depth_path=root / f["depth_file_path"] if f.get("depth_file_path") else None,
                 feature_path=root / f["feature_file_path"] if f.get("feature_file_path") else None,
                 mask_path=root / f["mask_file_path"] if f.get("mask_file_path") else None,
+                ignore_path=root / f["ignore_file_path"] if f.get("ignore_file_path") else None,
                 meta={k: v for k, v in f.items() if k not in ("file_path", "transform_matrix")},
             )
         )
@@ -135,6 +146,13 @@ def write_frame_files(
     if features is not None:
         entry.update(write_features(root, index, features))
     return entry
+
+
+def write_ignore(root: Path, index: int, ignore: np.ndarray) -> dict[str, str]:
+    (root / "ignore").mkdir(parents=True, exist_ok=True)
+    rel = f"ignore/{index:04d}.png"
+    cv2.imwrite(str(root / rel), np.asarray(ignore, np.uint8) * 255)
+    return {"ignore_file_path": rel}
 
 
 def write_features(root: Path, index: int, features: np.ndarray) -> dict[str, str]:

@@ -93,12 +93,15 @@ def rasterize(
     background: torch.Tensor | None = None,
     near: float = 0.01,
     far: float = 1e10,
+    layer: int = 32,
 ) -> Render:
     """Render N Gaussians into C cameras.
 
     ``means`` (N, 3) world, ``quats`` (N, 4) wxyz (any norm), ``scales`` (N, 3) metres
     (not log), ``opacities`` (N,) in [0, 1], ``viewmats`` (C, 4, 4) world-to-camera
     (OpenCV), ``Ks`` (C, 3, 3); ``sh`` (N, K, 3) SH coefficients; ``features`` (N, F).
+    ``layer``: torch backend, Gaussians blended per pass of a tile; larger suits few
+    Gaussians piled deep in few tiles (the tracker's objects), smaller a whole scene.
     """
     values = _colours(means, sh, sh_degree, viewmats, features)
     n_rgb = 3 if sh is not None else 0
@@ -128,7 +131,16 @@ def rasterize(
             depths[c][:, None] if values is None else torch.cat([values[c], depths[c][:, None]], -1)
         )
         img, alpha = raster_torch.rasterize_camera(
-            means2d[c], conics[c], opacities, vals, radii[c], depths[c], visible[c], width, height
+            means2d[c],
+            conics[c],
+            opacities,
+            vals,
+            radii[c],
+            depths[c],
+            visible[c],
+            width,
+            height,
+            layer,
         )
         images.append(img)
         alphas.append(alpha)

@@ -129,8 +129,10 @@ def ssim(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return s.mean()
 
 
-def psnr(a: torch.Tensor, b: torch.Tensor) -> float:
-    mse = torch.mean((a.clamp(0, 1) - b) ** 2).item()
+def psnr(a: torch.Tensor, b: torch.Tensor, valid: torch.Tensor | None = None) -> float:
+    """PSNR in dB of images in [0, 1]; only over ``valid`` (H, W, 1) pixels when given."""
+    err = (a.clamp(0, 1) - b) ** 2
+    mse = (err[valid.expand_as(err)] if valid is not None else err).mean().item()
     return 10 * math.log10(1.0 / max(mse, 1e-12))
 
 
@@ -153,6 +155,7 @@ class View:
     rgb: torch.Tensor
     depth: torch.Tensor | None
     features: torch.Tensor | None
+    valid: torch.Tensor | None = None  # (H, W, 1) bool; None: every pixel
 
 
 def load_views(
@@ -171,6 +174,11 @@ def load_views(
         if d is not None and (w, h) != (d.shape[1], d.shape[0]):
             d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
         feats = f.features()
+        ignore = f.ignore()
+        valid = None
+        if ignore is not None:
+            ignore = cv2.resize(ignore.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+            valid = torch.tensor(ignore == 0, device=device)[..., None]
         cam = Camera.from_pose(f.T_world_camera, f.K, f.width, f.height, device).scaled(w / f.width)
         views.append(
             View(
@@ -178,6 +186,7 @@ def load_views(
                 torch.tensor(rgb, device=device),
                 torch.tensor(d, device=device)[..., None] if d is not None else None,
                 torch.tensor(feats, device=device) if feats is not None else None,
+                valid,
             )
         )
     return views
@@ -277,6 +286,8 @@ def train(
             [view.camera], backend=backend, with_features=feature_dim > 0, background=background
         )
         rgb = out.rgb[0]
+        if view.valid is not None:  # ignored pixels match their target: no loss, no gradient
+            rgb = torch.where(view.valid, rgb, view.rgb)
         l1 = (rgb - view.rgb).abs().mean()
         loss = (1 - config.ssim_lambda) * l1 + config.ssim_lambda * (1 - ssim(rgb, view.rgb))
         if view.depth is not None and config.depth_lambda > 0:
@@ -330,11 +341,11 @@ def train(
 def evaluate(
     model: GaussianModel, views: list[View], backend: str, background: torch.Tensor
 ) -> float:
-    """Mean PSNR over held-out views."""
+    """Mean PSNR over held-out views (pixels of the scene: the robot's own are left out)."""
     scores = []
     for v in views:
         out = model.render([v.camera], backend=backend, background=background)
-        scores.append(psnr(out.rgb[0], v.rgb))
+        scores.append(psnr(out.rgb[0], v.rgb, v.valid))
     return float(np.mean(scores))
 
 

@@ -1,0 +1,27 @@
+mission: scan_and_train
+description: >
+  The POGS scene model end to end in the simulator: the wrist camera scans the scene
+  (stereo depth, poses from kinematics, simulated detector masks), then one job trains
+  the splat with colour-and-gradient teacher features, fits the grouping field to the
+  masks, clusters the Gaussians into objects with automatic frames and labels, and a
+  language query picks one. The run directory gets the model (model/), a picture
+  (model/scene.png: captured | rendered | objects) and metrics.json (held-out PSNR,
+  adjusted Rand index and query accuracy against the simulator's truth).
+params:
+  scene: iron_shelf
+  views: 24
+  steps: 300
+  query: the clothes iron
+world: {backend: sim, scene: "${scene}"}
+executive: {rate_hz: 20, max_duration_s: 900}
+tree:
+  sequence:
+    name: main
+    children:
+      - gripper: {name: open, action: open}
+      - move_joints: {name: home, pose: home}
+      - scan: {name: scan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+      - move_joints: {name: back_home, pose: home}
+      - train: {name: train, dataset: "{dataset}", steps: "${steps}", model: "{model}"}
+      - query: {name: find, text: "${query}", result: "{target}"}
+      - log: {message: "'${query}' is {target.name} (score {target.score}); model in {model}"}

@@ -1,0 +1,234 @@
+"""Scene-model behaviours: ``train`` (the whole POGS model), ``load_model``, ``query``.
+
+The scene model lives in the run's services as ``scene_model`` (the tracker and grasp
+planner read it there); the blackboard gets what the tree reasons about: the model
+folder, the object registry (``/objects``: name -> id, label, frame, size) and query
+results.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt import blackboard
+from pogs_bt.behaviors.base import JobBehaviour, NodeParams, OutputKey, PogsBehaviour
+from pogs_bt.blackboard import declare_key
+from pogs_bt.jobs import Job, JobContext, JobFailed, ThreadJob
+from pogs_bt.plugins import behavior
+
+declare_key("/objects", dict, "Object registry of the scene model: name -> id, label, frame, size.")
+
+
+def _publish(behaviour: PogsBehaviour, model: Any, directory: Path, key: str) -> None:
+    behaviour.rt.services["scene_model"] = model
+    blackboard.write("/objects", model.registry())
+    behaviour.write(key, str(directory))
+    behaviour.emit("scene_model", directory=str(directory), objects=list(model.registry()))
+
+
+def sim_truth_offsets(model: Any, world: Any, scores: dict) -> dict[str, dict]:
+    """Simulation only: each found object's true label and the fixed transform from the
+    simulator's object frame to ours (both at scan time), so tracking and placement can
+    be scored in our frames later, even after the model is loaded again."""
+    import numpy as np
+
+    true = world.truth.object_poses()
+    out = {}
+    for label, found in scores["per_object"].items():
+        if found["found"] < 0 or found["iou"] < 0.3 or label not in true:
+            continue
+        obj = next(o for o in model.objects if o.id == found["found"])
+        out[obj.name] = {
+            "label": label,
+            "T_true_obj": (np.linalg.inv(true[label]) @ obj.T_world_obj).tolist(),
+        }
+    return out
+
+
+@behavior
+class Train(JobBehaviour):
+    type_name = "train"
+    summary = (
+        "Train the POGS scene model on a scan: teacher features, splat, grouping field, "
+        "objects (clusters, frames, labels); one cancellable job; saves model and picture."
+    )
+
+    class Params(NodeParams):
+        dataset: str = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
+        preset: str = Field("fast", description="Splat preset: fast (CPU) or full (GPU).")
+        steps: int | None = Field(None, ge=1, description="Override the preset's splat steps.")
+        resolution_scale: float | None = Field(
+            None, gt=0, le=1, description="Override the preset's image scale."
+        )
+        encoder: str = Field(
+            "colour_gradient", description="Visual features: colour_gradient, rgb or dinov2."
+        )
+        feature_dim: int = Field(16, ge=1, le=128, description="Stored feature channels (PCA).")
+        grouping_steps: int = Field(300, ge=1, description="Grouping-field training steps.")
+        device: str = Field("auto", description="auto, cpu or cuda.")
+        directory: str = Field("", description="Where to save (default: run dir/model).")
+        evaluate: bool = Field(
+            True, description="In simulation: score objects and queries against the truth."
+        )
+        model: OutputKey = Field("scene_model", description="Written: the model folder.")
+
+    def make_job(self) -> Job:
+        from pogs_bt.perception.grouping import GroupingConfig
+        from pogs_bt.perception.scene_model import SceneModelConfig, build_scene_model
+        from pogs_bt.perception.splat.dataset import load_dataset
+        from pogs_bt.perception.splat.train import make_config
+
+        p = self.params()
+        overrides: dict[str, Any] = {"device": p.device}
+        if p.steps:
+            overrides["steps"] = p.steps
+        if p.resolution_scale:
+            overrides["resolution_scale"] = p.resolution_scale
+        try:
+            splat_cfg = make_config(p.preset, **overrides)
+            dataset = load_dataset(p.dataset)
+        except (KeyError, FileNotFoundError, ValueError) as exc:
+            raise JobFailed(str(exc)) from None
+        cfg = SceneModelConfig(
+            encoder=p.encoder,
+            feature_dim=p.feature_dim,
+            splat=splat_cfg,
+            grouping=GroupingConfig(steps=p.grouping_steps),
+        )
+        self._dataset = dataset
+        self._out = Path(p.directory) if p.directory else self._default_dir()
+        self._evaluate = p.evaluate
+
+        def run(ctx: JobContext) -> Any:
+            def say(stage: str, frac: float, msg: str) -> None:
+                ctx.report(frac, f"{stage}: {msg}")
+
+            try:
+                return build_scene_model(dataset, cfg, say, lambda: ctx.cancelled)
+            except InterruptedError:
+                return None
+            except (KeyError, ValueError) as exc:
+                raise JobFailed(str(exc)) from None
+
+        return ThreadJob("train scene model", run)
+
+    def _default_dir(self) -> Path:
+        if self.rt.run_dir:
+            return self.rt.run_dir / "model"
+        return Path(tempfile.mkdtemp(prefix="pogs-model-"))
+
+    def on_success(self, result: Any) -> Status:
+        if result is None:
+            return Status.FAILURE
+        model, report = result
+        metrics: dict[str, Any] = {
+            "heldout_psnr": report.heldout_psnr,
+            "train_psnr": report.train_psnr,
+            "gaussians": report.gaussians,
+            "objects": report.objects,
+            "seconds": {k: round(v, 1) for k, v in report.seconds.items()},
+            "backend": report.backend,
+        }
+        world = self.rt.world
+        if self._evaluate and hasattr(world, "truth") and hasattr(world, "objects"):
+            from pogs_bt.sim.evaluate import evaluate_scene_model
+
+            metrics["truth"] = evaluate_scene_model(model, world)
+            model.meta["sim_truth"] = sim_truth_offsets(model, world, metrics["truth"])
+        model.save(self._out)
+        try:
+            from pogs_bt.viz.scene_picture import scene_picture
+
+            metrics["picture"] = str(scene_picture(model, self._dataset, self._out / "scene.png"))
+        except Exception as exc:  # a picture never fails a trained model
+            metrics["picture_error"] = repr(exc)
+        self.rt.metrics["scene_model"] = metrics
+        _publish(self, model, self._out, "model")
+        psnr = f"{report.heldout_psnr:.1f} dB" if report.heldout_psnr else "no held-out view"
+        self.feedback_message = f"{len(model.objects)} objects, held-out PSNR {psnr}"
+        return Status.SUCCESS
+
+
+@behavior
+class LoadModel(JobBehaviour):
+    type_name = "load_model"
+    summary = "Load a saved scene model (skip scan and training on repeated runs)."
+
+    class Params(NodeParams):
+        directory: str = Field(description="A model folder written by 'train'.")
+        device: str = Field("auto", description="auto, cpu or cuda.")
+        model: OutputKey = Field("scene_model", description="Written: the model folder.")
+
+    def make_job(self) -> Job:
+        from pogs_bt.perception.scene_model import SceneModel
+        from pogs_bt.perception.splat.rasterize import resolve_device
+
+        p = self.params()
+        self._dir = Path(p.directory)
+
+        def run(ctx: JobContext) -> Any:
+            try:
+                return SceneModel.load(self._dir, resolve_device(p.device))
+            except (FileNotFoundError, ValueError, RuntimeError) as exc:
+                raise JobFailed(f"load_model {self._dir}: {exc}") from None
+
+        return ThreadJob("load scene model", run)
+
+    def on_success(self, result: Any) -> Status:
+        _publish(self, result, self._dir, "model")
+        self.feedback_message = f"{len(result.objects)} objects"
+        return Status.SUCCESS
+
+
+@behavior
+class Query(PogsBehaviour):
+    type_name = "query"
+    summary = "Resolve a phrase ('the clothes iron') to an object of the scene model."
+
+    class Params(NodeParams):
+        text: str = Field(description="What to look for, in plain words.")
+        threshold: float = Field(0.3, ge=0, le=1, description="Lowest score that matches.")
+        mode: str = Field("labels", description="labels (offline) or clip (local CLIP weights).")
+        result: OutputKey = Field(
+            "target", description="Written: {name, id, label, score} of the object."
+        )
+
+    def update(self) -> Status:
+        from pogs_bt.perception.language import NoMatch, resolve
+
+        p = self.params()
+        model = self.rt.services.get("scene_model")
+        if model is None:
+            self.feedback_message = "no scene model yet: run 'train' or 'load_model' first"
+            return Status.FAILURE
+        if p.mode != "labels":
+            from pogs_bt.perception.clip_query import query_objects
+
+            try:
+                name, score = query_objects(model, p.text, p.threshold)
+            except (NoMatch, FileNotFoundError, ImportError) as exc:
+                self.feedback_message = str(exc)
+                self.emit("query_failed", text=p.text, reason=str(exc))
+                return Status.FAILURE
+            obj = model.object(name)
+        else:
+            labelled = [o for o in model.objects if o.label]
+            try:
+                m = resolve(p.text, [o.label for o in labelled], p.threshold)
+            except NoMatch as exc:
+                self.feedback_message = str(exc)
+                self.emit("query_failed", text=p.text, reason=str(exc))
+                return Status.FAILURE
+            # two objects with one label: the larger (more Gaussians) wins, deterministically
+            obj = max((o for o in labelled if o.label == m.label), key=lambda o: len(o.indices))
+            score = m.score
+        value = {"name": obj.name, "id": obj.id, "label": obj.label, "score": round(score, 3)}
+        self.write("result", value)
+        self.emit("query", text=p.text, **value)
+        self.feedback_message = f"'{p.text}' -> {obj.name} ({score:.2f})"
+        return Status.SUCCESS

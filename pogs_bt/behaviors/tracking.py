@@ -1,0 +1,225 @@
+"""Tracking behaviours: ``track`` (start/stop the service), ``tracking_ok``, ``relocalize``.
+
+The service (:mod:`pogs_bt.perception.tracking.service`) runs beside the tree and
+publishes ``/tracking/<object>`` = {pose, xyz, yaw, t, confidence, state}; these
+behaviours start it, ask it questions and ask it to search.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt import blackboard
+from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
+from pogs_bt.blackboard import declare_key
+from pogs_bt.plugins import behavior
+
+declare_key(
+    "/tracking",
+    dict,
+    "Per tracked object: pose (4x4), xyz, yaw, t, confidence [0, 1], state "
+    "(tracking, uncertain, lost).",
+    prefix=True,
+)
+
+
+def sim_truth_fn(model: Any, world: Any) -> Any:
+    """In simulation: a function giving each tracked object's true pose in our frame."""
+    truth = model.meta.get("sim_truth") if hasattr(model, "meta") else None
+    if not truth or not hasattr(world, "truth"):
+        return None
+    offsets = {n: (v["label"], np.asarray(v["T_true_obj"])) for n, v in truth.items()}
+
+    def poses() -> dict[str, np.ndarray]:
+        true = world.truth.object_poses()
+        return {n: true[lab] @ off for n, (lab, off) in offsets.items() if lab in true}
+
+    return poses
+
+
+def service_of(behaviour: PogsBehaviour) -> Any:
+    return behaviour.rt.services.get("tracking")
+
+
+@behavior
+class Track(PogsBehaviour):
+    type_name = "track"
+    summary = "Start (or stop) the tracking service; start succeeds once the first frame is in."
+
+    class Params(NodeParams):
+        action: str = Field("start", description="start or stop.")
+        camera: str = Field("static", description="Camera to track from.")
+        rate_hz: float = Field(5.0, gt=0, le=60, description="Tracking frames per second.")
+        iterations: int = Field(10, ge=1, le=100, description="Optimiser steps per frame.")
+        width: int = Field(160, ge=32, le=1280, description="Tracking image width, px.")
+        objects: list[str] | None = Field(None, description="Objects to track (default: all).")
+        auto_relocalize: bool = Field(True, description="Search for lost objects on its own.")
+
+    def initialise(self) -> None:
+        p = self.params()
+        if p.action == "stop":
+            return
+        from pogs_bt.perception.tracking.service import ServiceSettings, make_service
+        from pogs_bt.perception.tracking.tracker import TrackerConfig
+
+        old = service_of(self)
+        if old is not None:
+            old.stop()
+            if old.tick in self.rt.tickers:
+                self.rt.tickers.remove(old.tick)
+        model = self.rt.services.get("scene_model")
+        if model is None:
+            self._error = "no scene model yet: run 'train' or 'load_model' first"
+            return
+        cameras = self.rt.service("cameras")
+        if p.camera not in cameras:
+            self._error = f"no camera '{p.camera}'; cameras: {', '.join(cameras)}"
+            return
+        self._error = ""
+
+        def publish(name: str, record: dict[str, Any]) -> None:
+            blackboard.write(f"/tracking/{name}", record)
+
+        svc = make_service(
+            model,
+            cameras[p.camera],
+            self.rt.jobs,
+            self.rt.clock,
+            publish,
+            ServiceSettings(p.rate_hz, p.camera, p.auto_relocalize),
+            TrackerConfig(iterations=p.iterations, width=p.width),
+            p.objects,
+        )
+        svc.truth = sim_truth_fn(model, self.rt.world)
+        self.rt.services["tracking"] = svc
+        self.rt.tickers.append(svc.tick)
+        if self._write_records not in self.rt.finalizers:
+            self.rt.finalizers.append(self._write_records)
+        self.emit("tracking_started", objects=[t.name for t in svc.tracker.tracks])
+
+    def update(self) -> Status:
+        p = self.params()
+        svc = service_of(self)
+        if p.action == "stop":
+            if svc is not None:
+                svc.stop()
+                if svc.tick in self.rt.tickers:
+                    self.rt.tickers.remove(svc.tick)
+            return Status.SUCCESS
+        if self._error:
+            self.feedback_message = self._error
+            return Status.FAILURE
+        if svc is None or not svc.started or not svc.history:
+            self.feedback_message = "waiting for the first frame"
+            return Status.RUNNING
+        states = {t.name: t.state for t in svc.tracker.tracks}
+        self.feedback_message = ", ".join(f"{n}: {s}" for n, s in states.items())
+        return Status.SUCCESS
+
+    def _write_records(self) -> None:
+        svc = service_of(self)
+        if svc is None or not svc.history:
+            return
+        from pogs_bt.viz.tracking_plot import tracking_errors, tracking_plot
+
+        metrics: dict[str, Any] = {
+            "frames": len(svc.step_seconds),
+            "mean_step_s": round(float(np.mean(svc.step_seconds)), 4) if svc.step_seconds else None,
+            "losses": {t.name: t.losses for t in svc.tracker.tracks},
+            "recoveries": {t.name: t.recoveries for t in svc.tracker.tracks},
+        }
+        if svc.truth is not None:
+            metrics["truth"] = tracking_errors(svc.history)
+        if self.rt.run_dir is not None:
+            import json
+
+            path = self.rt.run_dir / "tracking.jsonl"
+            with path.open("w", encoding="utf-8") as fh:
+                for h in svc.history:
+                    fh.write(json.dumps(h.__dict__) + "\n")
+            metrics["plot"] = str(tracking_plot(svc.history, self.rt.run_dir / "tracking.png"))
+        self.rt.metrics["tracking"] = metrics
+
+
+@behavior
+class TrackingOk(Condition):
+    type_name = "tracking_ok"
+    summary = "Holds while the object is tracked with at least the given confidence."
+
+    class Params(NodeParams):
+        object: str = Field(description="Object name, e.g. '{target.name}'.")
+        min_confidence: float = Field(0.5, ge=0, le=1, description="Lowest confidence that holds.")
+        allow_uncertain: bool = Field(
+            False, description="Also hold while 'uncertain' (briefly unseen)."
+        )
+
+    def update(self) -> Status:
+        p = self.params()
+        svc = service_of(self)
+        if svc is None:
+            self.feedback_message = "tracking is not running"
+            return Status.FAILURE
+        try:
+            tr = svc.tracker.track(p.object)
+        except KeyError as exc:
+            self.feedback_message = str(exc)
+            return Status.FAILURE
+        ok_states = {"tracking", "uncertain"} if p.allow_uncertain else {"tracking"}
+        ok = tr.state in ok_states and (
+            tr.confidence >= p.min_confidence or tr.state == "uncertain"
+        )
+        self.feedback_message = f"{p.object}: {tr.state} ({tr.confidence:.2f})"
+        return Status.SUCCESS if ok else Status.FAILURE
+
+
+@behavior
+class Relocalize(PogsBehaviour):
+    type_name = "relocalize"
+    summary = "Ask the tracker to search for objects (default: the lost ones); wait for it."
+
+    class Params(NodeParams):
+        objects: list[str] | None = Field(None, description="Objects to search (default: lost).")
+        attempts: int = Field(3, ge=1, le=20, description="Searches before giving up.")
+
+    def initialise(self) -> None:
+        self._asked = 0
+        self._seen = 0
+        self._names: list[str] | None = None
+
+    def update(self) -> Status:
+        p = self.params()
+        svc = service_of(self)
+        if svc is None or not svc.started:
+            self.feedback_message = "tracking is not running"
+            return Status.FAILURE
+        if self._names is None:
+            self._names = p.objects or [t.name for t in svc.tracker.tracks if t.state == "lost"]
+            if not self._names:
+                self.feedback_message = "nothing is lost"
+                return Status.SUCCESS
+        if len(svc.reloc_results) > self._seen:
+            new = svc.reloc_results[self._seen :]
+            self._seen = len(svc.reloc_results)
+            found = {n for r in new for n, ok in r.items() if n != "t" and ok}
+            self._names = [n for n in self._names if n not in found]
+            if not self._names:
+                self.emit("relocalized", attempts=self._asked)
+                self.feedback_message = f"found after {self._asked} search(es)"
+                return Status.SUCCESS
+        if (
+            self._asked >= p.attempts
+            and len(svc.reloc_results) >= self._seen
+            and (svc._reloc_request is None and (svc.job is None or svc.job.state.done))
+        ):
+            self.feedback_message = f"not found after {p.attempts} searches: {self._names}"
+            self.emit("relocalize_failed", objects=self._names)
+            return Status.FAILURE
+        if svc._reloc_request is None and self._asked < p.attempts:
+            svc.request_relocalize(self._names)
+            self._asked += 1
+        self.feedback_message = f"searching for {', '.join(self._names)} ({self._asked})"
+        return Status.RUNNING

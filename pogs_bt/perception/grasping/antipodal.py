@@ -1,0 +1,193 @@
+"""Antipodal grasps sampled on an object's Gaussians (its whole 3D shape, hidden parts too).
+
+Each Gaussian gives a point (its mean) and a surface normal (its shortest axis: a splat
+flattens onto the surface). Pairs of points whose connecting line runs along both
+normals, within the gripper's stroke, are antipodal contacts. Each pair yields a few
+gripper frames (TCP y = closing axis, z = approach, turned about y), scored by:
+
+* antipodality (how well both normals line up with the closing axis),
+* approach (top-down preferred: easier to reach, safer near the table),
+* clearance (no Gaussian of the object or its neighbours inside a finger or the palm,
+  the fingertips above the table),
+* centring (close to the object's centroid: less torque in the grip).
+
+Reachability (IK, joint limits, safety) is checked by the caller against the robot.
+numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class GripperGeometry:
+    stroke: float = 0.085  # m, full opening
+    pad_half_x: float = 0.011  # finger pad half width (across the closing axis), m
+    pad_half_z: float = 0.018  # pad half height along the approach, m
+    finger_thickness: float = 0.012  # m
+    palm_half: tuple[float, float, float] = (0.045, 0.06, 0.04)  # x, y, z half sizes
+    palm_offset: float = 0.06  # palm centre behind the TCP along -z, m
+    table_clearance: float = 0.004  # fingertips stay this far above the table, m
+    open_margin: float = 0.02  # open this much wider than the object before closing, m
+
+
+@dataclass
+class Grasp:
+    T_world_tcp: np.ndarray
+    width: float  # object width at the contacts, m
+    score: float
+    terms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.T_world_tcp[:3, 2]
+
+
+def gaussian_normals(quats: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
+    """Unit normal per Gaussian: the rotation's column of the smallest scale (sign free)."""
+    q = quats / np.linalg.norm(quats, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )  # (N, 3, 3)
+    k = np.argmin(log_scales, axis=1)
+    return R[np.arange(len(q)), :, k]
+
+
+def _frames(c: np.ndarray, y: np.ndarray, tilts: tuple[float, ...]) -> list[np.ndarray]:
+    """Gripper frames at c with closing axis y, approach turned from straight down about y."""
+    down = np.array([0.0, 0.0, -1.0])
+    z0 = down - (down @ y) * y
+    if np.linalg.norm(z0) < 0.3:  # closing nearly vertical: approach sideways instead
+        z0 = np.cross(y, [1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.cross(y, [0.0, 1.0, 0.0])
+    z0 /= np.linalg.norm(z0)
+    out = []
+    for a in tilts:
+        ca, sa = np.cos(a), np.sin(a)
+        z = ca * z0 + sa * np.cross(y, z0)
+        x = np.cross(y, z)
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, c
+        out.append(T)
+    return out
+
+
+def _points_in_box(points: np.ndarray, T: np.ndarray, centre: np.ndarray, half: np.ndarray) -> int:
+    local = (points - T[:3, 3]) @ T[:3, :3] - centre
+    return int((np.abs(local) <= half).all(axis=1).sum())
+
+
+def sample_grasps(
+    points: np.ndarray,
+    normals: np.ndarray,
+    obstacles: np.ndarray,
+    table_z: float,
+    gripper: GripperGeometry | None = None,
+    n_seeds: int = 250,
+    max_points: int = 2500,
+    cone_deg: float = 20.0,
+    tilts_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0),
+    seed: int = 0,
+    keep: int = 20,
+) -> list[Grasp]:
+    """Best ``keep`` grasps on the object (``points``, ``normals``), best first.
+
+    ``obstacles``: every other Gaussian mean near the object (neighbouring objects).
+    """
+    g = gripper or GripperGeometry()
+    rng = np.random.default_rng(seed)
+    if len(points) > max_points:
+        sel = rng.choice(len(points), max_points, replace=False)
+        points, normals = points[sel], normals[sel]
+    n = len(points)
+    if n < 10:
+        return []
+    centroid = points.mean(0)
+    cos_cone = np.cos(np.radians(cone_deg))
+    max_w = g.stroke - g.open_margin
+    seeds = rng.choice(n, min(n_seeds, n), replace=False)
+    d = points[None, :, :] - points[seeds, None, :]  # (S, N, 3)
+    dist = np.linalg.norm(d, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d / dist[..., None]
+    a_i = np.abs((u * normals[seeds, None, :]).sum(-1))
+    a_j = np.abs((u * normals[None, :, :]).sum(-1))
+    ok = (dist > 0.006) & (dist < max_w) & (a_i > cos_cone) & (a_j > cos_cone)
+    si, sj = np.nonzero(ok)
+    if len(si) == 0:
+        return []
+    # one pair per seed: the most antipodal
+    antip = (a_i[si, sj] + a_j[si, sj]) / 2
+    best: dict[int, int] = {}
+    for k in np.argsort(-antip):
+        best.setdefault(int(si[k]), int(k))
+    others = obstacles
+    grasps: list[Grasp] = []
+    tilts = tuple(np.radians(tilts_deg))
+    for k in best.values():
+        i, j = seeds[si[k]], sj[k]
+        p, q = points[i], points[j]
+        y = (q - p) / np.linalg.norm(q - p)
+        width = float(np.linalg.norm(q - p))
+        c = (p + q) / 2
+        for T in _frames(c, y, tilts):
+            z = T[:3, 2]
+            # fingertips (the pad's far edge) above the table: back off along -z if needed
+            tip_z = c[2] + z[2] * g.pad_half_z
+            lift = max(0.0, table_z + g.table_clearance - tip_z)
+            if lift > 0:
+                if z[2] > -1e-3:
+                    continue
+                back = lift / -z[2]
+                if back > g.pad_half_z * 0.8:  # the contact would leave the pad
+                    continue
+                T = T.copy()
+                T[:3, 3] = c - z * back
+            open_w = min(g.stroke, width + g.open_margin)
+            finger_c = np.array([0.0, open_w / 2 + g.finger_thickness / 2, 0.0])
+            finger_h = np.array([g.pad_half_x, g.finger_thickness / 2, g.pad_half_z + 0.02])
+            hits = 0
+            for side in (1.0, -1.0):
+                fc = finger_c * np.array([1.0, side, 1.0]) - np.array([0.0, 0.0, 0.02])
+                hits += _points_in_box(points, T, fc, finger_h)
+                hits += _points_in_box(others, T, fc, finger_h) if len(others) else 0
+            palm_c = np.array([0.0, 0.0, -g.palm_offset])
+            palm_h = np.asarray(g.palm_half)
+            hits += _points_in_box(points, T, palm_c, palm_h)
+            hits += _points_in_box(others, T, palm_c, palm_h) if len(others) else 0
+            if hits > 2:  # a couple of stray Gaussians are noise, more is a collision
+                continue
+            terms = {
+                "antipodal": float(antip[k]),
+                "approach": float(max(0.0, -T[2, 2])),
+                "clearance": 1.0 - hits / 3.0,
+                "centring": float(np.exp(-np.linalg.norm(T[:3, 3] - centroid) / 0.05)),
+            }
+            score = (
+                0.4 * terms["antipodal"]
+                + 0.3 * terms["approach"]
+                + 0.1 * terms["clearance"]
+                + 0.2 * terms["centring"]
+            )
+            grasps.append(Grasp(T, width, score, terms))
+    grasps.sort(key=lambda gr: -gr.score)
+    # spread the kept grasps: skip near-duplicates (same place and direction)
+    kept: list[Grasp] = []
+    for gr in grasps:
+        if all(
+            np.linalg.norm(gr.T_world_tcp[:3, 3] - o.T_world_tcp[:3, 3]) > 0.01
+            or abs(gr.T_world_tcp[:3, 1] @ o.T_world_tcp[:3, 1]) < 0.95
+            for o in kept
+        ):
+            kept.append(gr)
+        if len(kept) >= keep:
+            break
+    return kept

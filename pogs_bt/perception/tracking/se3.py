@@ -1,0 +1,96 @@
+"""Small SE(3) helpers for tracking: exp map (torch, differentiable), yaw, errors, extrapolation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+
+def so3_exp(w: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3); smooth at zero."""
+    theta2 = (w * w).sum(-1, keepdim=True)[..., None]
+    theta = torch.sqrt(theta2 + 1e-12)
+    zero = torch.zeros_like(w[..., 0])
+    K = torch.stack(
+        [zero, -w[..., 2], w[..., 1], w[..., 2], zero, -w[..., 0], -w[..., 1], w[..., 0], zero],
+        dim=-1,
+    ).reshape(*w.shape[:-1], 3, 3)
+    small = theta2 < 1e-8
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2.clamp(min=1e-12))
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(K)
+    return eye + a * K + b * (K @ K)
+
+
+def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
+    """wxyz unit quaternion of a rotation matrix (w >= 0)."""
+    m = np.asarray(R, float)
+    tr = np.trace(m)
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q) / np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def quat_exp(w: torch.Tensor) -> torch.Tensor:
+    """wxyz quaternions (..., 4) of rotation vectors (..., 3), differentiable at zero."""
+    theta2 = (w * w).sum(-1, keepdim=True)
+    theta = torch.sqrt(theta2 + 1e-12)
+    half = 0.5 * theta
+    k = torch.where(theta2 < 1e-8, 0.5 - theta2 / 48, torch.sin(half) / theta)
+    return torch.cat([torch.cos(half), k * w], dim=-1)
+
+
+def yaw_of(T: np.ndarray) -> float:
+    return math.atan2(T[1, 0], T[0, 0])
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    """Translation error (m) and rotation error (rad) between two poses."""
+    dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
+    R = T_est[:3, :3].T @ T_true[:3, :3]
+    ang = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+    return dt, ang
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    ang = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+    if ang < 1e-9:
+        return np.zeros(3)
+    if ang > math.pi - 1e-6:  # near pi: axis from the symmetric part
+        axis = np.sqrt(np.clip((np.diag(R) + 1) / 2, 0, None))
+        k = int(np.argmax(axis))
+        axis[np.arange(3) != k] = np.sign(R[k, np.arange(3) != k]) * axis[np.arange(3) != k]
+        return axis / np.linalg.norm(axis) * ang
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return v / (2 * math.sin(ang)) * ang
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    return so3_exp(torch.as_tensor(w, dtype=torch.float64)).numpy()
+
+
+def extrapolate(T_prev: np.ndarray, T_now: np.ndarray, ratio: float) -> np.ndarray:
+    """Constant velocity: continue the motion from T_prev to T_now by ``ratio`` of it."""
+    T = np.eye(4)
+    dR = T_now[:3, :3] @ T_prev[:3, :3].T
+    T[:3, :3] = exp_so3(log_so3(dR) * ratio) @ T_now[:3, :3]
+    T[:3, 3] = T_now[:3, 3] + (T_now[:3, 3] - T_prev[:3, 3]) * ratio
+    return T

@@ -1,0 +1,558 @@
+"""Multi-object 6-DoF tracking by pose optimisation against rendered features and depth.
+
+Every object of the scene model is a group of Gaussians with its own pose
+``T_world_obj`` (its frame from the scan, moved). For each frame:
+
+1. warm start: each pose continues its last motion (constant velocity);
+2. render all tracked objects together (so they occlude each other) over a cached render
+   of the static background, at the feature map's resolution: features, depth, and one
+   weight channel per object;
+3. Adam on a small pose update per object (rotation vector and translation, in the
+   object's frame) against the observed frame: per-pixel L2 of the feature difference
+   (the paper's DINO term) plus a robust (Geman-McClure) depth term on stereo depth,
+   which the published POGS tracker leaves out after initialisation;
+4. confidence from evidence (:meth:`Tracker._assess`), and a state per object.
+
+Re-localisation (:meth:`Tracker.relocalize`) replaces the published code's "object left
+ROI" error: candidate positions from depth points above the table that no tracked
+object explains, a full circle of yaw hypotheses scored cheaply by projecting the
+object's Gaussians into the observed depth and features, then the best few refined with
+the same optimiser.
+
+torch + numpy + OpenCV only (runs on a bare GPU machine and in worker processes).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from pogs_bt.perception.splat.model import Camera, quat_multiply
+from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
+from pogs_bt.perception.splat.rasterize import rasterize
+from pogs_bt.perception.tracking.se3 import extrapolate, quat_exp, rot_z, rotmat_to_quat, yaw_of
+
+TRACKING, UNCERTAIN, LOST = "tracking", "uncertain", "lost"
+
+
+@dataclass
+class TrackerConfig:
+    iterations: int = 8
+    lr_rot: float = 0.02  # rad per Adam step at the start of a frame
+    lr_trans: float = 0.006  # m per Adam step
+    lr_decay: float = 0.3  # lr at the last iteration, relative to the first
+    feature_weight: float = 1.0
+    depth_weight: float = 0.3  # stereo depth at a metre is off by a centimetre or two
+    depth_scale: float = 0.01  # m: Geman-McClure scale; residuals well past it stop pulling
+    width: int = 160  # tracking image width (the feature map's)
+    max_gaussians: int = 600  # per object, the most opaque
+    layer: int = 128  # rasteriser pass depth: few Gaussians piled deep in few tiles
+    extrapolate: float = 1.0  # fraction of the last frame's motion to continue
+    depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
+    confident: float = 0.4  # confidence at or above: tracking
+    lost_below: float = 0.2  # confidence below this ...
+    lost_after: int = 2  # ... for this many frames in a row: lost
+    min_visible: float = 0.15  # less of the object in view: uncertain, pose held
+    relocalize_yaws: int = 12
+    relocalize_candidates: int = 6
+    relocalize_refine: int = 3  # hypotheses refined
+    relocalize_iterations: int = 20
+    accept_relocalized: float = 0.35
+    seed: int = 0
+
+
+@dataclass
+class Observation:
+    """One frame prepared for tracking: features, depth and camera at tracking size."""
+
+    t: float
+    camera: Camera
+    features: torch.Tensor  # (H, W, F)
+    depth: torch.Tensor  # (H, W) m, 0 unknown
+    above_table: torch.Tensor  # (H, W) bool: observed points above the table plane
+    points: np.ndarray  # (H, W, 3) world points of the observed depth (nan unknown)
+    T_world_camera: np.ndarray
+
+
+@dataclass
+class ObjectTrack:
+    name: str
+    index: int  # object id in the model
+    T_world_obj: np.ndarray
+    T_prev: np.ndarray
+    confidence: float = 0.0
+    state: str = UNCERTAIN
+    t: float = 0.0
+    low_frames: int = 0
+    evidence: dict[str, float] = field(default_factory=dict)
+    losses: int = 0
+    recoveries: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "pose": np.round(self.T_world_obj, 6).tolist(),
+            "xyz": np.round(self.T_world_obj[:3, 3], 4).tolist(),
+            "yaw": round(yaw_of(self.T_world_obj), 4),
+            "t": round(self.t, 4),
+            "confidence": round(self.confidence, 3),
+            "state": self.state,
+        }
+
+
+class Tracker:
+    """Tracks every object of a scene model from one camera."""
+
+    def __init__(
+        self, model: Any, config: TrackerConfig | None = None, names: list[str] | None = None
+    ):
+        self.model = model
+        self.cfg = config or TrackerConfig()
+        self.device = model.splat.device
+        objects = [o for o in model.objects if names is None or o.name in names]
+        if not objects:
+            raise ValueError("nothing to track: the scene model has no objects")
+        self.tracks = [
+            ObjectTrack(o.name, o.id, o.T_world_obj.copy(), o.T_world_obj.copy()) for o in objects
+        ]
+        p = model.splat.params
+        opac = torch.sigmoid(p["opacities"]).detach()
+        idx, local = [], []
+        for k, o in enumerate(objects):
+            ids = torch.as_tensor(o.indices, device=self.device)
+            if len(ids) > self.cfg.max_gaussians:
+                ids = ids[opac[ids].topk(self.cfg.max_gaussians).indices]
+            idx.append(ids)
+            local.append(torch.full((len(ids),), k, device=self.device))
+        self.idx = torch.cat(idx)
+        self.local = torch.cat(local)
+        self.G = len(objects)
+        self.means0 = p["means"].detach()[self.idx]
+        self.quats0 = F.normalize(p["quats"].detach()[self.idx], dim=-1)
+        self.scales = torch.exp(p["scales"].detach()[self.idx])
+        self.opac = opac[self.idx]
+        self.feats = p["features"].detach()[self.idx] if "features" in p else None
+        self.onehot = F.one_hot(self.local, self.G).to(self.means0.dtype)
+        self.T0 = [o.T_world_obj.copy() for o in objects]
+        self.background = model.splat.group_ids < 0
+        self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self.timings: list[float] = []
+
+    # --- observation --------------------------------------------------------------------
+    def observe(self, frame: Any, depth: np.ndarray, t: float | None = None) -> Observation:
+        """Prepare a StereoFrame (and its depth) at the tracking resolution."""
+        K = frame.intrinsics
+        stride = getattr(self.model.encoder(), "stride", 4)
+        w = self.cfg.width
+        h = round(K.height * w / K.width)
+        rgb = frame.left.astype(np.float32) / 255.0 if frame.left.dtype == np.uint8 else frame.left
+        rgb = cv2.resize(rgb, (w * stride, h * stride), interpolation=cv2.INTER_AREA)
+        feats = self.model.observe_features(rgb)
+        d = cv2.resize(
+            np.nan_to_num(depth).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST
+        )
+        cam = Camera.from_pose(frame.T_world_camera, K.K, K.width, K.height, self.device).scaled(
+            w / K.width
+        )
+        Kt = cam.K.cpu().numpy()
+        T = frame.T_world_camera
+        us, vs = np.meshgrid(np.arange(w) + 0.0, np.arange(h) + 0.0)
+        ray = np.stack(
+            [(us - Kt[0, 2]) / Kt[0, 0], (vs - Kt[1, 2]) / Kt[1, 1], np.ones_like(us)], -1
+        )
+        pts = (ray * d[..., None]) @ T[:3, :3].T + T[:3, 3]
+        pts[d <= 0] = np.nan
+        above = (d > 0) & (pts[..., 2] > self.model.table_z + 0.01)
+        return Observation(
+            frame.t if t is None else t,
+            cam,
+            torch.as_tensor(feats, device=self.device),
+            torch.as_tensor(d, device=self.device),
+            torch.as_tensor(above, device=self.device),
+            pts,
+            T,
+        )
+
+    def _background(self, cam: Camera) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        key = cam.viewmat.cpu().numpy().tobytes() + bytes(str((cam.width, cam.height)), "ascii")
+        if key not in self._bg_cache:
+            if len(self._bg_cache) > 8:
+                self._bg_cache.clear()
+            with torch.no_grad():
+                out = self.model.splat.render(
+                    [cam], with_rgb=False, with_features=True, mask=self.background
+                )
+                feats = out.features[0] if out.features is not None else None
+                self._bg_cache[key] = (
+                    feats,
+                    out.depth[0, ..., 0] * out.alpha[0, ..., 0],
+                    out.alpha[0, ..., 0],
+                )
+        return self._bg_cache[key]
+
+    # --- rendering ----------------------------------------------------------------------
+    def _group_transforms(
+        self, poses: list[np.ndarray], w: torch.Tensor, v: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per object: quaternion and translation moving scan-time Gaussians to
+        ``pose · exp(w, v)``."""
+        dt = self.means0.dtype
+        q_now = torch.tensor(
+            np.stack([rotmat_to_quat(P[:3, :3]) for P in poses]), dtype=dt, device=self.device
+        )
+        p_now = torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt, device=self.device)
+        R_now = torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt, device=self.device)
+        q0 = torch.tensor(
+            np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0]), dtype=dt, device=self.device
+        )
+        p0 = torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=self.device)
+        q0_inv = q0 * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dt, device=self.device)
+        q_g = quat_multiply(quat_multiply(q_now, quat_exp(w)), q0_inv)
+        R_g = quat_to_rotmat(q_g)
+        t_g = p_now + torch.einsum("gij,gj->gi", R_now, v) - torch.einsum("gij,gj->gi", R_g, p0)
+        return q_g, t_g
+
+    def _render(
+        self, obs: Observation, poses: list[np.ndarray], w: torch.Tensor, v: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        q_g, t_g = self._group_transforms(poses, w, v)
+        q = q_g[self.local]
+        R = quat_to_rotmat(q)
+        means = torch.einsum("nij,nj->ni", R, self.means0) + t_g[self.local]
+        quats = quat_multiply(q, self.quats0)
+        vals = self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
+        cam = obs.camera
+        out = rasterize(
+            means,
+            quats,
+            self.scales,
+            self.opac,
+            cam.viewmat[None],
+            cam.K[None],
+            cam.width,
+            cam.height,
+            features=vals,
+            layer=self.cfg.layer,
+        )
+        acc = out.features[0]
+        alpha = out.alpha[0, ..., 0]
+        weights = acc[..., -self.G :]
+        bg_f, bg_dacc, bg_a = self._background(cam)
+        through = 1.0 - alpha
+        d_acc = out.depth[0, ..., 0] * alpha + through * bg_dacc
+        a_all = alpha + through * bg_a
+        depth = d_acc / a_all.clamp(min=1e-6)
+        res = {"alpha": alpha, "weights": weights, "depth": depth, "alpha_all": a_all}
+        if self.feats is not None:
+            f_obj = acc[..., : -self.G]
+            res["features"] = f_obj + through[..., None] * bg_f if bg_f is not None else f_obj
+            res["bg_features"] = bg_f
+        return res
+
+    def _loss(self, obs: Observation, r: dict[str, torch.Tensor]) -> torch.Tensor:
+        c = self.cfg
+        loss = torch.zeros((), device=self.device)
+        if "features" in r:
+            loss = loss + c.feature_weight * (r["features"] - obs.features).norm(dim=-1).mean()
+        valid = (obs.depth > 0) & (r["alpha_all"] > 0.5)
+        if bool(valid.any()):
+            e2 = (r["depth"] - obs.depth)[valid] ** 2
+            gm = e2 / (e2 + c.depth_scale**2)
+            loss = loss + c.depth_weight * gm.sum() / (valid.numel() * 0.05)
+        return loss
+
+    # --- optimisation -------------------------------------------------------------------
+    def _optimise(
+        self, obs: Observation, poses: list[np.ndarray], moving: list[int], iterations: int
+    ) -> tuple[list[np.ndarray], float]:
+        c = self.cfg
+        w = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
+        v = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
+        opt = torch.optim.Adam([{"params": [w], "lr": c.lr_rot}, {"params": [v], "lr": c.lr_trans}])
+        gamma = c.lr_decay ** (1.0 / max(iterations - 1, 1))
+        sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
+        frozen = torch.ones(self.G, 1, device=self.device)
+        frozen[moving] = 0.0
+        loss = torch.zeros(())
+        for _ in range(iterations):
+            r = self._render(obs, poses, w, v)
+            loss = self._loss(obs, r)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            w.grad.mul_(1 - frozen)
+            v.grad.mul_(1 - frozen)
+            opt.step()
+            sched.step()
+        with torch.no_grad():
+            q_exp = quat_exp(w).cpu().numpy()
+            vv = v.detach().cpu().numpy()
+        out = []
+        for g, P in enumerate(poses):
+            if g not in moving:
+                out.append(P)
+                continue
+            qw, qx, qy, qz = q_exp[g]
+            Rd = quat_to_rotmat(torch.tensor([[qw, qx, qy, qz]], dtype=torch.float64))[0].numpy()
+            D = np.eye(4)
+            D[:3, :3] = Rd
+            D[:3, 3] = vv[g]
+            out.append(P @ D)
+        return out, float(loss.item())
+
+    # --- evidence -----------------------------------------------------------------------
+    @torch.no_grad()
+    def _assess(self, obs: Observation, poses: list[np.ndarray]) -> list[dict[str, float]]:
+        """Per object: visible fraction, depth agreement, silhouette IoU, feature gain.
+
+        * ``visible``: the fraction of the object's Gaussians that project into the image;
+        * ``depth``: of its rendered pixels with stereo depth, the fraction within
+          ``depth_tolerance`` of the rendered depth (an occluder or an empty spot fails);
+        * ``silhouette``: IoU of its rendered pixels and the observed points above the
+          table that no other object claims, within its box;
+        * ``features``: how much better the object explains its pixels' features than
+          the background would (1: perfectly, 0: no better).
+
+        confidence = sqrt(depth x silhouette), scaled down when less than half is in view.
+        The feature gain is recorded but left out: with the offline encoder it is small even
+        at the true pose (0.12-0.15 measured on the sim scenes), so it separates poorly.
+        """
+        c = self.cfg
+        zero = torch.zeros(self.G, 3, device=self.device)
+        r = self._render(obs, poses, zero, zero)
+        wts = r["weights"]
+        own = wts > 0.5
+        H, W = obs.depth.shape
+        vis = self._visible_fraction(obs, poses)
+        out = []
+        for g in range(self.G):
+            m = own[..., g]
+            n = int(m.sum())
+            ev = {"visible": vis[g], "pixels": float(n)}
+            if n < 6:
+                out.append(
+                    {**ev, "depth": 0.0, "silhouette": 0.0, "features": 0.0, "confidence": 0.0}
+                )
+                continue
+            dv = m & (obs.depth > 0)
+            d_ok = (
+                float(((r["depth"] - obs.depth).abs()[dv] < c.depth_tolerance).float().mean())
+                if bool(dv.any())
+                else 0.0
+            )
+            ys, xs = torch.nonzero(m, as_tuple=True)
+            pad = 3
+            y0, y1 = max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, H)
+            x0, x1 = max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, W)
+            others = (
+                (wts[..., torch.arange(self.G, device=self.device) != g] > 0.5).any(-1)
+                if self.G > 1
+                else torch.zeros_like(m)
+            )
+            fg = obs.above_table & ~others
+            mb, fb = m[y0:y1, x0:x1], fg[y0:y1, x0:x1]
+            sil = float((mb & fb).sum()) / max(float((mb | fb).sum()), 1.0)
+            feat = 1.0
+            if "features" in r and r.get("bg_features") is not None:
+                e_obj = (r["features"] - obs.features).norm(dim=-1)[m].mean()
+                e_bg = (r["bg_features"] - obs.features).norm(dim=-1)[m].mean()
+                feat = float((1 - e_obj / e_bg.clamp(min=1e-6)).clamp(0, 1))
+            gate = min(1.0, vis[g] / 0.5)
+            conf = gate * math.sqrt(d_ok * sil)
+            out.append(
+                {**ev, "depth": d_ok, "silhouette": sil, "features": feat, "confidence": conf}
+            )
+        return out
+
+    def _visible_fraction(self, obs: Observation, poses: list[np.ndarray]) -> list[float]:
+        cam = obs.camera
+        K = cam.K.cpu().numpy()
+        Tcw = cam.viewmat.cpu().numpy()
+        res = []
+        m0 = self.means0.cpu().numpy()
+        loc = self.local.cpu().numpy()
+        for g, P in enumerate(poses):
+            pts = m0[loc == g]
+            Tg = P @ np.linalg.inv(self.T0[g])
+            pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
+            z = pc[:, 2]
+            ok = z > 0.05
+            u = K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]
+            v = K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]
+            ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            res.append(float(ok.mean()) if len(ok) else 0.0)
+        return res
+
+    # --- the per-frame step ---------------------------------------------------------------
+    def step(self, obs: Observation) -> list[ObjectTrack]:
+        t0 = time.perf_counter()
+        c = self.cfg
+        moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
+        guess = []
+        for tr in self.tracks:
+            if tr.state == TRACKING and c.extrapolate > 0:
+                guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
+            else:
+                guess.append(tr.T_world_obj)
+        poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
+        evidence = self._assess(obs, poses)
+        for g, tr in enumerate(self.tracks):
+            if g in moving:
+                tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
+            self._update_state(tr, evidence[g], obs.t)
+        self.timings.append(time.perf_counter() - t0)
+        return self.tracks
+
+    def _update_state(self, tr: ObjectTrack, ev: dict[str, float], t: float) -> None:
+        c = self.cfg
+        tr.evidence, tr.confidence, tr.t = ev, ev["confidence"], t
+        if tr.state == LOST:
+            return
+        if ev["visible"] < c.min_visible:
+            tr.state, tr.low_frames = UNCERTAIN, 0
+            tr.T_prev = tr.T_world_obj  # hold still while out of sight
+            return
+        if tr.confidence >= c.confident:
+            tr.state, tr.low_frames = TRACKING, 0
+        elif tr.confidence < c.lost_below:
+            tr.low_frames += 1
+            tr.state = LOST if tr.low_frames >= c.lost_after else UNCERTAIN
+            if tr.state == LOST:
+                tr.losses += 1
+        else:
+            tr.state, tr.low_frames = UNCERTAIN, 0
+
+    # --- re-localisation ---------------------------------------------------------------------
+    def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
+        """xy positions where the object may be: clusters of unexplained points above the
+        table, largest first, plus its last estimate."""
+        from sklearn.cluster import DBSCAN
+
+        zero = torch.zeros(self.G, 3, device=self.device)
+        with torch.no_grad():
+            r = self._render(obs, [t.T_world_obj for t in self.tracks], zero, zero)
+        claimed = torch.zeros_like(obs.above_table)
+        for k, tr in enumerate(self.tracks):
+            if k != g and tr.state == TRACKING:
+                claimed |= r["weights"][..., k] > 0.3
+        free = (obs.above_table & ~claimed).cpu().numpy()
+        pts = obs.points[free]
+        pts = pts[np.isfinite(pts).all(1)]
+        cands = [self.tracks[g].T_world_obj[:2, 3].copy()]
+        if len(pts) >= 10:
+            rng = np.random.default_rng(self.cfg.seed)
+            if len(pts) > 3000:
+                pts = pts[rng.choice(len(pts), 3000, replace=False)]
+            lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
+            sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
+            for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
+                cands.append(pts[lab == k, :2].mean(0))
+        return cands
+
+    def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
+        """Cheap: project the object's Gaussians; reward those landing on observed surface
+        with matching features, punish those in front of it (they would be seen)."""
+        cam = obs.camera
+        K = cam.K.cpu().numpy()
+        Tcw = cam.viewmat.cpu().numpy()
+        sel = (self.local == g).cpu().numpy()
+        pts = self.means0.cpu().numpy()[sel]
+        Tg = T @ np.linalg.inv(self.T0[g])
+        pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.round(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
+        v = np.round(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
+        ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        if not ok.any():
+            return -1.0
+        d = obs.depth.cpu().numpy()[v[ok], u[ok]]
+        zz = z[ok]
+        known = d > 0
+        agree = known & (np.abs(zz - d) < self.cfg.depth_tolerance)
+        front = known & (zz < d - 2 * self.cfg.depth_tolerance)
+        sim = np.ones(int(ok.sum()))
+        if self.feats is not None:
+            f_g = self.feats.cpu().numpy()[sel][ok]
+            f_o = obs.features.cpu().numpy()[v[ok], u[ok]]
+            e = np.linalg.norm(f_g - f_o, axis=1)
+            sim = np.exp(-((e / (np.median(np.linalg.norm(f_o, axis=1)) + 1e-6)) ** 2))
+        return float((agree * sim).sum() - 0.5 * front.sum()) / len(pts)
+
+    def relocalize(self, obs: Observation, names: list[str] | None = None) -> dict[str, bool]:
+        """Global search for the named (default: lost) objects; True where found."""
+        c = self.cfg
+        result = {}
+        targets = [
+            g
+            for g, tr in enumerate(self.tracks)
+            if (names is None and tr.state == LOST) or (names is not None and tr.name in names)
+        ]
+        for g in targets:
+            tr = self.tracks[g]
+            z = self.T0[g][:3, 3][2]
+            R0 = self.T0[g][:3, :3]
+            hyps = []
+            for xy in self._candidates(obs, g):
+                for k in range(c.relocalize_yaws):
+                    yaw = 2 * math.pi * k / c.relocalize_yaws
+                    T = np.eye(4)
+                    T[:3, :3] = rot_z(yaw) @ rot_z(-yaw_of(self.T0[g])) @ R0
+                    T[:3, 3] = [xy[0], xy[1], z]
+                    hyps.append((self._score(obs, g, T), T))
+            hyps.sort(key=lambda h: -h[0])
+            best_conf, best_T = -1.0, None
+            for _, T in hyps[: c.relocalize_refine]:
+                poses = [t.T_world_obj for t in self.tracks]
+                poses[g] = T
+                refined, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
+                ev = self._assess(obs, refined)[g]
+                if ev["confidence"] > best_conf:
+                    best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
+            found = best_T is not None and best_conf >= c.accept_relocalized
+            if found:
+                was_lost = tr.state == LOST
+                tr.T_world_obj = tr.T_prev = best_T
+                tr.state, tr.low_frames = TRACKING, 0
+                tr.confidence, tr.evidence, tr.t = best_conf, best_ev, obs.t
+                if was_lost:
+                    tr.recoveries += 1
+            result[tr.name] = found
+        return result
+
+    def start(self, obs: Observation) -> dict[str, bool]:
+        """First frame: refine from the scan poses; search for every object that does not
+        fit there (moved since the scan: up to any yaw, anywhere on the table)."""
+        for tr in self.tracks:
+            tr.state = UNCERTAIN
+        poses, _ = self._optimise(
+            obs,
+            [t.T_world_obj for t in self.tracks],
+            list(range(self.G)),
+            self.cfg.relocalize_iterations,
+        )
+        ev = self._assess(obs, poses)
+        misfit = []
+        for g, tr in enumerate(self.tracks):
+            tr.T_world_obj = tr.T_prev = poses[g]
+            tr.evidence, tr.confidence, tr.t = ev[g], ev[g]["confidence"], obs.t
+            if ev[g]["confidence"] >= self.cfg.confident:
+                tr.state = TRACKING
+            else:
+                misfit.append(tr.name)
+        found = self.relocalize(obs, misfit) if misfit else {}
+        for tr in self.tracks:
+            if tr.name in found and not found[tr.name]:
+                tr.state = LOST
+        return {tr.name: tr.state == TRACKING for tr in self.tracks}
+
+    def track(self, name: str) -> ObjectTrack:
+        for tr in self.tracks:
+            if tr.name == name:
+                return tr
+        raise KeyError(f"not tracking '{name}'; tracking: {[t.name for t in self.tracks]}")
