@@ -1,3 +1,12 @@
 """Built-in node types; importing this package registers them (like any plugin)."""
 
-from pogs_bt.behaviors import control, generic, motion, perception, scene, tracking  # noqa: F401
+from pogs_bt.behaviors import (  # noqa: F401
+    control,
+    generic,
+    human,
+    manipulation,
+    motion,
+    perception,
+    scene,
+    tracking,
+)

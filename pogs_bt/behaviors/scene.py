@@ -232,3 +232,32 @@ class Query(PogsBehaviour):
         self.emit("query", text=p.text, **value)
         self.feedback_message = f"'{p.text}' -> {obj.name} ({score:.2f})"
         return Status.SUCCESS
+
+
+@behavior
+class OracleModel(PogsBehaviour):
+    type_name = "oracle_model"
+    summary = (
+        "Simulation only: a scene model made from the true meshes (no scan, no training), "
+        "for testing what comes after perception. Labelled an oracle in the metrics."
+    )
+
+    class Params(NodeParams):
+        model: OutputKey = Field("scene_model", description="Written: 'oracle'.")
+
+    def update(self) -> Status:
+        world = self.rt.world
+        if not hasattr(world, "truth"):
+            self.feedback_message = "oracle_model needs the simulator (world.backend: sim)"
+            return Status.FAILURE
+        from pogs_bt.sim.oracle_model import oracle_model
+
+        model = oracle_model(world)
+        self.rt.metrics["scene_model"] = {
+            "oracle": True,
+            "objects": [o.name for o in model.objects],
+        }
+        self.rt.services["scene_model"] = model
+        blackboard.write("/objects", model.registry())
+        self.write("model", "oracle")
+        return Status.SUCCESS

@@ -95,6 +95,7 @@ class Track(PogsBehaviour):
             p.objects,
         )
         svc.truth = sim_truth_fn(model, self.rt.world)
+        svc.hint = self._held_hint
         self.rt.services["tracking"] = svc
         self.rt.tickers.append(svc.tick)
         if self._write_records not in self.rt.finalizers:
@@ -119,6 +120,13 @@ class Track(PogsBehaviour):
         states = {t.name: t.state for t in svc.tracker.tracks}
         self.feedback_message = ", ".join(f"{n}: {s}" for n, s in states.items())
         return Status.SUCCESS
+
+    def _held_hint(self) -> dict[str, np.ndarray]:
+        held = self.rt.services.get("held")
+        if not held:
+            return {}
+        robot = self.rt.service("robot")
+        return {held["name"]: robot.kin.fk(robot.state().q) @ held["T_tcp_obj"]}
 
     def _write_records(self) -> None:
         svc = service_of(self)

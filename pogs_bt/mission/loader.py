@@ -140,7 +140,10 @@ def load(
         if model is not None:
             settings[name] = model
 
-    for key in bb_values:
+    raw_bb = doc.get("blackboard")
+    for key in list(bb_values):  # blackboard defaults may use parameters too
+        loc = raw_bb.value_loc(key) if isinstance(raw_bb, PosDict) and key in raw_bb else file_loc
+        bb_values[key] = _substitute(bb_values[key], params, ctx, loc)
         ctx.writes.add(storage_key(ROOT_SCOPE.resolve(str(key))))
 
     root = None

@@ -217,7 +217,9 @@ def mask_views(
             p["means"], p["quats"], scales, opac, c.viewmat, c.K, c.width, c.height, k
         )
         stack = [
-            cv2.resize(m.astype(np.uint8), (c.width, c.height), interpolation=cv2.INTER_NEAREST)
+            cv2.resize(
+                m.astype(np.uint8), (c.width, c.height), interpolation=cv2.INTER_NEAREST_EXACT
+            )
             for m in ms
         ]
         t = (

@@ -30,7 +30,7 @@ class GripperGeometry:
     finger_thickness: float = 0.012  # m
     palm_half: tuple[float, float, float] = (0.045, 0.06, 0.04)  # x, y, z half sizes
     palm_offset: float = 0.06  # palm centre behind the TCP along -z, m
-    table_clearance: float = 0.004  # fingertips stay this far above the table, m
+    table_clearance: float = 0.012  # fingertips stay this far above the table, m
     open_margin: float = 0.02  # open this much wider than the object before closing, m
 
 

@@ -53,7 +53,8 @@ def nearest_neighbour_distance(points: torch.Tensor, k: int = 3, chunk: int = 20
 
 @dataclass
 class Camera:
-    """A pinhole camera for rendering: world-to-camera ``viewmat`` (OpenCV) and ``K``."""
+    """A pinhole camera for rendering: world-to-camera ``viewmat`` (OpenCV axes) and ``K``
+    in the rasterisers' pixel convention (see :meth:`from_pose`)."""
 
     viewmat: torch.Tensor  # (4, 4)
     K: torch.Tensor  # (3, 3)
@@ -69,19 +70,24 @@ class Camera:
         height: int,
         device: torch.device | str = "cpu",
     ) -> Camera:
+        """``K`` in OpenCV's convention (pixel i's centre at coordinate i); stored in the
+        rasterisers' (gsplat's: pixel i spans [i, i + 1], its centre at i + 0.5), so a
+        render lines up with the camera's image to the sub-pixel."""
         view = np.linalg.inv(np.asarray(T_world_camera, float))
+        Kr = np.asarray(K, float).copy()
+        Kr[0, 2] += 0.5
+        Kr[1, 2] += 0.5
         return cls(
             torch.tensor(view, dtype=torch.float32, device=device),
-            torch.tensor(np.asarray(K, float), dtype=torch.float32, device=device),
+            torch.tensor(Kr, dtype=torch.float32, device=device),
             width,
             height,
         )
 
     def scaled(self, factor: float) -> Camera:
+        """The same camera at ``factor`` times the resolution (pixel edges scale)."""
         K = self.K.clone()
         K[:2] *= factor
-        K[0, 2] = (self.K[0, 2] + 0.5) * factor - 0.5
-        K[1, 2] = (self.K[1, 2] + 0.5) * factor - 0.5
         return Camera(self.viewmat, K, round(self.width * factor), round(self.height * factor))
 
 

@@ -172,12 +172,14 @@ def load_views(
             rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA)
         d = f.depth()
         if d is not None and (w, h) != (d.shape[1], d.shape[0]):
-            d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST)
+            d = cv2.resize(d, (w, h), interpolation=cv2.INTER_NEAREST_EXACT)
         feats = f.features()
         ignore = f.ignore()
         valid = None
         if ignore is not None:
-            ignore = cv2.resize(ignore.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+            ignore = cv2.resize(
+                ignore.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST_EXACT
+            )
             valid = torch.tensor(ignore == 0, device=device)[..., None]
         cam = Camera.from_pose(f.T_world_camera, f.K, f.width, f.height, device).scaled(w / f.width)
         views.append(

@@ -66,6 +66,8 @@ class TrackingService:
     reloc_results: list[dict] = field(default_factory=list)
     # simulation only, for metrics: the true pose of each tracked object (our frames)
     truth: Callable[[], dict[str, Any]] | None = None
+    # predicted poses for the warm start (the held object moves with the arm)
+    hint: Callable[[], dict[str, Any]] | None = None
 
     # --- control from the tree --------------------------------------------------------
     def request_relocalize(self, names: list[str] | None = None) -> None:
@@ -125,7 +127,7 @@ class TrackingService:
             out["start"] = self.tracker.start(obs)
             self.started = True
         else:
-            self.tracker.step(obs)
+            self.tracker.step(obs, self.hint() if self.hint is not None else None)
             if reloc:
                 out["relocalized"] = self.tracker.relocalize(obs, sorted(reloc))
         out["seconds"] = time.perf_counter() - t0

@@ -57,8 +57,8 @@ class TrackerConfig:
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
     confident: float = 0.4  # confidence at or above: tracking
-    lost_below: float = 0.2  # confidence below this ...
-    lost_after: int = 2  # ... for this many frames in a row: lost
+    lost_below: float = 0.3  # confidence below this ...
+    lost_after: int = 3  # ... for this many frames in a row: lost
     min_visible: float = 0.15  # less of the object in view: uncertain, pose held
     relocalize_yaws: int = 12
     relocalize_candidates: int = 6
@@ -155,14 +155,14 @@ class Tracker:
         rgb = cv2.resize(rgb, (w * stride, h * stride), interpolation=cv2.INTER_AREA)
         feats = self.model.observe_features(rgb)
         d = cv2.resize(
-            np.nan_to_num(depth).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST
+            np.nan_to_num(depth).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST_EXACT
         )
         cam = Camera.from_pose(frame.T_world_camera, K.K, K.width, K.height, self.device).scaled(
             w / K.width
         )
         Kt = cam.K.cpu().numpy()
         T = frame.T_world_camera
-        us, vs = np.meshgrid(np.arange(w) + 0.0, np.arange(h) + 0.0)
+        us, vs = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)  # centres, K's convention
         ray = np.stack(
             [(us - Kt[0, 2]) / Kt[0, 0], (vs - Kt[1, 2]) / Kt[1, 1], np.ones_like(us)], -1
         )
@@ -389,13 +389,20 @@ class Tracker:
         return res
 
     # --- the per-frame step ---------------------------------------------------------------
-    def step(self, obs: Observation) -> list[ObjectTrack]:
+    def step(
+        self, obs: Observation, hints: dict[str, np.ndarray] | None = None
+    ) -> list[ObjectTrack]:
+        """One frame. ``hints``: predicted poses that beat constant velocity (an object
+        held in the gripper moves with the arm), used as the warm start."""
         t0 = time.perf_counter()
         c = self.cfg
-        moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
+        hints = hints or {}
+        moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST or tr.name in hints]
         guess = []
         for tr in self.tracks:
-            if tr.state == TRACKING and c.extrapolate > 0:
+            if tr.name in hints:
+                guess.append(np.asarray(hints[tr.name], float))
+            elif tr.state == TRACKING and c.extrapolate > 0:
                 guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
             else:
                 guess.append(tr.T_world_obj)
@@ -466,8 +473,8 @@ class Tracker:
         pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
         z = pc[:, 2]
         ok = z > 0.05
-        u = np.round(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
-        v = np.round(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
+        u = np.floor(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
+        v = np.floor(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
         ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
         if not ok.any():
             return -1.0

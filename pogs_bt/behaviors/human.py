@@ -1,0 +1,97 @@
+"""Behaviours around people moving things: ``human_perturb`` (simulation) and
+``wait_until_still`` (any world: waits on the tracker)."""
+
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
+from pogs_bt.plugins import behavior
+
+
+@behavior
+class HumanPerturb(PogsBehaviour):
+    type_name = "human_perturb"
+    summary = (
+        "Simulation: the scripted human moves objects (tier 1: yaw up to 90 deg; tier 2: "
+        "any yaw); succeeds when the hand is done."
+    )
+
+    class Params(NodeParams):
+        tier: int = Field(1, ge=1, le=2, description="1 or 2 (the paper's perturbation tiers).")
+        objects: list[str] | None = Field(
+            None, description="True labels to move (default: every movable object)."
+        )
+
+    def initialise(self) -> None:
+        p = self.params()
+        world = self.rt.world
+        if not hasattr(world, "perturb"):
+            self._end, self._error = 0.0, "human_perturb needs the simulator (world.backend: sim)"
+            return
+        self._error = ""
+        self._end = world.perturb(p.tier, p.objects)
+        self.emit("human_perturb", tier=p.tier, until=round(self._end, 3))
+
+    def update(self) -> Status:
+        if self._error:
+            self.feedback_message = self._error
+            return Status.FAILURE
+        left = self._end - self.rt.clock.now()
+        if left > 0:
+            self.feedback_message = f"human moving objects, {left:.1f} s left"
+            return Status.RUNNING
+        return Status.SUCCESS
+
+
+@behavior
+class WaitUntilStill(PogsBehaviour):
+    type_name = "wait_until_still"
+    summary = "Wait until every tracked object has stayed still (per the tracker) for a while."
+
+    class Params(NodeParams):
+        still_s: float = Field(1.0, gt=0, description="How long nothing may move, s.")
+        translation: float = Field(
+            0.02, gt=0, description="Movement that counts, m (above tracking jitter)."
+        )
+        rotation_deg: float = Field(10.0, gt=0, description="Turn that counts, deg.")
+        timeout_s: float = Field(60.0, gt=0, description="Give up after, s.")
+
+    def initialise(self) -> None:
+        self._t0 = self.rt.clock.now()
+        self._since = self._t0
+        self._ref: dict[str, np.ndarray] = {}
+
+    def update(self) -> Status:
+        p = self.params()
+        svc = self.rt.services.get("tracking")
+        now = self.rt.clock.now()
+        if svc is None or not svc.started:
+            self.feedback_message = "tracking is not running"
+            return Status.FAILURE
+        from pogs_bt.perception.tracking.se3 import pose_error
+
+        moved = False
+        for tr in svc.tracker.tracks:
+            if tr.state == "lost":  # recovery is the tree's business, not a reason to wait
+                continue
+            ref = self._ref.get(tr.name)
+            if ref is None:
+                self._ref[tr.name] = tr.T_world_obj.copy()
+                continue
+            dt, dr = pose_error(tr.T_world_obj, ref)
+            if dt > p.translation or np.degrees(dr) > p.rotation_deg:
+                moved = True
+                self._ref[tr.name] = tr.T_world_obj.copy()
+        if moved:
+            self._since = now
+        if now - self._since >= p.still_s:
+            self.feedback_message = f"still for {p.still_s:g} s"
+            return Status.SUCCESS
+        if now - self._t0 > p.timeout_s:
+            self.feedback_message = f"objects kept moving for {p.timeout_s:g} s"
+            return Status.FAILURE
+        self.feedback_message = f"waiting, still for {now - self._since:.1f} s"
+        return Status.RUNNING

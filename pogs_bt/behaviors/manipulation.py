@@ -1,0 +1,481 @@
+"""Manipulation behaviours on the scene model: ``grasp``, ``place``, ``verify``.
+
+Object poses come from the tracking service when it runs (live), else from the scene
+model (scan time). Grasps are sampled on the object's Gaussians
+(:mod:`pogs_bt.perception.grasping.antipodal`) and tried best first: plan the pre-grasp
+(joint move), approach in a straight line, close, check the gripper holds something,
+lift; any failure moves on to the next candidate (after opening and backing out when
+the fingers had closed). ``place`` computes the goal from the tracked poses at that
+moment; ``verify`` compares the tracked result with the intent (and, in simulation,
+the truth, kept apart).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt import blackboard
+from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
+from pogs_bt.blackboard import declare_key
+from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
+from pogs_bt.motion.safety import SafetyViolation
+from pogs_bt.motion.trajectory import PlanningError
+from pogs_bt.plugins import behavior
+
+declare_key("/held", dict, "What the gripper holds: name and T_tcp_obj (from tracking).")
+declare_key("/placed", dict, "The last placement: object, target, intended T_world_obj.")
+
+
+# --- where things are ------------------------------------------------------------------
+
+
+def object_pose(rt: Any, name: str) -> np.ndarray:
+    """Live pose (tracking) or the scan pose of an object of the scene model."""
+    svc = rt.services.get("tracking")
+    if svc is not None and svc.started:
+        try:
+            return svc.tracker.track(name).T_world_obj.copy()
+        except KeyError:
+            pass
+    return rt.services["scene_model"].object(name).T_world_obj.copy()
+
+
+def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The object's Gaussian means and normals, moved to its current pose (world)."""
+    from pogs_bt.perception.grasping.antipodal import gaussian_normals
+
+    model = rt.services["scene_model"]
+    obj = model.object(name)
+    p = model.splat.params
+    means = p["means"].detach().cpu().numpy()[obj.indices]
+    normals = gaussian_normals(
+        p["quats"].detach().cpu().numpy()[obj.indices],
+        p["scales"].detach().cpu().numpy()[obj.indices],
+    )
+    T = object_pose(rt, name) @ np.linalg.inv(obj.T_world_obj)
+    return means @ T[:3, :3].T + T[:3, 3], normals @ T[:3, :3].T
+
+
+def others_points(rt: Any, name: str, centre: np.ndarray, radius: float = 0.2) -> np.ndarray:
+    model = rt.services["scene_model"]
+    pts = []
+    for o in model.objects:
+        if o.name == name:
+            continue
+        m, _ = object_points(rt, o.name)
+        pts.append(m[np.linalg.norm(m[:, :2] - centre[:2], axis=1) < radius])
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+# --- a job made of robot steps ------------------------------------------------------------
+
+
+Step = tuple[str, Callable[[], Job]]
+
+
+class StepsJob(SteppedJob):
+    """Runs steps (each makes its sub-job when it starts, from the robot's state then).
+
+    ``attempts`` yields step lists, one per candidate; a failed step abandons the
+    candidate, runs its ``recover`` steps (open and back out) and starts the next.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        attempts: list[Callable[[], list[Step]]],
+        track: Any,
+        recover: Callable[[], list[Step]] | None = None,
+    ) -> None:
+        super().__init__(name)
+        self.attempts, self.track, self.recover = attempts, track, recover
+        self.attempt = -1
+        self.steps: list[Step] = []
+        self.sub: Job | None = None
+        self.failures: list[str] = []
+        self.recovering = False
+        self.contact = False
+
+    def _next_attempt(self, why: str | None) -> None:
+        if why:
+            self.failures.append(why)
+        if self.contact and self.recover is not None and not self.recovering:
+            self.recovering, self.contact = True, False
+            self.steps = self.recover()
+            return
+        self.recovering = False
+        self.attempt += 1
+        if self.attempt >= len(self.attempts):
+            tried = "; ".join(self.failures[-3:])
+            raise JobFailed(f"{self.name}: all {len(self.attempts)} candidates failed ({tried})")
+        try:
+            self.steps = self.attempts[self.attempt]()
+        except (PlanningError, SafetyViolation) as exc:
+            self._next_attempt(f"candidate {self.attempt + 1}: {exc}")
+
+    def step(self, now: float) -> bool:
+        if self.attempt < 0:
+            self._next_attempt(None)
+        while True:
+            if self.sub is None:
+                if not self.steps:
+                    if self.recovering:
+                        self._next_attempt(None)
+                        continue
+                    self.result = {"attempt": self.attempt, "failures": self.failures}
+                    return True
+                label, make = self.steps.pop(0)
+                self.message = f"candidate {self.attempt + 1}: {label}"
+                try:
+                    self.sub = make()
+                except (PlanningError, SafetyViolation, JobFailed) as exc:
+                    self.sub = None
+                    self._next_attempt(f"candidate {self.attempt + 1} {label}: {exc}")
+                    continue
+                if self.track is not None:
+                    self.track.add(self.sub)
+                self.sub.start()
+            state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
+            if state is JobState.FAILED:
+                msg = self.sub.message
+                self.sub = None
+                if self.recovering:  # backing out failed: stop here, the tree decides
+                    raise JobFailed(f"{self.name}: recovery failed: {msg}")
+                self._next_attempt(f"candidate {self.attempt + 1}: {msg}")
+                continue
+            if not state.done:
+                return False
+            self.sub = None
+
+    def cancel(self) -> None:
+        if self.sub is not None and not self.sub.state.done:
+            self.sub.cancel()
+        super().cancel()
+
+
+class _Check(SteppedJob):
+    """A step that only checks something (e.g. that the gripper holds an object)."""
+
+    def __init__(self, name: str, check: Callable[[], str | None]) -> None:
+        super().__init__(name)
+        self.check = check
+
+    def step(self, now: float) -> bool:
+        problem = self.check()
+        if problem:
+            raise JobFailed(problem)
+        return True
+
+
+def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] += np.array([0.0, 0.0, dz_world]) + T[:3, 2] * dz_tool
+    return out
+
+
+def _flip(T: np.ndarray) -> np.ndarray:
+    """The same grasp with the hand turned 180 degrees about its approach axis."""
+    F = np.diag([-1.0, -1.0, 1.0, 1.0])
+    return T @ F
+
+
+# --- grasp ------------------------------------------------------------------------------
+
+
+@behavior
+class Grasp(JobBehaviour):
+    type_name = "grasp"
+    summary = "Grasp an object of the scene model: antipodal grasps on its Gaussians, best first."
+
+    class Params(NodeParams):
+        object: str = Field(description="Object name, e.g. '{target.name}'.")
+        candidates: int = Field(6, ge=1, le=40, description="Grasps to try before failing.")
+        pre_grasp: float = Field(0.10, gt=0, le=0.3, description="Approach distance, m.")
+        lift: float = Field(0.12, ge=0, le=0.4, description="Lift after closing, m.")
+        speed_scale: float | None = Field(None, gt=0, le=1, description="Arm speed scale.")
+
+    def make_job(self) -> Job:
+        from pogs_bt.perception.grasping.antipodal import GripperGeometry, sample_grasps
+
+        p = self.params()
+        if "scene_model" not in self.rt.services:
+            raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
+        model = self.rt.services["scene_model"]
+        try:
+            model.object(p.object)
+        except KeyError as exc:
+            raise JobFailed(str(exc).strip('"')) from None
+        robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
+        planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
+        pts, normals = object_points(self.rt, p.object)
+        centre = pts.mean(0)
+        obstacles = others_points(self.rt, p.object, centre)
+        stroke = getattr(gripper, "stroke", 0.085)
+        grasps = sample_grasps(
+            pts,
+            normals,
+            obstacles,
+            model.table_z,
+            GripperGeometry(stroke=stroke),
+            seed=int(self.rt.clock.now() * 1000) % 2**31,
+            keep=p.candidates * 2,
+        )
+        if not grasps:
+            raise JobFailed(f"no antipodal grasp found on {p.object}")
+        kin = robot.kin
+
+        def reachable(T: np.ndarray) -> np.ndarray | None:
+            q = robot.state().q
+            best = None
+            for cand in (T, _flip(T)):
+                try:
+                    sol = kin.ik_nearest(cand, q)
+                except Exception:
+                    continue
+                cost = float(np.abs(sol - q).sum())
+                if best is None or cost < best[0]:
+                    best = (cost, cand)
+            return None if best is None else best[1]
+
+        chosen = []
+        for g in grasps:
+            T = reachable(g.T_world_tcp)
+            if T is not None and reachable(_offset(T, dz_tool=-p.pre_grasp)) is not None:
+                chosen.append((g, T))
+            if len(chosen) >= p.candidates:
+                break
+        if not chosen:
+            raise JobFailed(f"none of {len(grasps)} grasps on {p.object} is reachable")
+        self._chosen = chosen
+        name = p.object
+
+        def attempt(g: Any, T: np.ndarray) -> Callable[[], list[Step]]:
+            def steps() -> list[Step]:
+                pre = _offset(T, dz_tool=-p.pre_grasp)
+                lifted = _offset(T, dz_world=p.lift)
+                job = self.job
+
+                def close() -> Job:
+                    if isinstance(job, StepsJob):
+                        job.contact = True
+                    return gripper.close()
+
+                def holding() -> str | None:
+                    if not gripper.object_detected():
+                        return f"gripper closed to {gripper.width() * 1000:.0f} mm: nothing held"
+                    self._record_held(name, T)
+                    return None
+
+                return [
+                    ("open", lambda: gripper.open()),
+                    (
+                        "to pre-grasp",
+                        lambda: robot.execute(planner.pose_move(robot.state().q, pre), "pre-grasp"),
+                    ),
+                    (
+                        "approach",
+                        lambda: robot.execute(planner.linear_move(robot.state().q, T), "approach"),
+                    ),
+                    ("close", close),
+                    ("check hold", lambda: _Check("check hold", holding)),
+                    (
+                        "lift",
+                        lambda: robot.execute(planner.linear_move(robot.state().q, lifted), "lift"),
+                    ),
+                ]
+
+            return steps
+
+        def recover() -> list[Step]:
+            return [
+                ("open", lambda: gripper.open()),
+                (
+                    "back out",
+                    lambda: robot.execute(
+                        planner.linear_move(
+                            robot.state().q, _offset(kin.fk(robot.state().q), dz_world=0.08)
+                        ),
+                        "back out",
+                    ),
+                ),
+            ]
+
+        return StepsJob(f"grasp {name}", [attempt(g, T) for g, T in chosen], self.rt.jobs, recover)
+
+    def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
+        T_obj = object_pose(self.rt, name)
+        T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
+        self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
+        blackboard.write("/held", {"name": name, "T_tcp_obj": T_tcp_obj.tolist()})
+
+    def on_success(self, result: Any) -> Status:
+        self.rt.metrics.setdefault("grasps", []).append(
+            {"object": self.params().object, "ok": True, "attempt": result["attempt"] + 1}
+        )
+        self.emit("grasped", object=self.params().object, attempt=result["attempt"] + 1)
+        return Status.SUCCESS
+
+    def on_failure(self, message: str) -> Status:
+        self.rt.metrics.setdefault("grasps", []).append(
+            {"object": self.params().object, "ok": False, "why": message}
+        )
+        return Status.FAILURE
+
+
+# --- place ------------------------------------------------------------------------------
+
+
+def support_height(points: np.ndarray, xy: np.ndarray, radius: float = 0.03) -> float | None:
+    """Top of the target's Gaussians in a column around ``xy`` (a shelf's top, or the
+    floor inside a container), or None when the column is empty."""
+    col = points[np.linalg.norm(points[:, :2] - xy, axis=1) < radius]
+    if len(col) < 5:
+        return None
+    return float(np.percentile(col[:, 2], 95))
+
+
+@behavior
+class Place(JobBehaviour):
+    type_name = "place"
+    summary = "Place the held object on a target object (or the table), major axes aligned."
+
+    class Params(NodeParams):
+        onto: str = Field(description="Target object name (e.g. '{dest.name}'), or 'table'.")
+        xy: list[float] | None = Field(
+            None, description="On the table: where (default: the object's scan position)."
+        )
+        approach: float = Field(0.10, gt=0, le=0.3, description="Height of the pre-place, m.")
+        drop: float = Field(0.008, ge=0, le=0.05, description="Release this high above, m.")
+        align: bool = Field(
+            True, description="Align the held object's major axis with the target's."
+        )
+        speed_scale: float | None = Field(None, gt=0, le=1, description="Arm speed scale.")
+
+    def make_job(self) -> Job:
+        p = self.params()
+        held = self.rt.services.get("held")
+        if held is None:
+            raise JobFailed("nothing is held (grasp first)")
+        model = self.rt.services["scene_model"]
+        robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
+        planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
+        name, T_tcp_obj = held["name"], held["T_tcp_obj"]
+        obj = model.object(name)
+        p_obj = model.splat.params["means"].detach().cpu().numpy()[obj.indices]
+        local = (p_obj - obj.T_world_obj[:3, 3]) @ obj.T_world_obj[:3, :3]
+        bottom = float(np.percentile(local[:, 2], 1))
+        T_held_now = robot.kin.fk(robot.state().q) @ T_tcp_obj
+        yaw_now = math.atan2(T_held_now[1, 0], T_held_now[0, 0])
+        if p.onto == "table":
+            xy = np.asarray(p.xy if p.xy is not None else obj.T_world_obj[:2, 3], float)
+            support = model.table_z
+            yaw = math.atan2(obj.T_world_obj[1, 0], obj.T_world_obj[0, 0])
+        else:
+            try:
+                T_target = object_pose(self.rt, p.onto)
+            except KeyError as exc:
+                raise JobFailed(str(exc).strip('"')) from None
+            pts, _ = object_points(self.rt, p.onto)
+            xy = T_target[:2, 3]
+            support = support_height(pts, xy)
+            if support is None:
+                support = float(pts[:, 2].max())
+            yaw = math.atan2(T_target[1, 0], T_target[0, 0]) if p.align else yaw_now
+        # the major axis has no direction: of yaw and yaw + pi take the one nearer now
+        if p.align and abs(_wrap(yaw + math.pi - yaw_now)) < abs(_wrap(yaw - yaw_now)):
+            yaw += math.pi
+        T_goal = np.eye(4)
+        c, s = math.cos(yaw), math.sin(yaw)
+        T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        T_goal[:3, 3] = [xy[0], xy[1], support - bottom + p.drop]
+        T_tcp = T_goal @ np.linalg.inv(T_tcp_obj)
+        pre = _offset(T_tcp, dz_world=p.approach)
+        self._goal, self._name, self._on = T_goal, name, p.onto
+
+        def steps() -> list[Step]:
+            return [
+                (
+                    "to pre-place",
+                    lambda: robot.execute(planner.pose_move(robot.state().q, pre), "pre-place"),
+                ),
+                (
+                    "lower",
+                    lambda: robot.execute(planner.linear_move(robot.state().q, T_tcp), "lower"),
+                ),
+                ("release", lambda: gripper.open()),
+                (
+                    "retreat",
+                    lambda: robot.execute(planner.linear_move(robot.state().q, pre), "retreat"),
+                ),
+            ]
+
+        return StepsJob(f"place {name} on {p.onto}", [steps], self.rt.jobs)
+
+    def on_success(self, result: Any) -> Status:
+        self.rt.services.pop("held", None)
+        blackboard.write("/held", {})
+        placed = {"object": self._name, "on": self._on, "T_goal": self._goal.tolist()}
+        self.rt.services["placed"] = placed
+        blackboard.write("/placed", placed)
+        self.emit(
+            "placed", object=self._name, on=self._on, goal=self._goal[:3, 3].round(4).tolist()
+        )
+        return Status.SUCCESS
+
+    def on_failure(self, message: str) -> Status:
+        self.rt.metrics.setdefault("place_failures", []).append(message)
+        return Status.FAILURE
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+# --- verify -----------------------------------------------------------------------------
+
+
+@behavior
+class Verify(PogsBehaviour):
+    type_name = "verify"
+    summary = "Check the last placement: tracked position vs intended, within a tolerance."
+
+    class Params(NodeParams):
+        tolerance: float = Field(0.04, gt=0, le=0.5, description="Position tolerance (xy), m.")
+        settle_s: float = Field(1.0, ge=0, description="Let tracking settle first, s.")
+
+    def initialise(self) -> None:
+        self._t0 = self.rt.clock.now()
+
+    def update(self) -> Status:
+        p = self.params()
+        placed = self.rt.services.get("placed")
+        if placed is None:
+            self.feedback_message = "nothing was placed"
+            return Status.FAILURE
+        if self.rt.clock.now() - self._t0 < p.settle_s:
+            return Status.RUNNING
+        name = placed["object"]
+        goal = np.asarray(placed["T_goal"])
+        T = object_pose(self.rt, name)
+        err = float(np.linalg.norm(T[:2, 3] - goal[:2, 3]))
+        rec: dict[str, Any] = {
+            "object": name,
+            "on": placed["on"],
+            "tracked_error_m": round(err, 4),
+            "ok": err <= p.tolerance,
+        }
+        svc = self.rt.services.get("tracking")
+        if svc is not None and svc.truth is not None:  # simulation: the truth, kept apart
+            true = svc.truth().get(name)
+            if true is not None:
+                rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)
+        self.rt.metrics.setdefault("placements", []).append(rec)
+        self.emit("verified", **rec)
+        self.feedback_message = f"{name} {err * 100:.1f} cm from the goal"
+        return Status.SUCCESS if rec["ok"] else Status.FAILURE

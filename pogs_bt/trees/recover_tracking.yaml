@@ -1,0 +1,32 @@
+subtree: recover_tracking
+description: >
+  Make sure an object is tracked before acting on it: if it is not, ask the tracker
+  to search for it (re-localise); if that fails, rescan the scene, retrain the model
+  and restart tracking; give up after the budget (the retry around the whole).
+params:
+  object: {description: "Object name, e.g. the query result's name."}
+  searches: {default: 3, description: "Re-localisation attempts before rescanning."}
+  rescans: {default: 1, description: "Rescan-and-retrain attempts before giving up."}
+  views: {default: 16, description: "Views of a rescan."}
+  steps: {default: 200, description: "Splat steps of a retrain."}
+tree:
+  selector:
+    name: tracked_or_recovered
+    memory: true
+    children:
+      - tracking_ok: {name: already_tracked, object: "${object}", allow_uncertain: true}
+      - relocalize: {name: search, objects: ["${object}"], attempts: "${searches}"}
+      - retry:
+          name: rescan_budget
+          attempts: "${rescans}"
+          child:
+            sequence:
+              name: rescan_and_retrain
+              children:
+                - track: {name: pause_tracking, action: stop}
+                - move_joints: {name: home, pose: home}
+                - scan: {name: rescan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+                - move_joints: {name: back_home, pose: home}
+                - train: {name: retrain, dataset: "{dataset}", steps: "${steps}"}
+                - track: {name: restart_tracking}
+                - tracking_ok: {name: now_tracked, object: "${object}", allow_uncertain: true}

@@ -1,0 +1,18 @@
+subtree: reset_object
+description: >
+  The second half of an object reset: pick the object up again from wherever it was
+  placed and put it back on the table where the scan saw it. Grasp candidates are
+  retried inside grasp; the whole is retried once more from a fresh grasp plan.
+params:
+  object: {description: "Object name."}
+  attempts: {default: 2, description: "Grasp-and-place attempts."}
+tree:
+  retry:
+    name: reset_attempts
+    attempts: "${attempts}"
+    child:
+      sequence:
+        name: pick_and_put_back
+        children:
+          - grasp: {name: regrasp, object: "${object}"}
+          - place: {name: put_back, onto: table}
