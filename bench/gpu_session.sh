@@ -3,6 +3,7 @@
 # call stays within the device's 10-minute command limit on one warm machine:
 #   bash bench/gpu_session.sh check            # install wheels, build gsplat, gpu tests, feature bench
 #   bash bench/gpu_session.sh train DATASET    # training benchmark, both backends
+#   bash bench/gpu_session.sh track MODEL      # tracker throughput, gsplat vs torch
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
@@ -24,6 +25,13 @@ if [ "$STAGE" = check ]; then
   } 2>&1 | tee "$OUT/setup.txt"
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | tail -15 | tee "$OUT/gpu_tests.txt"
   python bench/train.py --feature-bench 2>&1 | tee "$OUT/feature_bench.txt"
+elif [ "$STAGE" = track ]; then
+  nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
+  python -c "from gsplat.cuda._backend import _C; print('gsplat ready:', _C is not None)" 2>&1 | tail -1
+  for w in 320 640; do
+    python bench/tracking_gpu.py "$DATASET" --frames 40 --width $w --iterations 8 2>&1 | tail -4 \
+      | tee -a "$OUT/tracking_gpu.txt"
+  done
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
   python bench/train.py --dataset "$DATASET" --presets full --backends gsplat 2>&1 | tail -6 | tee "$OUT/train_full.txt"

@@ -77,6 +77,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if callable(summary):
         summary(metrics)
     stream = sys.stdout if result.exit_code == 0 else sys.stderr
+    if metrics.get("summary"):
+        from pogs_bt.viz.report import report_text
+
+        print(report_text(run_dir).split("\n\ntimeline")[0], file=stream)
     print(
         f"{mission.name}: {result.outcome.value.upper()} — {result.message} "
         f"({result.ticks} ticks, {result.sim_time_s:.1f} s mission time, "
@@ -84,6 +88,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         file=stream,
     )
     return result.exit_code
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pogs_bt.viz.report import report_text
+
+    print(report_text(args.run_dir))
+    return 0
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -294,6 +305,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="write to a file instead of standard output")
     p.add_argument("--at", type=float, help="time in the run, seconds (run directories only)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as for run")
+
+    p = add(
+        "report",
+        cmd_report,
+        "print a finished run's results table and timeline",
+        "Print the paper's table for what the run did (resets, pick/place success, "
+        "placement error, tracking errors) and a timeline of failures and recoveries.",
+    )
+    p.add_argument("run_dir", help="a run directory")
 
     p = add(
         "plugins",

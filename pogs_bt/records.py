@@ -78,6 +78,11 @@ class RunRecorder:
             "wall_time_s": round(result.wall_time_s, 3),
             **self.runtime.metrics,
         }
+        from pogs_bt.viz.report import summarise
+
+        summary = summarise(metrics)
+        if summary:
+            metrics["summary"] = summary
         (self.run_dir / METRICS_FILE).write_text(
             json.dumps(metrics, indent=1, default=_json_default), encoding="utf-8"
         )

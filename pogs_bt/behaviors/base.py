@@ -269,14 +269,15 @@ class PogsBehaviour(py_trees.behaviour.Behaviour):
         return self.node.scope.resolve(key)
 
     def read(self, key: str, default: Any = ...) -> Any:
-        """Read a declared key (or an output/key parameter) in this node's scope."""
+        """Read a declared key (or an output/key parameter) in this node's scope; dotted
+        names walk into mappings and attributes (``target.name``)."""
         absolute = self._key(key)
         try:
-            return self._client.get(absolute)
-        except KeyError:
+            return self._read_absolute(absolute)
+        except NodeError:
             if default is not ...:
                 return default
-            raise NodeError(f"{self.pogs_path}: blackboard key {absolute} is not set") from None
+            raise
 
     def write(self, key: str, value: Any) -> None:
         """Write a declared key or the key named by an output parameter."""

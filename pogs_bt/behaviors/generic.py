@@ -9,7 +9,14 @@ from typing import Any, Literal
 from py_trees.common import Status
 from pydantic import Field
 
-from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour, ReadKey, WriteKey
+from pogs_bt.behaviors.base import (
+    Condition,
+    NodeError,
+    NodeParams,
+    PogsBehaviour,
+    ReadKey,
+    WriteKey,
+)
 from pogs_bt.plugins import behavior
 
 mission_log = logging.getLogger("pogs_bt.mission")
@@ -105,8 +112,8 @@ class Check(Condition):
         p = self.params()
         present = True
         try:
-            current = self._client.get(p.key)
-        except KeyError:
+            current = self._read_absolute(p.key)  # dotted names walk into mappings
+        except NodeError:
             present, current = False, None
         if p.op in ("exists", "missing"):
             ok = present == (p.op == "exists")

@@ -54,9 +54,9 @@ class WaitUntilStill(PogsBehaviour):
     class Params(NodeParams):
         still_s: float = Field(1.0, gt=0, description="How long nothing may move, s.")
         translation: float = Field(
-            0.02, gt=0, description="Movement that counts, m (above tracking jitter)."
+            0.03, gt=0, description="Movement that counts, m (above tracking jitter)."
         )
-        rotation_deg: float = Field(10.0, gt=0, description="Turn that counts, deg.")
+        rotation_deg: float = Field(20.0, gt=0, description="Turn that counts, deg.")
         timeout_s: float = Field(60.0, gt=0, description="Give up after, s.")
 
     def initialise(self) -> None:

@@ -6,8 +6,9 @@
   scikit-learn's otherwise) on at most ``max_cluster_points`` of them; every other
   candidate, faint ones included, joins the nearest cluster in embedding space, or the
   background when none is close.
-* Each cluster keeps its largest 3D connected component (DBSCAN on the means), so a
-  stray Gaussian on the far side of the table never stretches an object.
+* Each cluster keeps its largest 3D connected component (DBSCAN on the means), plus
+  parts at least a twentieth of it (legs joined thinly to a top), so a stray speck on
+  the far side of the table never stretches an object.
 * The object frame is chosen without a person: origin at the centroid, z along world
   up, x along the major horizontal axis, its sign fixed by the skew of the footprint
   (the heavier side is +x), so the same shape gets the same frame however it lies.
@@ -75,15 +76,23 @@ def _hdbscan(x: np.ndarray, min_cluster_size: int) -> np.ndarray:
 
 
 def _largest_component(points: np.ndarray, eps: float) -> np.ndarray:
+    """The largest 3D connected part; connectivity at ``eps`` or 2.5x the typical spacing
+    of the points, whichever is larger (sparse Gaussians on a big object stay one part)."""
+    from scipy.spatial import cKDTree
     from sklearn.cluster import DBSCAN
 
     if len(points) < 3:
         return np.ones(len(points), bool)
-    lab = DBSCAN(eps=eps, min_samples=3).fit_predict(points)
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    lab = DBSCAN(eps=max(eps, 2.5 * spacing), min_samples=3).fit_predict(points)
     good = lab[lab >= 0]
     if len(good) == 0:
         return np.ones(len(points), bool)
-    return lab == np.bincount(good).argmax()
+    sizes = np.bincount(good)
+    # the largest part, and any part at least a twentieth of the object (a shelf's legs
+    # meet its top in thin joints); stray specks go
+    keep = np.flatnonzero(sizes >= max(sizes.max(), 1) * 0.05)
+    return np.isin(lab, keep)
 
 
 def cluster_gaussians(

@@ -53,7 +53,8 @@ class TrackerConfig:
     depth_scale: float = 0.01  # m: Geman-McClure scale; residuals well past it stop pulling
     width: int = 160  # tracking image width (the feature map's)
     max_gaussians: int = 600  # per object, the most opaque
-    layer: int = 128  # rasteriser pass depth: few Gaussians piled deep in few tiles
+    layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
+    backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
     confident: float = 0.4  # confidence at or above: tracking
@@ -143,6 +144,11 @@ class Tracker:
         self.background = model.splat.group_ids < 0
         self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
+        from pogs_bt.perception.splat.rasterize import choose_backend
+
+        self.backend = (
+            choose_backend(self.device) if self.cfg.backend == "auto" else self.cfg.backend
+        )
 
     # --- observation --------------------------------------------------------------------
     def observe(self, frame: Any, depth: np.ndarray, t: float | None = None) -> Observation:
@@ -186,7 +192,11 @@ class Tracker:
                 self._bg_cache.clear()
             with torch.no_grad():
                 out = self.model.splat.render(
-                    [cam], with_rgb=False, with_features=True, mask=self.background
+                    [cam],
+                    backend=self.backend,
+                    with_rgb=False,
+                    with_features=True,
+                    mask=self.background,
                 )
                 feats = out.features[0] if out.features is not None else None
                 self._bg_cache[key] = (
@@ -238,6 +248,7 @@ class Tracker:
             cam.width,
             cam.height,
             features=vals,
+            backend=self.backend,
             layer=self.cfg.layer,
         )
         acc = out.features[0]

@@ -1,0 +1,104 @@
+"""Tracker throughput on a GPU: gsplat vs the torch rasteriser, same model, same frames.
+
+Needs only torch, numpy, OpenCV and gsplat (no simulator): the observations are the
+model's own renders with every object moved a little each frame (a known motion), so
+the numbers are the tracker's cost and its error on a motion it can follow.
+
+    python bench/tracking_gpu.py MODEL_DIR [--frames 60] [--width 320] [--iterations 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import torch
+
+from pogs_bt.perception.scene_model import SceneModel
+from pogs_bt.perception.splat.model import Camera
+from pogs_bt.perception.tracking.se3 import pose_error, rot_z
+from pogs_bt.perception.tracking.tracker import Observation, Tracker, TrackerConfig
+
+
+def look_at(eye, target):
+    f = np.asarray(target, float) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, [0, 0, 1.0])
+    r /= np.linalg.norm(r)
+    d = np.cross(f, r)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, d, f, eye
+    return T
+
+
+def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Observation:
+    h = width * 9 // 16
+    fx = width / 2 / math.tan(math.radians(35))
+    K = np.array([[fx, 0, width / 2 - 0.5], [0, fx, h / 2 - 0.5], [0, 0, 1.0]])
+    cam = Camera.from_pose(T_cam, K, width, h, tracker.device)
+    probe = Observation(t, cam, None, None, None, None, T_cam)  # type: ignore[arg-type]
+    zero = torch.zeros(tracker.G, 3, device=tracker.device)
+    with torch.no_grad():
+        r = tracker._render(probe, poses, zero, zero)
+    depth = r["depth"] * (r["alpha_all"] > 0.5)
+    above = r["alpha"] > 0.5
+    return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)
+
+
+def run(model, backend: str, frames: int, width: int, iterations: int) -> dict:
+    tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend=backend))
+    T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
+    true = [t.T_world_obj.copy() for t in tracker.tracks]
+    times, errs = [], []
+    for k in range(frames):
+        for T in true:  # every object: 4 mm and 1 degree a frame
+            T[:3, :3] = rot_z(math.radians(1.0)) @ T[:3, :3]
+            T[:3, 3] += [0.004, 0.002, 0.0]
+        obs = synthetic_obs(tracker, true, T_cam, width, 0.2 * k)
+        if tracker.device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        tracker.step(obs)
+        if tracker.device.type == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - t0)
+        errs += [
+            pose_error(tr.T_world_obj, T)[0] for tr, T in zip(tracker.tracks, true, strict=True)
+        ]
+    steady = times[3:] if len(times) > 5 else times
+    return {
+        "backend": backend,
+        "objects": tracker.G,
+        "gaussians": len(tracker.idx),
+        "step_ms": 1000 * float(np.median(steady)),
+        "hz": 1.0 / float(np.median(steady)),
+        "trans_err_mm": 1000 * float(np.mean(errs)),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("model")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--width", type=int, default=320)
+    ap.add_argument("--iterations", type=int, default=8)
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    args = ap.parse_args()
+    model = SceneModel.load(args.model, args.device)
+    backends = ["torch"] + (["gsplat"] if args.device == "cuda" else [])
+    rows = [run(model, b, args.frames, args.width, args.iterations) for b in backends]
+    name = torch.cuda.get_device_name() if args.device == "cuda" else "cpu"
+    print(f"device {name}; {args.frames} frames, width {args.width}, {args.iterations} iterations")
+    for r in rows:
+        print(
+            f"{r['backend']:>7}: {r['objects']} objects, {r['gaussians']} Gaussians, "
+            f"{r['step_ms']:.1f} ms/frame = {r['hz']:.1f} Hz, mean error {r['trans_err_mm']:.1f} mm"
+        )
+    if len(rows) == 2:
+        print(f"gsplat / torch speed: {rows[0]['step_ms'] / rows[1]['step_ms']:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+mission: quickstart
+description: >
+  A short object reset, start to finish, on a laptop CPU in about ten minutes: the
+  wrist camera scans the table, one job trains the scene model (splat, features,
+  grouping, objects), tracking starts, then twice: the scripted human moves things,
+  the robot finds "the clothes iron" by language, grasps it, puts it on the shelf,
+  checks the placement by tracking, and puts it back. `pogs-bt report RUN_DIR` prints
+  the results table; the run directory has the model picture and the tracking plot.
+params:
+  resets: 2
+  tier: 1
+  views: 16
+  steps: 250
+world: {backend: sim, scene: iron_shelf}
+executive: {rate_hz: 20, max_duration_s: 1800}
+tree:
+  sequence:
+    name: main
+    children:
+      - gripper: {name: open, action: open}
+      - move_joints: {name: home, pose: home}
+      - scan: {name: scan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+      - move_joints: {name: back_home, pose: home}
+      - train: {name: train, dataset: "{dataset}", steps: "${steps}", grouping_steps: 200}
+      - track: {name: start_tracking, rate_hz: 2, iterations: 6}
+      - repeat:
+          name: resets
+          count: "${resets}"
+          child:
+            sequence:
+              name: reset_cycle
+              children:
+                - human_perturb: {name: human, tier: "${tier}"}
+                - wait_until_still: {name: settle, still_s: 1.5}
+                - query: {name: find_iron, text: the clothes iron, result: "{pick}"}
+                - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "{pick.name}"}}
+                - grasp: {name: pick, object: "{pick.name}"}
+                - query: {name: find_shelf, text: the shelf, result: "{dest}"}
+                - place: {name: place, onto: "{dest.name}"}
+                - move_joints: {name: clear_view, pose: home}
+                - verify: {name: check, tolerance: 0.05}
+                - subtree: {file: reset_object, name: put_back, args: {object: "{pick.name}"}}
+                - move_joints: {name: home_again, pose: home}
+      - track: {name: stop_tracking, action: stop}

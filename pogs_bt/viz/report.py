@@ -1,0 +1,143 @@
+"""The paper's tables for a run: resets, pick/place success, placement error, tracking.
+
+:func:`summarise` turns a run's ``metrics.json`` into the table's numbers (written back
+into the metrics at the end of every run); :func:`report_text` prints them with a short
+timeline of failures and recoveries from ``events.jsonl`` (``pogs-bt report RUN_DIR``).
+Tracked errors (what the robot believed) and true errors (simulation only) stay apart.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TIMELINE_EVENTS = {
+    "job_failed": "failed",
+    "motion_rejected": "motion rejected",
+    "query_failed": "query failed",
+    "relocalized": "re-localised",
+    "relocalize_failed": "re-localisation failed",
+    "grasped": "grasped",
+    "placed": "placed",
+    "verified": "verified",
+    "human_perturb": "human moved objects",
+    "tracking_started": "tracking started",
+}
+
+
+def _streaks(flags: list[bool]) -> list[int]:
+    runs, n = [], 0
+    for ok in flags:
+        if ok:
+            n += 1
+        else:
+            runs.append(n)
+            n = 0
+    runs.append(n)
+    return runs
+
+
+def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    placements = metrics.get("placements", [])
+    grasps = metrics.get("grasps", [])
+    if placements or grasps:
+        oks = [p["ok"] for p in placements]
+        streaks = _streaks(oks)
+        tracked = np.array([p["tracked_error_m"] for p in placements]) * 100
+        true = np.array([p["true_error_m"] for p in placements if "true_error_m" in p]) * 100
+        out["resets"] = {
+            "consecutive_max": max(streaks) if placements else 0,
+            "consecutive_mean": round(float(np.mean(streaks)), 2) if placements else 0.0,
+            "pick_success": f"{sum(g['ok'] for g in grasps)}/{len(grasps)}",
+            "place_success": f"{sum(oks)}/{len(oks)}",
+            "tracked_error_cm": _stats(tracked),
+            "true_error_cm": _stats(true) if len(true) else None,
+        }
+    tr = metrics.get("tracking")
+    if tr and tr.get("truth"):
+        out["tracking"] = {
+            **tr["truth"].get("overall", {}),
+            "losses": sum(tr.get("losses", {}).values()),
+            "recoveries": sum(tr.get("recoveries", {}).values()),
+            "mean_step_s": tr.get("mean_step_s"),
+        }
+    sm = metrics.get("scene_model")
+    if sm:
+        truth = sm.get("truth", {})
+        out["scene_model"] = {
+            "heldout_psnr": sm.get("heldout_psnr"),
+            "rand": truth.get("rand"),
+            "query_accuracy": truth.get("query_accuracy"),
+            "objects": sm.get("objects"),
+        }
+    return out
+
+
+def _stats(x: np.ndarray) -> dict[str, float] | None:
+    if len(x) == 0:
+        return None
+    return {"mean": round(float(x.mean()), 2), "std": round(float(x.std()), 2), "n": len(x)}
+
+
+def report_text(run_dir: str | Path) -> str:
+    run_dir = Path(run_dir)
+    path = run_dir / "metrics.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a finished run (no metrics.json)")
+    metrics = json.loads(path.read_text(encoding="utf-8"))
+    s = summarise(metrics)
+    lines = [
+        f"{metrics.get('mission')}: {metrics.get('outcome')} - {metrics.get('message')}",
+        f"  {metrics.get('sim_time_s', 0):.1f} s mission time, "
+        f"{metrics.get('wall_time_s', 0):.1f} s wall",
+    ]
+    if "resets" in s:
+        r = s["resets"]
+        lines += [
+            "",
+            "object resets (paper Table I)",
+            f"  consecutive resets  max {r['consecutive_max']}  mean {r['consecutive_mean']}",
+            f"  pick success        {r['pick_success']}",
+            f"  place success       {r['place_success']}",
+            f"  position error      tracked {_fmt(r['tracked_error_cm'])}",
+        ]
+        if r["true_error_cm"]:
+            lines.append(f"                      true    {_fmt(r['true_error_cm'])} (simulation)")
+    if "tracking" in s:
+        t = s["tracking"]
+        lines += [
+            "",
+            "tracking (against the simulator's truth)",
+            f"  translation {t.get('trans_cm')} cm  rotation {t.get('rot_deg')} deg  "
+            f"within 2 cm/10 deg {t.get('within_2cm_10deg')}",
+            f"  losses {t['losses']}  recoveries {t['recoveries']}  step {t['mean_step_s']} s",
+        ]
+    if "scene_model" in s:
+        m = s["scene_model"]
+        lines += [
+            "",
+            "scene model",
+            f"  held-out PSNR {m['heldout_psnr']}  Rand {m['rand']}  "
+            f"query accuracy {m['query_accuracy']}  objects {m['objects']}",
+        ]
+    events_path = run_dir / "events.jsonl"
+    if events_path.is_file():
+        lines += ["", "timeline"]
+        for line in events_path.read_text(encoding="utf-8").splitlines():
+            e = json.loads(line)
+            what = TIMELINE_EVENTS.get(e.get("event", ""))
+            if what is None:
+                continue
+            detail = e.get("message") or e.get("reason") or e.get("object") or ""
+            lines.append(
+                f"  {e.get('t', 0):8.2f} s  {what:22s} {e.get('node', '')}  {detail}"[:160]
+            )
+    return "\n".join(lines)
+
+
+def _fmt(st: dict[str, float] | None) -> str:
+    return "-" if not st else f"{st['mean']:.2f} +- {st['std']:.2f} cm (n={st['n']})"

@@ -1,0 +1,117 @@
+"""Grasp sampling, and the object-reset mission with injected failures (oracle model)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pogs_bt.mission import load
+from pogs_bt.perception.grasping.antipodal import GripperGeometry, sample_grasps
+from pogs_bt.runner import execute, prepare
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _box(size=(0.04, 0.10, 0.06), n=3000, seed=0):
+    """Points and outward normals on a box resting on z = 0."""
+    rng = np.random.default_rng(seed)
+    sz = size[2]
+    pts, nrm = [], []
+    for axis in range(3):
+        for sign in (-1, 1):
+            p = rng.uniform(-0.5, 0.5, (n // 6, 3)) * size
+            p[:, axis] = sign * size[axis] / 2
+            pts.append(p)
+            nn = np.zeros((n // 6, 3))
+            nn[:, axis] = sign
+            nrm.append(nn)
+    p = np.concatenate(pts) + np.array([0.0, 0.0, sz / 2])
+    return p, np.concatenate(nrm)
+
+
+def test_antipodal_grasps_close_across_the_narrow_side_from_above():
+    pts, nrm = _box()
+    grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, GripperGeometry())
+    assert grasps
+    best = grasps[0]
+    assert abs(best.width - 0.04) < 0.005  # across the 4 cm side (10 cm is > stroke - margin)
+    assert abs(best.T_world_tcp[:3, 1] @ [1, 0, 0]) > 0.95  # closing along x
+    assert best.T_world_tcp[2, 2] < -0.8  # approaching from above
+    tips = best.T_world_tcp[2, 3] + best.T_world_tcp[2, 2] * GripperGeometry().pad_half_z
+    assert tips > 0.0  # fingertips stay above the table
+
+
+def _reset_mission(extra: list[str]):
+    return load(
+        ROOT / "missions/object_reset.yaml",
+        ["scene=iron_shelf", "pick=clothes iron", "model=oracle", "resets=1", *extra],
+    )
+
+
+@pytest.mark.slow
+def test_object_reset_completes_a_reset_with_a_small_true_error(tmp_path):
+    run = prepare(_reset_mission([]), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    (place,) = metrics["placements"]
+    assert place["ok"] and place["true_error_m"] < 0.02
+
+
+def test_a_missed_grasp_moves_on_to_the_next_candidate(tmp_path):
+    """The first close finds nothing between the fingers (injected); grasp opens, backs
+    out and succeeds with the next candidate; the reset completes."""
+    run = prepare(_reset_mission([]), tmp_path / "run")
+    world = run.world
+    real = world.gripper.contact_width
+    calls = {"n": 0}
+
+    def miss_first() -> float | None:
+        calls["n"] += 1
+        return None if calls["n"] == 1 else real()
+
+    world.gripper.contact_width = miss_first
+    result, metrics = execute(run)
+    assert calls["n"] >= 2
+    grasps = metrics["grasps"]
+    assert grasps[0]["ok"] and grasps[0]["attempt"] >= 2, grasps
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "grasped" and e["attempt"] >= 2 for e in events)
+    assert result.exit_code == 0, result.message
+
+
+def test_a_lost_object_is_relocalised_by_the_recovery_subtree(write, tmp_path):
+    """The object is teleported while tracked; the recover_tracking subtree finds it."""
+    path = write(
+        "lost.yaml",
+        """
+        mission: lost
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - oracle_model: {}
+              - track: {rate_hz: 5}
+              - wait: {duration: 0.5}
+              - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
+              - wait: {duration: 1.2}
+              - subtree: {file: recover_tracking, name: recover, args: {object: clothes_iron}}
+              - tracking_ok: {object: clothes_iron}
+        """,
+    )
+    from support_teleport import register  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    assert (
+        any(e["event"] == "relocalized" for e in events)
+        or metrics["tracking"]["recoveries"]["clothes_iron"] >= 1
+    )
+    truth = metrics["tracking"]["truth"]["per_object"]["clothes_iron"]
+    assert truth["frames"] > 5
+    assert (tmp_path / "run/tracking.png").is_file()

@@ -1,0 +1,101 @@
+"""The tracker on an oracle scene model (true meshes): follows, notices losses, re-finds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pogs_bt.behaviors.tracking import sim_truth_fn
+from pogs_bt.clock import SimClock
+from pogs_bt.motion.config import RobotSettings
+from pogs_bt.perception.tracking.se3 import pose_error, yaw_of
+from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Tracker
+from pogs_bt.sim.oracle_model import oracle_model
+from pogs_bt.sim.scene import yaw_pose
+from pogs_bt.sim.world import SimSettings, SimWorld
+
+
+@pytest.fixture(scope="module")
+def setup():
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    return clock, world, model
+
+
+def _frame(clock, world, tracker, dt=0.2):
+    clock.advance(dt)
+    f = world.cameras["static"].read()
+    return tracker.observe(f, f.depth)
+
+
+def _errors(tracker, truth):
+    true = truth()
+    return {t.name: pose_error(t.T_world_obj, true[t.name]) for t in tracker.tracks}
+
+
+def test_tracker_follows_a_moved_object_then_finds_it_again_after_a_jump(setup):
+    clock, world, model = setup
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model)
+    started = tracker.start(_frame(clock, world, tracker))
+    assert all(started.values()), started
+    for name, (dt, dr) in _errors(tracker, truth).items():
+        assert dt < 0.015 and math.degrees(dr) < 8, (name, dt, dr)
+
+    iron = world.object("clothes iron")
+    T0 = iron.T_world_obj.copy()
+    for k in range(1, 5):  # 1 cm and 2 degrees a frame
+        iron.T_world_obj = yaw_pose(
+            T0[0, 3] - 0.01 * k, T0[1, 3] + 0.005 * k, T0[2, 3], yaw_of(T0) + math.radians(2 * k)
+        )
+        tracker.step(_frame(clock, world, tracker))
+    dt, dr = _errors(tracker, truth)["clothes_iron"]
+    assert dt < 0.02 and math.degrees(dr) < 15, (dt, dr)
+    assert tracker.track("clothes_iron").state == TRACKING
+
+    # teleported out of the tracker's reach: it must read lost, not keep a wrong pose
+    iron.T_world_obj = yaw_pose(-0.40, 0.28, T0[2, 3], 2.0)
+    for _ in range(4):
+        obs = _frame(clock, world, tracker)
+        tracker.step(obs)
+    assert tracker.track("clothes_iron").state == LOST
+    found = tracker.relocalize(obs)
+    assert found == {"clothes_iron": True}
+    for _ in range(2):  # the found pose is then tracked like any other
+        tracker.step(_frame(clock, world, tracker))
+    dt, dr = _errors(tracker, truth)["clothes_iron"]
+    assert dt < 0.025, dt
+    assert tracker.track("clothes_iron").recoveries == 1
+
+
+def test_confidence_separates_right_from_wrong_poses(setup):
+    clock, world, model = setup
+    tracker = Tracker(model)
+    obs = _frame(clock, world, tracker)
+    truth = sim_truth_fn(model, world)()
+    right = [truth[t.name] for t in tracker.tracks]
+    wrong = [T.copy() for T in right]
+    for T in wrong:
+        T[:3, 3] += [0.12, -0.1, 0.0]
+    good = [e["confidence"] for e in tracker._assess(obs, right)]
+    bad = [e["confidence"] for e in tracker._assess(obs, wrong)]
+    assert min(good) >= tracker.cfg.confident, good
+    assert max(bad) < tracker.cfg.lost_below, bad
+    assert all(0.0 <= c <= 1.0 for c in good + bad)
+
+
+def test_icp_baseline_runs_on_the_same_observations(setup):
+    pytest.importorskip("open3d")
+    from pogs_bt.perception.tracking.icp import ICPTracker
+
+    clock, world, model = setup
+    tracker = Tracker(model)
+    icp = ICPTracker(model)
+    obs = _frame(clock, world, tracker)
+    poses = icp.step(obs.points)
+    truth = sim_truth_fn(model, world)()
+    errs = [pose_error(P, truth[n])[0] for P, n in zip(poses, icp.names, strict=True)]
+    assert np.median(errs) < 0.05, errs
