@@ -61,3 +61,29 @@ def test_pca_reduces_saves_and_loads(tmp_path):
 def test_unknown_encoder_names_the_available_ones():
     with pytest.raises(KeyError, match="colour_gradient"):
         make_encoder("dino")
+
+
+def test_dinov2_encoder_loads_local_weights_of_the_vit_s14_architecture(tmp_path):
+    """Real loading code, randomly initialised weights (none can be downloaded here)."""
+    transformers = pytest.importorskip("transformers")
+    config = transformers.Dinov2Config(
+        patch_size=14,
+        hidden_size=384,
+        num_hidden_layers=12,
+        num_attention_heads=6,
+        intermediate_size=1536,
+        image_size=518,
+    )
+    transformers.Dinov2Model(config).save_pretrained(tmp_path / "dinov2")
+    enc = make_encoder("dinov2", weights=str(tmp_path / "dinov2"), max_size=112)
+    rgb = np.random.default_rng(0).random((60, 112, 3)).astype(np.float32)
+    out = enc.encode(rgb)
+    assert out.shape == (4, 8, 384) and np.isfinite(out).all()
+    pca = FeaturePCA.fit([out], 16)
+    assert pca.transform(out).shape == (4, 8, 16)
+
+
+def test_dinov2_without_weights_says_how_to_get_them(tmp_path):
+    pytest.importorskip("transformers")
+    with pytest.raises(FileNotFoundError, match="nothing is downloaded"):
+        make_encoder("dinov2", weights=str(tmp_path / "absent"))

@@ -194,6 +194,10 @@ class Query(PogsBehaviour):
         text: str = Field(description="What to look for, in plain words.")
         threshold: float = Field(0.3, ge=0, le=1, description="Lowest score that matches.")
         mode: str = Field("labels", description="labels (offline) or clip (local CLIP weights).")
+        weights: str = Field(
+            "openai/clip-vit-base-patch16",
+            description="clip mode: a local CLIP folder (or a model id in the local cache).",
+        )
         result: OutputKey = Field(
             "target", description="Written: {name, id, label, score} of the object."
         )
@@ -210,7 +214,8 @@ class Query(PogsBehaviour):
             from pogs_bt.perception.clip_query import query_objects
 
             try:
-                name, score = query_objects(model, p.text, p.threshold)
+                # relevancy 0.5 is chance against the canonical negatives
+                name, score = query_objects(model, p.text, max(p.threshold, 0.5), p.weights)
             except (NoMatch, FileNotFoundError, ImportError) as exc:
                 self.feedback_message = str(exc)
                 self.emit("query_failed", text=p.text, reason=str(exc))

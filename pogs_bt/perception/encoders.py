@@ -10,7 +10,7 @@ encoded the same way and projected with the same saved PCA basis.
   magnitude), so two surfaces of the same colour but different texture differ, which
   colour alone cannot tell apart. Needs no weights.
 
-DINOv2 (which needs downloaded weights) is a later addition behind the same interface.
+* ``dinov2``: DINOv2 patch features from local weights (:class:`DinoV2Encoder`).
 """
 
 from __future__ import annotations
@@ -77,11 +77,13 @@ class ColourGradientEncoder(Encoder):
 
 
 def make_encoder(name: str, **kwargs: object) -> Encoder:
+    if name == "dinov2":
+        return DinoV2Encoder(**kwargs)  # type: ignore[arg-type]
     encoders = {"rgb": RGBEncoder, "colour_gradient": ColourGradientEncoder}
     if name not in encoders:
         raise KeyError(
-            f"unknown encoder '{name}'; available: {sorted(encoders)} "
-            "(dinov2 needs local weights and is not built in yet)"
+            f"unknown encoder '{name}'; available: {sorted([*encoders, 'dinov2'])} "
+            "(dinov2 needs local weights)"
         )
     return encoders[name](**kwargs)  # type: ignore[arg-type]
 
@@ -122,3 +124,58 @@ class FeaturePCA:
     def load(cls, path: str | Path) -> FeaturePCA:
         d = np.load(path)
         return cls(d["mean"], d["components"], d["explained"])
+
+
+class DinoV2Encoder(Encoder):
+    """DINOv2 patch features (ViT-S/14 by default), from local weights only.
+
+    ``weights``: a folder in Hugging Face format (``config.json`` +
+    ``model.safetensors``, e.g. ``facebook/dinov2-small`` saved with
+    ``save_pretrained``), or a model id already in the local Hugging Face cache. Nothing
+    is downloaded. Images are resized so the long side is ``max_size`` (a multiple of the
+    14 px patch), normalised as in ImageNet; the output is the last layer's patch
+    tokens, divided by 10 as in POGS/DiG (the PCA then reduces them).
+    """
+
+    name = "dinov2"
+    stride = 14
+
+    def __init__(
+        self, weights: str = "facebook/dinov2-small", max_size: int = 448, device: str = "cpu"
+    ) -> None:
+        try:
+            import torch
+            from transformers import Dinov2Model
+        except ImportError as exc:
+            raise ImportError(
+                "the dinov2 encoder needs transformers: pip install -e '.[models]'"
+            ) from exc
+        try:
+            self.model = Dinov2Model.from_pretrained(weights, local_files_only=True)
+        except OSError as exc:
+            raise FileNotFoundError(
+                f"DINOv2 weights not found at '{weights}' (nothing is downloaded): save them "
+                "once with Dinov2Model.from_pretrained('facebook/dinov2-small')"
+                ".save_pretrained(DIR) on a machine with internet, then set "
+                "encoder_options: {weights: DIR}"
+            ) from exc
+        self.model.eval().to(device)
+        self.torch, self.device, self.max_size = torch, device, max_size
+
+    def encode(self, rgb: np.ndarray) -> np.ndarray:
+        torch = self.torch
+        h, w = rgb.shape[:2]
+        s = self.max_size / max(h, w)
+        hh = max(self.stride, int(round(h * s / self.stride)) * self.stride)
+        ww = max(self.stride, int(round(w * s / self.stride)) * self.stride)
+        img = cv2.resize(
+            np.clip(rgb, 0, 1).astype(np.float32), (ww, hh), interpolation=cv2.INTER_AREA
+        )
+        mean = np.array([0.485, 0.456, 0.406], np.float32)
+        std = np.array([0.229, 0.224, 0.225], np.float32)
+        x = torch.tensor(((img - mean) / std).transpose(2, 0, 1)[None], device=self.device)
+        with torch.no_grad():
+            tokens = self.model(pixel_values=x).last_hidden_state[0]
+        n_patches = (hh // self.stride) * (ww // self.stride)
+        patches = tokens[-n_patches:]  # after the CLS (and any register) tokens
+        return (patches.reshape(hh // self.stride, ww // self.stride, -1) / 10.0).cpu().numpy()

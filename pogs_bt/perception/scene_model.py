@@ -61,7 +61,13 @@ class SceneModel:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def encoder(self) -> Encoder:
-        return make_encoder(self.encoder_name, **self.encoder_options)
+        """The visual encoder the splat was trained with (made once: learned ones are big)."""
+        enc = self.__dict__.get("_encoder")
+        if enc is None:
+            enc = self.__dict__["_encoder"] = make_encoder(
+                self.encoder_name, **self.encoder_options
+            )
+        return enc
 
     def object(self, name: str) -> SceneObject:
         for o in self.objects:

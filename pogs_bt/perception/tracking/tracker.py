@@ -158,8 +158,11 @@ class Tracker:
         w = self.cfg.width
         h = round(K.height * w / K.width)
         rgb = frame.left.astype(np.float32) / 255.0 if frame.left.dtype == np.uint8 else frame.left
-        rgb = cv2.resize(rgb, (w * stride, h * stride), interpolation=cv2.INTER_AREA)
+        if stride <= 4:  # cheap encoders run at the tracking size times their stride
+            rgb = cv2.resize(rgb, (w * stride, h * stride), interpolation=cv2.INTER_AREA)
         feats = self.model.observe_features(rgb)
+        if feats.shape[:2] != (h, w):  # learned ones at their own size, resized after
+            feats = cv2.resize(feats, (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w, -1)
         d = cv2.resize(
             np.nan_to_num(depth).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST_EXACT
         )
