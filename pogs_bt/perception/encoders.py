@@ -166,8 +166,8 @@ class DinoV2Encoder(Encoder):
         torch = self.torch
         h, w = rgb.shape[:2]
         s = self.max_size / max(h, w)
-        hh = max(self.stride, int(round(h * s / self.stride)) * self.stride)
-        ww = max(self.stride, int(round(w * s / self.stride)) * self.stride)
+        hh = max(self.stride, round(h * s / self.stride) * self.stride)
+        ww = max(self.stride, round(w * s / self.stride) * self.stride)
         img = cv2.resize(
             np.clip(rgb, 0, 1).astype(np.float32), (ww, hh), interpolation=cv2.INTER_AREA
         )
