@@ -12,6 +12,9 @@ params:
   views: 24
   steps: 300
   query: the clothes iron
+  miss_rate: 0.0     # simulated detector errors: masks missed,
+  edge_px: 0         # edges eroded (-) or dilated (+),
+  merge_rate: 0.0    # touching masks merged
 world: {backend: sim, scene: "${scene}"}
 executive: {rate_hz: 20, max_duration_s: 900}
 tree:
@@ -20,7 +23,14 @@ tree:
     children:
       - gripper: {name: open, action: open}
       - move_joints: {name: home, pose: home}
-      - scan: {name: scan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+      - scan:
+          name: scan
+          n_views: "${views}"
+          masks: sim_detector
+          mask_miss_rate: "${miss_rate}"
+          mask_edge_px: "${edge_px}"
+          mask_merge_rate: "${merge_rate}"
+          dataset: "{dataset}"
       - move_joints: {name: back_home, pose: home}
       - train: {name: train, dataset: "{dataset}", steps: "${steps}", model: "{model}"}
       - query: {name: find, text: "${query}", result: "{target}"}

@@ -8,5 +8,6 @@ from pogs_bt.behaviors import (  # noqa: F401
     motion,
     perception,
     scene,
+    servo,
     tracking,
 )

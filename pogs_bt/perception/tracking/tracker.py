@@ -297,6 +297,8 @@ class Tracker:
         for _ in range(iterations):
             r = self._render(obs, poses, w, v)
             loss = self._loss(obs, r)
+            if not loss.requires_grad:  # nothing of the moving objects is in view
+                break
             opt.zero_grad(set_to_none=True)
             loss.backward()
             w.grad.mul_(1 - frozen)

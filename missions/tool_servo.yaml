@@ -1,0 +1,59 @@
+mission: tool_servo
+description: >
+  The paper's tool servoing (Table II): grasp the drill, then hold its tip over the
+  ArUco marker on the platform while the human moves the platform (tier 1: in the
+  plane; tier 2: lifted and tilted) and turns the drill in the gripper by 15 and 30
+  degrees both ways. The tracked drill pose corrects for the turns; online ruckig
+  keeps every motion within limits. metrics.json gets each recovery time.
+params:
+  tier: 1
+  model: oracle      # "oracle": the true meshes (fast); "": scan and train here
+  turn: 15
+world: {backend: sim, scene: drill_servo}
+executive: {rate_hz: 20, max_duration_s: 600}
+blackboard:
+  model_dir: "${model}"
+tree:
+  sequence:
+    name: main
+    children:
+      - gripper: {name: open, action: open}
+      - move_joints: {name: home, pose: home}
+      - selector:
+          name: scene_model
+          memory: true
+          children:
+            - guard:
+                name: oracle
+                condition: {check: {key: model_dir, op: "==", value: oracle}}
+                child: {oracle_model: {}}
+            - sequence:
+                name: scan_and_train
+                children:
+                  - scan: {n_views: 20, masks: sim_detector, dataset: "{dataset}"}
+                  - move_joints: {name: back_home, pose: home}
+                  - train: {dataset: "{dataset}", steps: 300}
+      - track: {name: start_tracking, rate_hz: 5, objects: [drill]}
+      - grasp: {name: pick_drill, object: drill, lift: 0.15}
+      - parallel:
+          name: servo_while_perturbed
+          policy: all
+          children:
+            - servo:
+                name: hold_tip_on_marker
+                tool: drill
+                tip: [0.17, 0.0, 0.075]
+                axis: [1.0, 0.0, 0.0]
+                direction: [1.0, 0.0, 0.0]
+                offset: [-0.05, 0.0, 0.12]
+                duration_s: 40
+            - sequence:
+                name: human
+                children:
+                  - wait: {duration: 6}
+                  - human_move_target: {name: move_target, tier: "${tier}"}
+                  - wait: {duration: 7}
+                  - human_turn_tool: {name: turn_cw, angle_deg: "${turn}"}
+                  - wait: {duration: 7}
+                  - human_turn_tool: {name: turn_ccw, angle_deg: "-${turn}"}
+      - track: {name: stop_tracking, action: stop}

@@ -1,0 +1,266 @@
+"""Tool servoing: keep a held tool's tip on a target seen as an ArUco marker.
+
+Every camera period the static camera looks for the marker (OpenCV's ArUco detector
+and ``solvePnP``), giving ``T_world_marker``; the goal is the tip at ``offset`` in the
+marker's frame with the tool axis along ``direction`` (default: the marker's -z,
+pointing at it), the rotation
+about the tool axis left free (the nearest to now). The tool's pose in the hand comes
+from tracking each frame (so a tool turned in the gripper is corrected for), the arm
+follows the IK of the goal through online ruckig (``robot.servo``), always within
+limits. Each time the tip leaves the tolerance (a perturbation), the time until it is
+back is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
+from pogs_bt.jobs import Job, JobFailed, SteppedJob, ThreadJob
+from pogs_bt.plugins import behavior
+
+
+def detect_marker(
+    rgb: np.ndarray, K: np.ndarray, marker_id: int, size: float, dictionary: str = "DICT_4X4_50"
+) -> np.ndarray | None:
+    """``T_camera_marker`` of the marker with ``marker_id``, or None when not seen."""
+    aruco = cv2.aruco
+    d = aruco.getPredefinedDictionary(getattr(aruco, dictionary))
+    det = aruco.ArucoDetector(d, aruco.DetectorParameters())
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+    corners, ids, _ = det.detectMarkers(grey)
+    if ids is None:
+        return None
+    for c, i in zip(corners, ids.ravel(), strict=True):
+        if int(i) != marker_id:
+            continue
+        h = size / 2
+        obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+        ok, rvec, tvec = cv2.solvePnP(
+            obj, c.reshape(4, 2).astype(np.float64), K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+        if not ok:
+            return None
+        T = np.eye(4)
+        T[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T[:3, 3] = tvec.ravel()
+        return T
+    return None
+
+
+def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a onto unit vector b."""
+    v = np.cross(a, b)
+    c = float(a @ b)
+    if c < -0.999999:
+        axis = np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9 else np.cross(a, [0, 1.0, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
+
+
+class ServoJob(SteppedJob):
+    def __init__(self, b: Servo, p: Any) -> None:
+        super().__init__("servo")
+        self.b, self.p = b, p
+        rt = b.rt
+        self.robot = rt.service("robot")
+        self.camera = rt.service("cameras")[p.camera]
+        self.held = rt.services.get("held")
+        self.tool = p.tool
+        self.tip = np.asarray(p.tip, float)
+        self.axis = np.asarray(p.axis, float) / np.linalg.norm(p.axis)
+        self.T_world_marker: np.ndarray | None = None
+        self.look: ThreadJob | None = None
+        self.next_look = 0.0
+        self.t0: float | None = None
+        self.inside_since: float | None = None
+        self.left_at: float | None = None
+        self.recoveries: list[float] = []
+        self.errors: list[tuple[float, float, float]] = []
+        self.unrecovered = 0
+
+    def _look(self) -> np.ndarray | None:
+        f = self.camera.read()
+        T_cm = detect_marker(f.left, f.intrinsics.K, self.p.marker_id, self.p.marker_size)
+        return None if T_cm is None else f.T_world_camera @ T_cm
+
+    def _tool_pose(self) -> np.ndarray:
+        """The tool in the world: tracked when tracking is sure, else from the grasp."""
+        svc = self.b.rt.services.get("tracking")
+        T_tcp = self.robot.kin.fk(self.robot.state().q)
+        if svc is not None and svc.started:
+            try:
+                tr = svc.tracker.track(self.tool)
+                still = float(np.abs(self.robot.state().qd).max()) < 0.05
+                # adopt the tracked grip only when tracking is sure and the arm is still:
+                # a lagging estimate while moving would feed back into the goal
+                if tr.state == "tracking" and tr.confidence >= 0.55 and still:
+                    self.held["T_tcp_obj"] = np.linalg.inv(T_tcp) @ tr.T_world_obj
+            except KeyError:
+                pass
+        return T_tcp @ self.held["T_tcp_obj"]
+
+    def step(self, now: float) -> bool:
+        p = self.p
+        if self.t0 is None:
+            self.t0 = now
+        if self.look is not None and self.look.state.done:
+            if self.look.result is not None:
+                self.T_world_marker = self.look.result
+            self.look = None
+        if self.look is None and now >= self.next_look:
+            self.next_look = now + 1.0 / p.camera_hz
+            self.look = ThreadJob("look for marker", lambda ctx: self._look())
+            self.b.rt.jobs.add(self.look)
+            self.look.start()
+        if self.T_world_marker is None:
+            if now - self.t0 > 3.0:
+                raise JobFailed(f"marker {p.marker_id} not seen by the {p.camera} camera")
+            self.message = "looking for the marker"
+            return False
+        M = self.T_world_marker
+        goal_tip = M[:3, :3] @ np.asarray(p.offset) + M[:3, 3]
+        goal_axis = M[:3, :3] @ (np.asarray(p.direction) / np.linalg.norm(p.direction))
+        T_tool = self._tool_pose()
+        axis_now = T_tool[:3, :3] @ self.axis
+        tip_now = T_tool[:3, :3] @ self.tip + T_tool[:3, 3]
+        err = float(np.linalg.norm(tip_now - goal_tip))
+        ang = math.degrees(math.acos(np.clip(axis_now @ goal_axis, -1, 1)))
+        self.errors.append((now, err, ang))
+        R_goal = _align(axis_now, goal_axis) @ T_tool[:3, :3]
+        T_goal = np.eye(4)
+        T_goal[:3, :3] = R_goal
+        T_goal[:3, 3] = goal_tip - R_goal @ self.tip
+        T_tcp_goal = T_goal @ np.linalg.inv(self.held["T_tcp_obj"])
+        try:
+            q = self.robot.kin.ik_nearest(T_tcp_goal, self.robot.state().q)
+            self.robot.servo(q)
+        except Exception as exc:  # unreachable goal: hold, keep trying
+            self.message = f"goal unreachable: {exc}"
+        inside = err < p.tolerance and ang < p.tolerance_deg
+        if inside:
+            if self.left_at is not None:
+                self.recoveries.append(now - self.left_at)
+                self.left_at = None
+            self.inside_since = self.inside_since if self.inside_since is not None else now
+        else:
+            if self.inside_since is not None and self.left_at is None:
+                self.left_at = now
+            self.inside_since = None
+        self.message = f"tip {err * 100:.1f} cm, axis {ang:.1f} deg from the goal"
+        self.progress = min(1.0, (now - self.t0) / p.duration_s)
+        if now - self.t0 >= p.duration_s:
+            self.robot.end_servo()
+            if self.left_at is not None:
+                self.unrecovered += 1
+            self.result = self.summary(inside)
+            if not inside:
+                raise JobFailed(f"servo ended off target: {self.message}")
+            return True
+        return False
+
+    def summary(self, inside: bool) -> dict:
+        return {
+            "recoveries_s": [round(r, 3) for r in self.recoveries],
+            "unrecovered": self.unrecovered,
+            "final_inside": inside,
+            "mean_error_cm": round(100 * float(np.mean([e[1] for e in self.errors])), 2),
+        }
+
+    def cancel(self) -> None:
+        self.robot.end_servo()
+        super().cancel()
+
+
+@behavior
+class Servo(JobBehaviour):
+    type_name = "servo"
+    summary = "Servo a held tool's tip onto an ArUco target, correcting for the tool turning."
+
+    class Params(NodeParams):
+        tool: str = Field(description="The held tool's object name.")
+        tip: list[float] = Field(description="Tool tip in the tool's object frame, m.")
+        axis: list[float] = Field([1.0, 0.0, 0.0], description="Tool axis in its frame.")
+        marker_id: int = Field(7, ge=0, description="ArUco id (DICT_4X4_50).")
+        marker_size: float = Field(0.08, gt=0, description="Marker side, m.")
+        offset: list[float] = Field(
+            [0.0, 0.0, 0.06], description="Goal for the tip in the marker frame, m."
+        )
+        direction: list[float] = Field(
+            [0.0, 0.0, -1.0], description="Where the tool axis points, in the marker frame."
+        )
+        camera: str = Field("static", description="Camera that sees the marker.")
+        camera_hz: float = Field(5.0, gt=0, le=60, description="Marker detections per second.")
+        tolerance: float = Field(0.03, gt=0, description="Tip position tolerance, m.")
+        tolerance_deg: float = Field(5.0, gt=0, description="Tool axis tolerance, deg.")
+        duration_s: float = Field(20.0, gt=0, description="How long to servo, s.")
+
+    def make_job(self) -> Job:
+        if not self.rt.services.get("held"):
+            raise JobFailed("servo needs a held tool (grasp it first)")
+        return ServoJob(self, self.params())
+
+    def on_success(self, result: Any) -> Status:
+        self.rt.metrics.setdefault("servo", []).append({**result, "ok": True})
+        return Status.SUCCESS
+
+    def on_failure(self, message: str) -> Status:
+        job = self.job
+        if isinstance(job, ServoJob):
+            self.rt.metrics.setdefault("servo", []).append(
+                {**job.summary(False), "ok": False, "why": message}
+            )
+        return Status.FAILURE
+
+
+@behavior
+class HumanTurnTool(PogsBehaviour):
+    type_name = "human_turn_tool"
+    summary = "Simulation: the human turns the held tool in the gripper by an angle (deg)."
+
+    class Params(NodeParams):
+        angle_deg: float = Field(description="Turn about the grasp axis, deg (sign: direction).")
+
+    def initialise(self) -> None:
+        w = self.rt.world
+        self._end = 0.0
+        if getattr(w, "held", None) is None:
+            self._error = "nothing is held in the simulator"
+            return
+        self._error = ""
+        self._end = w.human.turn_in_gripper(
+            w.held, w.T_tcp_held, math.radians(self.params().angle_deg), self.rt.clock.now(),
+            w.set_held_offset,
+        )
+        self.emit("human_turn_tool", angle_deg=self.params().angle_deg)
+
+    def update(self) -> Status:
+        if self._error:
+            self.feedback_message = self._error
+            return Status.FAILURE
+        return Status.RUNNING if self.rt.clock.now() < self._end else Status.SUCCESS
+
+
+@behavior
+class HumanMoveTarget(PogsBehaviour):
+    type_name = "human_move_target"
+    summary = "Simulation: the human moves the servo target (tier 1 in the plane, 2 in 3D)."
+
+    class Params(NodeParams):
+        label: str = Field("platform", description="True label of the target object.")
+        tier: int = Field(1, ge=1, le=2, description="1: slide and turn; 2: also lift and tilt.")
+
+    def initialise(self) -> None:
+        self._end = self.rt.world.perturb_target(self.params().label, self.params().tier)
+        self.emit("human_move_target", tier=self.params().tier)
+
+    def update(self) -> Status:
+        return Status.RUNNING if self.rt.clock.now() < self._end else Status.SUCCESS
