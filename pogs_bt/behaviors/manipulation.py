@@ -47,17 +47,20 @@ def object_pose(rt: Any, name: str) -> np.ndarray:
 
 
 def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """The object's Gaussian means and normals, moved to its current pose (world)."""
-    from pogs_bt.perception.grasping.antipodal import gaussian_normals
+    """The object's Gaussian means and surface normals, moved to its current pose (world).
+
+    Faint Gaussians (opacity < 0.1) are left out: they do not show a surface."""
+    from pogs_bt.perception.grasping.antipodal import surface_normals
 
     model = rt.services["scene_model"]
     obj = model.object(name)
     p = model.splat.params
-    means = p["means"].detach().cpu().numpy()[obj.indices]
-    normals = gaussian_normals(
-        p["quats"].detach().cpu().numpy()[obj.indices],
-        p["scales"].detach().cpu().numpy()[obj.indices],
-    )
+    idx = obj.indices
+    opac = 1 / (1 + np.exp(-p["opacities"].detach().cpu().numpy()[idx]))
+    if (opac > 0.1).sum() >= 30:
+        idx = idx[opac > 0.1]
+    means = p["means"].detach().cpu().numpy()[idx]
+    normals = surface_normals(means)
     T = object_pose(rt, name) @ np.linalg.inv(obj.T_world_obj)
     return means @ T[:3, :3].T + T[:3, 3], normals @ T[:3, :3].T
 

@@ -5,7 +5,8 @@ flattens onto the surface). Pairs of points whose connecting line runs along bot
 normals, within the gripper's stroke, are antipodal contacts. Each pair yields a few
 gripper frames (TCP y = closing axis, z = approach, turned about y), scored by:
 
-* antipodality (how well both normals line up with the closing axis),
+* antipodality (how well both normals line up with the closing axis; normals from the
+  local spread of the means, :func:`surface_normals`, or each Gaussian's shortest axis),
 * approach (top-down preferred: easier to reach, safer near the table),
 * clearance (no Gaussian of the object or its neighbours inside a finger or the palm,
   the fingertips above the table),
@@ -62,6 +63,21 @@ def gaussian_normals(quats: np.ndarray, log_scales: np.ndarray) -> np.ndarray:
     return R[np.arange(len(q)), :, k]
 
 
+def surface_normals(points: np.ndarray, k: int = 16) -> np.ndarray:
+    """Unit normals (sign free) from the local spread of the means: the direction of
+    least variance among each point's k nearest neighbours. Sturdier than single
+    Gaussians' axes on a splat trained from noisy stereo, whose Gaussians are not all
+    flat on the surface."""
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(points))
+    _, idx = cKDTree(points).query(points, k=k)
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vecs = np.linalg.eigh(cov)
+    return vecs[:, :, 0]
+
+
 def _frames(c: np.ndarray, y: np.ndarray, tilts: tuple[float, ...]) -> list[np.ndarray]:
     """Gripper frames at c with closing axis y, approach turned from straight down about y."""
     down = np.array([0.0, 0.0, -1.0])
@@ -93,7 +109,7 @@ def sample_grasps(
     gripper: GripperGeometry | None = None,
     n_seeds: int = 250,
     max_points: int = 2500,
-    cone_deg: float = 20.0,
+    cone_deg: float = 25.0,
     tilts_deg: tuple[float, ...] = (0.0, -25.0, 25.0, -50.0, 50.0),
     seed: int = 0,
     keep: int = 20,
