@@ -424,6 +424,8 @@ class Place(JobBehaviour):
         self.rt.services.pop("held", None)
         blackboard.write("/held", {})
         placed = {"object": self._name, "on": self._on, "T_goal": self._goal.tolist()}
+        # the tracker's next frame starts from where the object was put down
+        self.rt.services.setdefault("hints", {})[self._name] = self._goal.copy()
         self.rt.services["placed"] = placed
         blackboard.write("/placed", placed)
         self.emit(

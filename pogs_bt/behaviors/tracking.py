@@ -122,11 +122,14 @@ class Track(PogsBehaviour):
         return Status.SUCCESS
 
     def _held_hint(self) -> dict[str, np.ndarray]:
+        """Warm starts: the held object moves with the arm; a just-placed object is where
+        it was put down (one frame, then tracking carries on)."""
+        out = dict(self.rt.services.pop("hints", {}) or {})
         held = self.rt.services.get("held")
-        if not held:
-            return {}
-        robot = self.rt.service("robot")
-        return {held["name"]: robot.kin.fk(robot.state().q) @ held["T_tcp_obj"]}
+        if held:
+            robot = self.rt.service("robot")
+            out[held["name"]] = robot.kin.fk(robot.state().q) @ held["T_tcp_obj"]
+        return out
 
     def _write_records(self) -> None:
         svc = service_of(self)

@@ -141,6 +141,12 @@ class Tracker:
         self.feats = p["features"].detach()[self.idx] if "features" in p else None
         self.onehot = F.one_hot(self.local, self.G).to(self.means0.dtype)
         self.T0 = [o.T_world_obj.copy() for o in objects]
+        # each object's highest point above its frame origin (for placing hypotheses)
+        m_all = p["means"].detach().cpu().numpy()
+        self._local_top = [
+            float(np.percentile((m_all[o.indices] - T[:3, 3]) @ T[:3, 2], 98))
+            for o, T in zip(objects, self.T0, strict=True)
+        ]
         self.background = model.splat.group_ids < 0
         self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
@@ -413,7 +419,11 @@ class Tracker:
         t0 = time.perf_counter()
         c = self.cfg
         hints = hints or {}
-        moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST or tr.name in hints]
+        for tr in self.tracks:
+            if tr.name in hints and tr.state == LOST:  # a hint is evidence of where it is
+                tr.state, tr.low_frames = UNCERTAIN, 0
+                tr.recoveries += 1
+        moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         guess = []
         for tr in self.tracks:
             if tr.name in hints:
@@ -452,8 +462,9 @@ class Tracker:
 
     # --- re-localisation ---------------------------------------------------------------------
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
-        """xy positions where the object may be: clusters of unexplained points above the
-        table, largest first, plus its last estimate."""
+        """Positions where the object may be: clusters of unexplained points above the
+        table, largest first (at the height that puts the object's top at the cluster's
+        top, so an object on a shelf is found on the shelf), plus its last estimate."""
         from sklearn.cluster import DBSCAN
 
         zero = torch.zeros(self.G, 3, device=self.device)
@@ -466,7 +477,8 @@ class Tracker:
         free = (obs.above_table & ~claimed).cpu().numpy()
         pts = obs.points[free]
         pts = pts[np.isfinite(pts).all(1)]
-        cands = [self.tracks[g].T_world_obj[:2, 3].copy()]
+        cands = [self.tracks[g].T_world_obj[:3, 3].copy()]
+        top = float(self._local_top[g])
         if len(pts) >= 10:
             rng = np.random.default_rng(self.cfg.seed)
             if len(pts) > 3000:
@@ -474,7 +486,8 @@ class Tracker:
             lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
             sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
             for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
-                cands.append(pts[lab == k, :2].mean(0))
+                c = pts[lab == k]
+                cands.append(np.array([*c[:, :2].mean(0), np.percentile(c[:, 2], 98) - top]))
         return cands
 
     def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
@@ -518,15 +531,14 @@ class Tracker:
         ]
         for g in targets:
             tr = self.tracks[g]
-            z = self.T0[g][:3, 3][2]
             R0 = self.T0[g][:3, :3]
             hyps = []
-            for xy in self._candidates(obs, g):
+            for xyz in self._candidates(obs, g):
                 for k in range(c.relocalize_yaws):
                     yaw = 2 * math.pi * k / c.relocalize_yaws
                     T = np.eye(4)
                     T[:3, :3] = rot_z(yaw) @ rot_z(-yaw_of(self.T0[g])) @ R0
-                    T[:3, 3] = [xy[0], xy[1], z]
+                    T[:3, 3] = xyz
                     hyps.append((self._score(obs, g, T), T))
             hyps.sort(key=lambda h: -h[0])
             best_conf, best_T = -1.0, None
