@@ -35,15 +35,40 @@ declare_key("/placed", dict, "The last placement: object, target, intended T_wor
 # --- where things are ------------------------------------------------------------------
 
 
-def object_pose(rt: Any, name: str) -> np.ndarray:
-    """Live pose (tracking) or the scan pose of an object of the scene model."""
+def object_pose(rt: Any, name: str, moved_tolerance: float = 0.04) -> np.ndarray:
+    """Where an object is: tracked (live), else its scan pose.
+
+    One exception, the robot's own knowledge: an object it put down itself is where it
+    was released until tracking sees it move (more than ``moved_tolerance`` from where
+    tracking placed it after the release) or a person moves things. Tracking on a
+    splat trained in minutes is good to a few centimetres; the release pose is better.
+    """
     svc = rt.services.get("tracking")
+    tracked = None
     if svc is not None and svc.started:
         try:
-            return svc.tracker.track(name).T_world_obj.copy()
+            tracked = svc.tracker.track(name).T_world_obj.copy()
         except KeyError:
-            pass
+            tracked = None
+    placed = rt.services.get("placed_at", {}).get(name)
+    if placed is not None:
+        T_goal, T_seen = placed
+        if tracked is None or T_seen is None:
+            return T_goal.copy()
+        if np.linalg.norm(tracked[:3, 3] - T_seen[:3, 3]) < moved_tolerance:
+            return T_goal.copy()
+    if tracked is not None:
+        return tracked
     return rt.services["scene_model"].object(name).T_world_obj.copy()
+
+
+def forget_placements(rt: Any, name: str | None = None) -> None:
+    """Objects moved by someone else (or picked up): tracking is the truth again."""
+    placed = rt.services.get("placed_at", {})
+    if name is None:
+        placed.clear()
+    else:
+        placed.pop(name, None)
 
 
 def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -313,6 +338,7 @@ class Grasp(JobBehaviour):
 
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         T_obj = object_pose(self.rt, name)
+        forget_placements(self.rt, name)
         T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
         self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
         blackboard.write("/held", {"name": name, "T_tcp_obj": T_tcp_obj.tolist()})
@@ -393,15 +419,37 @@ class Place(JobBehaviour):
         # the major axis has no direction: of yaw and yaw + pi take the one nearer now
         if p.align and abs(_wrap(yaw + math.pi - yaw_now)) < abs(_wrap(yaw - yaw_now)):
             yaw += math.pi
-        T_goal = np.eye(4)
-        c, s = math.cos(yaw), math.sin(yaw)
-        T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-        T_goal[:3, 3] = [xy[0], xy[1], support - bottom + p.drop]
-        T_tcp = T_goal @ np.linalg.inv(T_tcp_obj)
-        pre = _offset(T_tcp, dz_world=p.approach)
-        self._goal, self._name, self._on = T_goal, name, p.onto
+        # yaws to try, preferred first: aligned (the axis has no direction: +pi too); on
+        # the table any yaw will do, the scan's first
+        turns = (0.0, math.pi) if p.onto != "table" else (0.0, math.pi, math.pi / 2, -math.pi / 2)
+        self._name, self._on = name, p.onto
+        self._goals: list[np.ndarray] = []
+        attempts = []
+        q_now = robot.state().q
+        for turn in turns:
+            T_goal = np.eye(4)
+            c, s = math.cos(yaw + turn), math.sin(yaw + turn)
+            T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+            T_goal[:3, 3] = [xy[0], xy[1], support - bottom + p.drop]
+            T_tcp = T_goal @ np.linalg.inv(T_tcp_obj)
+            pre = _offset(T_tcp, dz_world=p.approach)
+            try:
+                robot.kin.ik_nearest(pre, q_now)
+                robot.kin.ik_nearest(T_tcp, q_now)
+            except Exception:
+                continue
+            self._goals.append(T_goal)
+            attempts.append(self._steps(robot, gripper, planner, pre, T_tcp, len(self._goals) - 1))
+        if not attempts:
+            raise JobFailed(f"no reachable way to put {name} on {p.onto}")
+        self._goal = self._goals[0]
+        return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs)
 
+    def _steps(
+        self, robot: Any, gripper: Any, planner: Any, pre: np.ndarray, T_tcp: np.ndarray, k: int
+    ) -> Callable[[], list[Step]]:
         def steps() -> list[Step]:
+            self._goal = self._goals[k]
             return [
                 (
                     "to pre-place",
@@ -418,14 +466,16 @@ class Place(JobBehaviour):
                 ),
             ]
 
-        return StepsJob(f"place {name} on {p.onto}", [steps], self.rt.jobs)
+        return steps
 
     def on_success(self, result: Any) -> Status:
         self.rt.services.pop("held", None)
         blackboard.write("/held", {})
         placed = {"object": self._name, "on": self._on, "T_goal": self._goal.tolist()}
-        # the tracker's next frame starts from where the object was put down
+        # the tracker's next frame starts from where the object was put down, and the
+        # robot remembers it (see object_pose); verify notes where tracking then sees it
         self.rt.services.setdefault("hints", {})[self._name] = self._goal.copy()
+        self.rt.services.setdefault("placed_at", {})[self._name] = (self._goal.copy(), None)
         self.rt.services["placed"] = placed
         blackboard.write("/placed", placed)
         self.emit(
@@ -467,7 +517,14 @@ class Verify(PogsBehaviour):
             return Status.RUNNING
         name = placed["object"]
         goal = np.asarray(placed["T_goal"])
-        T = object_pose(self.rt, name)
+        svc = self.rt.services.get("tracking")
+        if svc is None or not svc.started:
+            self.feedback_message = "verify needs tracking (start it with 'track')"
+            return Status.FAILURE
+        T = svc.tracker.track(name).T_world_obj.copy()  # what the camera says, not memory
+        memory = self.rt.services.get("placed_at", {})
+        if name in memory:
+            memory[name] = (memory[name][0], T.copy())
         err = float(np.linalg.norm(T[:2, 3] - goal[:2, 3]))
         rec: dict[str, Any] = {
             "object": name,
@@ -475,8 +532,7 @@ class Verify(PogsBehaviour):
             "tracked_error_m": round(err, 4),
             "ok": err <= p.tolerance,
         }
-        svc = self.rt.services.get("tracking")
-        if svc is not None and svc.truth is not None:  # simulation: the truth, kept apart
+        if svc.truth is not None:  # simulation: the truth, kept apart
             true = svc.truth().get(name)
             if true is not None:
                 rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)

@@ -237,7 +237,10 @@ class HumanTurnTool(PogsBehaviour):
             return
         self._error = ""
         self._end = w.human.turn_in_gripper(
-            w.held, w.T_tcp_held, math.radians(self.params().angle_deg), self.rt.clock.now(),
+            w.held,
+            w.T_tcp_held,
+            math.radians(self.params().angle_deg),
+            self.rt.clock.now(),
             w.set_held_offset,
         )
         self.emit("human_turn_tool", angle_deg=self.params().angle_deg)

@@ -278,9 +278,13 @@ class Tracker:
     def _loss(self, obs: Observation, r: dict[str, torch.Tensor]) -> torch.Tensor:
         c = self.cfg
         loss = torch.zeros((), device=self.device)
-        if "features" in r:
-            loss = loss + c.feature_weight * (r["features"] - obs.features).norm(dim=-1).mean()
-        valid = (obs.depth > 0) & (r["alpha_all"] > 0.5)
+        # pixels nothing renders (the table under where an object stood at scan time was
+        # never seen) carry no evidence: left out, else they pull objects back there
+        known = r["alpha_all"] > 0.5
+        if "features" in r and bool(known.any()):
+            res = (r["features"] - obs.features).norm(dim=-1)
+            loss = loss + c.feature_weight * (res * known).sum() / known.numel()
+        valid = (obs.depth > 0) & known
         if bool(valid.any()):
             e2 = (r["depth"] - obs.depth)[valid] ** 2
             gm = e2 / (e2 + c.depth_scale**2)
