@@ -60,10 +60,27 @@ def test_object_reset_completes_a_reset_with_a_small_true_error(tmp_path):
     assert place["ok"] and place["true_error_m"] < 0.02
 
 
-def test_a_missed_grasp_moves_on_to_the_next_candidate(tmp_path):
-    """The first close finds nothing between the fingers (injected); grasp opens, backs
-    out and succeeds with the next candidate; the reset completes."""
-    run = prepare(_reset_mission([]), tmp_path / "run")
+def test_a_missed_grasp_moves_on_to_the_next_candidate(write, tmp_path):
+    """The first close finds nothing between the fingers (injected): grasp opens, backs
+    out and holds the object with the next candidate, then places it on the shelf."""
+    path = write(
+        "pick.yaml",
+        """
+        mission: pick
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 2, iterations: 4}
+              - grasp: {name: pick, object: clothes_iron}
+              - place: {name: put, onto: shelf}
+        """,
+    )
+    run = prepare(load(path), tmp_path / "run")
     world = run.world
     real = world.gripper.contact_width
     calls = {"n": 0}
@@ -74,12 +91,16 @@ def test_a_missed_grasp_moves_on_to_the_next_candidate(tmp_path):
 
     world.gripper.contact_width = miss_first
     result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
     assert calls["n"] >= 2
-    grasps = metrics["grasps"]
-    assert grasps[0]["ok"] and grasps[0]["attempt"] >= 2, grasps
+    (grasp,) = metrics["grasps"]
+    assert grasp["ok"] and grasp["attempt"] >= 2, grasp
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "grasped" and e["attempt"] >= 2 for e in events)
-    assert result.exit_code == 0, result.message
+    # the iron really is on the shelf now (simulator truth)
+    iron = world.object("clothes iron").T_world_obj
+    shelf = world.object("shelf").T_world_obj
+    assert iron[2, 3] > shelf[2, 3] + 0.05 and np.linalg.norm(iron[:2, 3] - shelf[:2, 3]) < 0.1
 
 
 def test_a_lost_object_is_relocalised_by_the_recovery_subtree(write, tmp_path):
