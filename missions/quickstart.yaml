@@ -7,7 +7,7 @@ description: >
   checks the placement by tracking, and puts it back. `pogs-bt report RUN_DIR` prints
   the results table; the run directory has the model picture and the tracking plot.
 params:
-  resets: 2
+  resets: 1
   tier: 1
   views: 16
   steps: 250

@@ -112,10 +112,27 @@ def test_schema_rejects_unknown_node_and_parameter():
     jsonschema.validate({"mission": "m", "tree": {"wait": {"duration": "{t}"}}}, schema)
 
 
+# missions that train a scene model and manipulate take minutes each on a CPU: their own
+# tests run them small (test_scene_missions, test_manipulation); whole, they are `slow`
+LONG = {"scan_and_train", "track_demo", "object_reset", "tool_servo", "quickstart"}
+QUICK = [m for m in MISSIONS if m.stem not in LONG]
+
+
 @pytest.mark.parametrize("mission", MISSIONS, ids=[m.name for m in MISSIONS])
-def test_shipped_missions_validate_and_run(mission, tmp_path):
+def test_shipped_missions_validate(mission):
     assert main(["-q", "validate", str(mission)]) == 0
+
+
+@pytest.mark.parametrize("mission", QUICK, ids=[m.name for m in QUICK])
+def test_quick_shipped_missions_run(mission, tmp_path):
     assert main(["-q", "run", str(mission), "--out", str(tmp_path / "run")]) == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mission", sorted(LONG))
+def test_long_shipped_missions_run(mission, tmp_path):
+    path = ROOT / "missions" / f"{mission}.yaml"
+    assert main(["-q", "run", str(path), "--out", str(tmp_path / "run")]) == 0
 
 
 def _view():
