@@ -141,6 +141,13 @@ class Tracker:
         self.feats = p["features"].detach()[self.idx] if "features" in p else None
         self.onehot = F.one_hot(self.local, self.G).to(self.means0.dtype)
         self.T0 = [o.T_world_obj.copy() for o in objects]
+        # the scan-time frames as tensors, made once (every render of every frame uses them)
+        dt, dev = self.means0.dtype, self.device
+        q0 = torch.tensor(np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0]), dtype=dt)
+        self._scan_frames = (
+            (q0 * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dt)).to(dev),
+            torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=dev),
+        )
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         self._local_top = [
@@ -227,11 +234,7 @@ class Tracker:
         )
         p_now = torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt, device=self.device)
         R_now = torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt, device=self.device)
-        q0 = torch.tensor(
-            np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0]), dtype=dt, device=self.device
-        )
-        p0 = torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=self.device)
-        q0_inv = q0 * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dt, device=self.device)
+        q0_inv, p0 = self._scan_frames
         q_g = quat_multiply(quat_multiply(q_now, quat_exp(w)), q0_inv)
         R_g = quat_to_rotmat(q_g)
         t_g = p_now + torch.einsum("gij,gj->gi", R_now, v) - torch.einsum("gij,gj->gi", R_g, p0)
