@@ -262,7 +262,5 @@ class OracleModel(PogsBehaviour):
             "oracle": True,
             "objects": [o.name for o in model.objects],
         }
-        self.rt.services["scene_model"] = model
-        blackboard.write("/objects", model.registry())
-        self.write("model", "oracle")
+        _publish(self, model, Path("oracle"), "model")
         return Status.SUCCESS
