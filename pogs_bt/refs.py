@@ -34,6 +34,18 @@ class Template:
     refs: tuple[Ref, ...]
 
 
+@dataclass(frozen=True)
+class RefList:
+    """A list whose elements may be whole-value references (``[a, "{target.name}"]``),
+    each read at tick time; literal elements are kept as written."""
+
+    items: tuple[Any, ...]
+
+    @property
+    def refs(self) -> tuple[Ref, ...]:
+        return tuple(i for i in self.items if isinstance(i, Ref))
+
+
 def parse_ref(value: Any) -> Ref | None:
     if isinstance(value, str):
         m = _WHOLE.match(value)

@@ -220,3 +220,22 @@ def test_absolute_reference_escapes_the_subtree_scope(write):
     path = write("m.yaml", HEADER + "blackboard: {flag: true}\ntree:\n  subtree: {file: reader}\n")
     result, _ = run(path)
     assert result.exit_code == 0
+
+
+def test_references_inside_a_list_are_read_at_tick_time(write):
+    """``objects: ["${object}"]`` in a subtree, with object = "{pick.name}", must reach the
+    behaviour as the picked name, not as the text of the reference."""
+    write(
+        "trees/lister.yaml",
+        "subtree: lister\nparams: {item: {}}\ntree:\n"
+        "  set: {key: /names, value: ['${item}', fixed]}\n",
+    )
+    path = write(
+        "m.yaml",
+        HEADER + "blackboard: {pick: {name: iron}}\ntree:\n  sequence:\n    children:\n"
+        "      - set: {key: pick, value: {name: jigsaw}}\n"
+        "      - subtree: {file: lister, args: {item: '{pick.name}'}}\n",
+    )
+    result, _ = run(path)
+    assert result.exit_code == 0, result.message
+    assert blackboard.read("/names") == ["jigsaw", "fixed"]

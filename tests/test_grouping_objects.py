@@ -17,7 +17,13 @@ from pogs_bt.perception.grouping import (
     mask_views,
     train_grouping,
 )
-from pogs_bt.perception.objects import ClusterConfig, cluster_gaussians, object_frame, vote_labels
+from pogs_bt.perception.objects import (
+    ClusterConfig,
+    build_objects,
+    cluster_gaussians,
+    object_frame,
+    vote_labels,
+)
 from pogs_bt.perception.splat.model import Camera
 from pogs_bt.perception.splat.rasterize import pixel_weights
 from pogs_bt.sim.oracle_model import oracle_model
@@ -135,3 +141,22 @@ def test_label_votes_ignore_occluded_points():
     seen = vote_labels(pts, [(K, T, near, [mask], ["mug"])])
     hidden = vote_labels(pts, [(K, T, np.full((100, 100), 0.5, np.float32), [mask], ["mug"])])
     assert seen == {"mug": 1.0} and hidden == {}
+
+
+def test_clusters_the_masks_call_background_are_not_objects():
+    """A cluster no mask covers (floaters, a split-off patch of table) joins the background."""
+    K = np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]])
+    T = np.eye(4)
+    rng = np.random.default_rng(0)
+    mug = rng.normal([0.0, 0.0, 1.0], 0.01, (200, 3))
+    floaters = rng.normal([0.25, 0.25, 1.0], 0.01, (200, 3))
+    means = np.concatenate([mug, floaters])
+    ids = np.repeat([0, 1], 200)
+    mask = np.zeros((100, 100), bool)
+    mask[40:60, 40:60] = True
+    depth = np.full((100, 100), 1.0, np.float32)
+    objs = build_objects(means, np.ones(400), ids, [(K, T, depth, [mask], ["mug"])])
+    assert [o.label for o in objs] == ["mug"]
+    assert (ids[200:] == -1).all() and (ids[:200] == 0).all()
+    kept = build_objects(means, np.ones(400), np.repeat([0, 1], 200))  # no masks: no evidence
+    assert len(kept) == 2

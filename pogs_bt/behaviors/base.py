@@ -32,7 +32,7 @@ from pogs_bt import blackboard
 from pogs_bt.blackboard import Scope
 from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
-from pogs_bt.refs import Ref, Template, render_template
+from pogs_bt.refs import Ref, RefList, Template, render_template
 from pogs_bt.runtime import Runtime
 
 log = logging.getLogger("pogs_bt.behaviors")
@@ -223,6 +223,13 @@ class PogsBehaviour(py_trees.behaviour.Behaviour):
                         f"{self.pogs_path}: parameter '{fname}' from {{{value.key}}} = {raw!r}: "
                         f"{exc.errors()[0]['msg']}"
                     ) from None
+            elif isinstance(value, RefList):
+                resolved[fname] = [
+                    self._read_absolute(i.absolute, what=f"parameter '{fname}'")
+                    if isinstance(i, Ref)
+                    else i
+                    for i in value.items
+                ]
             elif isinstance(value, Template):
                 values = {
                     r.key: self._read_absolute(r.absolute, what=f"parameter '{fname}'")

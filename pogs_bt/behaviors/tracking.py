@@ -58,6 +58,11 @@ class Track(PogsBehaviour):
         width: int = Field(160, ge=32, le=1280, description="Tracking image width, px.")
         objects: list[str] | None = Field(None, description="Objects to track (default: all).")
         auto_relocalize: bool = Field(True, description="Search for lost objects on its own.")
+        self_filter: bool = Field(
+            True,
+            description="Leave out the pixels that show the robot (drawn from its joint "
+            "angles), so the arm is never mistaken for an object.",
+        )
 
     def initialise(self) -> None:
         p = self.params()
@@ -96,6 +101,8 @@ class Track(PogsBehaviour):
         )
         svc.truth = sim_truth_fn(model, self.rt.world)
         svc.hint = self._held_hint
+        if p.self_filter:
+            svc.exclude = self._robot_pixels
         self.rt.services["tracking"] = svc
         self.rt.tickers.append(svc.tick)
         if self._write_records not in self.rt.finalizers:
@@ -130,6 +137,16 @@ class Track(PogsBehaviour):
             robot = self.rt.service("robot")
             out[held["name"]] = robot.kin.fk(robot.state().q) @ held["T_tcp_obj"]
         return out
+
+    def _robot_pixels(self, frame: Any) -> np.ndarray:
+        """The robot's pixels in ``frame``, from the joint angles at the frame's time."""
+        from pogs_bt.motion.robot_shape import robot_parts
+        from pogs_bt.perception.self_filter import robot_pixels
+
+        robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
+        parts = robot_parts(robot.kin, robot.state().q, gripper.width())
+        K = frame.intrinsics
+        return robot_pixels(parts, frame.T_world_camera, K.K, K.width, K.height, frame.depth)
 
     def _write_records(self) -> None:
         svc = service_of(self)

@@ -28,7 +28,7 @@ from pogs_bt.mission.model import Mission, NodeDef
 from pogs_bt.mission.sections import sections
 from pogs_bt.mission.yamlpos import PosDict, PosList, load_yaml_file, parse_scalar
 from pogs_bt.plugins import REGISTRY, NodeType, Registry
-from pogs_bt.refs import Ref, Template, looks_like_ref, parse_ref, parse_template
+from pogs_bt.refs import Ref, RefList, Template, looks_like_ref, parse_ref, parse_template
 
 PACKAGE_TREES = Path(__file__).resolve().parent.parent / "trees"
 _PARAM_WHOLE = re.compile(r"^\$\{\s*([A-Za-z_]\w*)\s*\}$")
@@ -520,6 +520,26 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
         marker = field_marker(model, key)
         if marker is OUTPUT or isinstance(marker, _KeyMarker):
             _parse_key_param(node, key, value, loc, marker, ctx)
+            continue
+        if isinstance(value, list) and any(parse_ref(v) is not None for v in value):
+            if control:
+                ctx.problem(
+                    f"'{key}' of '{node_type.name}' cannot read the blackboard ({_plain(value)})",
+                    loc,
+                    node.path,
+                    hint="control-node parameters are fixed when the tree is built; use ${param}",
+                )
+                continue
+            items: list[Any] = []
+            for v in value:
+                r = parse_ref(v)
+                if r is None:
+                    items.append(_plain(v))
+                    continue
+                absolute = node.scope.resolve(r.key)
+                items.append(Ref(r.key, absolute))
+                ctx.reads.append((absolute, loc, node.path))
+            node.values[key] = RefList(tuple(items))
             continue
         ref = parse_ref(value)
         if ref is not None:

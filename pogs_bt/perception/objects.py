@@ -173,6 +173,15 @@ def object_frame(
     return T, size
 
 
+@dataclass
+class MaskEvidence:
+    """What the 2D masks say about one cluster of Gaussians."""
+
+    labels: dict[str, float]  # per label: the fraction of visible samples inside its masks
+    covered: float  # fraction of visible samples inside any mask (labelled or not)
+    samples: int  # visible (depth-tested) samples the fractions are over
+
+
 def vote_labels(
     points: np.ndarray,
     views: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, list[np.ndarray], list[str]]],
@@ -184,11 +193,26 @@ def vote_labels(
 
     ``views``: (K, T_world_camera, depth or None, masks, labels) per view.
     """
+    return mask_evidence(points, views, depth_tolerance, max_points, seed).labels
+
+
+def mask_evidence(
+    points: np.ndarray,
+    views: list[tuple[np.ndarray, np.ndarray, np.ndarray | None, list[np.ndarray], list[str]]],
+    depth_tolerance: float = 0.02,
+    max_points: int = 400,
+    seed: int = 0,
+) -> MaskEvidence:
+    """Project a cluster into every masked view; count where its visible points land.
+
+    A point only counts in a view where the view's depth agrees with it (else something
+    hides it there, and whatever mask covers that pixel belongs to the occluder).
+    """
     rng = np.random.default_rng(seed)
     if len(points) > max_points:
         points = points[rng.choice(len(points), max_points, replace=False)]
     votes: Counter[str] = Counter()
-    total = 0
+    total = covered = 0
     for K, T, depth, masks, labels in views:
         if not masks:
             continue
@@ -206,10 +230,15 @@ def vote_labels(
         if not ok.any():
             continue
         total += int(ok.sum())
+        inside = np.zeros(int(ok.sum()), bool)
         for m, lab in zip(masks, labels, strict=True):
+            hit = m[v[ok], u[ok]]
+            inside |= hit
             if lab:
-                votes[lab] += int(m[v[ok], u[ok]].sum())
-    return {k: v / max(total, 1) for k, v in votes.most_common()}
+                votes[lab] += int(hit.sum())
+        covered += int(inside.sum())
+    n = max(total, 1)
+    return MaskEvidence({k: c / n for k, c in votes.most_common()}, covered / n, total)
 
 
 def build_objects(
@@ -217,13 +246,26 @@ def build_objects(
     opacities: np.ndarray,
     object_ids: np.ndarray,
     views: list | None = None,
+    min_mask_coverage: float = 0.3,
 ) -> list[SceneObject]:
-    """Scene objects from per-Gaussian object indices, with frames and voted labels."""
+    """Scene objects from per-Gaussian object indices, with frames and voted labels.
+
+    With masked ``views``, a cluster that the masks see as background (fewer than
+    ``min_mask_coverage`` of its visible points inside any mask: floaters, a patch of
+    table the grouping field split off) is not an object; its entries in ``object_ids``
+    are set to -1 in place, so it renders as part of the static background.
+    """
     objects: list[SceneObject] = []
     for k in sorted(set(object_ids.tolist()) - {-1}):
         idx = np.flatnonzero(object_ids == k)
+        votes: dict[str, float] = {}
+        if views:
+            ev = mask_evidence(means[idx], views, seed=k)
+            if ev.samples >= 20 and ev.covered < min_mask_coverage:
+                object_ids[idx] = -1
+                continue
+            votes = ev.labels
         T, size = object_frame(means[idx], opacities[idx])
-        votes = vote_labels(means[idx], views, seed=k) if views else {}
         label = next(iter(votes), "") if votes and next(iter(votes.values())) > 0.2 else ""
         objects.append(SceneObject(k, "", label, idx, T, size, votes))
     names: Counter[str] = Counter()

@@ -18,11 +18,12 @@ from pogs_bt.clock import Clock, SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import SimGripper
 from pogs_bt.motion.robot import SimRobot
+from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame, look_at
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim import physics
 from pogs_bt.sim.human import HumanScript
-from pogs_bt.sim.render import ROBOT_ID, Geometry, Renderer, SensorModel, robot_geometry
+from pogs_bt.sim.render import ROBOT_ID, Geometry, Renderer, SensorModel
 from pogs_bt.sim.scene import (
     CameraSpec,
     SimObject,
@@ -318,7 +319,7 @@ class SimWorld:
         for obj in self.objects:
             g.add(obj.world_vertices(), obj.mesh.faces, obj.instance_id, obj.mesh, obj.T_world_obj)
         if self.settings.show_robot:
-            for v, f in robot_geometry(self.robot.kin, self.robot.q, self.gripper.width()):
+            for v, f in robot_parts(self.robot.kin, self.robot.q, self.gripper.width()):
                 g.add(v, f, ROBOT_ID)
         return g
 

@@ -68,6 +68,8 @@ class TrackingService:
     truth: Callable[[], dict[str, Any]] | None = None
     # predicted poses for the warm start (the held object moves with the arm)
     hint: Callable[[], dict[str, Any]] | None = None
+    # pixels of a frame that show no object (the robot itself), or None
+    exclude: Callable[[Any], Any] | None = None
 
     # --- control from the tree --------------------------------------------------------
     def request_relocalize(self, names: list[str] | None = None) -> None:
@@ -121,7 +123,8 @@ class TrackingService:
         depth = frame.depth
         if depth is None:
             raise RuntimeError(f"camera {frame.camera} gives no depth; tracking needs depth")
-        obs = self.tracker.observe(frame, depth)
+        exclude = self.exclude(frame) if self.exclude is not None else None
+        obs = self.tracker.observe(frame, depth, exclude=exclude)
         out: dict[str, Any] = {"t": obs.t}
         if not self.started:
             out["start"] = self.tracker.start(obs)

@@ -80,6 +80,9 @@ class Observation:
     above_table: torch.Tensor  # (H, W) bool: observed points above the table plane
     points: np.ndarray  # (H, W, 3) world points of the observed depth (nan unknown)
     T_world_camera: np.ndarray
+    # (H, W) bool: pixels that may show objects; False where the robot is (self-filter).
+    # None: all of them.
+    valid: torch.Tensor | None = None
 
 
 @dataclass
@@ -164,8 +167,18 @@ class Tracker:
         )
 
     # --- observation --------------------------------------------------------------------
-    def observe(self, frame: Any, depth: np.ndarray, t: float | None = None) -> Observation:
-        """Prepare a StereoFrame (and its depth) at the tracking resolution."""
+    def observe(
+        self,
+        frame: Any,
+        depth: np.ndarray,
+        t: float | None = None,
+        exclude: np.ndarray | None = None,
+    ) -> Observation:
+        """Prepare a StereoFrame (and its depth) at the tracking resolution.
+
+        ``exclude``: pixels (frame resolution) that show no object, e.g. the robot
+        itself; they carry no evidence (no depth, no features, not foreground).
+        """
         K = frame.intrinsics
         stride = getattr(self.model.encoder(), "stride", 4)
         w = self.cfg.width
@@ -190,6 +203,12 @@ class Tracker:
         )
         pts = (ray * d[..., None]) @ T[:3, :3].T + T[:3, 3]
         pts[d <= 0] = np.nan
+        valid = None
+        if exclude is not None and np.any(exclude):
+            ex = cv2.resize(exclude.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.01
+            d = np.where(ex, 0.0, d).astype(np.float32)
+            pts[ex] = np.nan
+            valid = torch.as_tensor(~ex, device=self.device)
         above = (d > 0) & (pts[..., 2] > self.model.table_z + 0.01)
         return Observation(
             frame.t if t is None else t,
@@ -199,6 +218,7 @@ class Tracker:
             torch.as_tensor(above, device=self.device),
             pts,
             T,
+            valid,
         )
 
     def _background(self, cam: Camera) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -284,6 +304,8 @@ class Tracker:
         # pixels nothing renders (the table under where an object stood at scan time was
         # never seen) carry no evidence: left out, else they pull objects back there
         known = r["alpha_all"] > 0.5
+        if obs.valid is not None:
+            known = known & obs.valid
         if "features" in r and bool(known.any()):
             res = (r["features"] - obs.features).norm(dim=-1)
             loss = loss + c.feature_weight * (res * known).sum() / known.numel()
@@ -356,6 +378,8 @@ class Tracker:
         r = self._render(obs, poses, zero, zero)
         wts = r["weights"]
         own = wts > 0.5
+        if obs.valid is not None:  # the robot's pixels say nothing about any object
+            own = own & obs.valid[..., None]
         H, W = obs.depth.shape
         vis = self._visible_fraction(obs, poses)
         out = []
@@ -405,6 +429,7 @@ class Tracker:
         res = []
         m0 = self.means0.cpu().numpy()
         loc = self.local.cpu().numpy()
+        valid = None if obs.valid is None else obs.valid.cpu().numpy()
         for g, P in enumerate(poses):
             pts = m0[loc == g]
             Tg = P @ np.linalg.inv(self.T0[g])
@@ -414,6 +439,8 @@ class Tracker:
             u = K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]
             v = K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]
             ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            if valid is not None:  # behind the robot is out of sight too
+                ok[ok] = valid[v[ok].astype(int), u[ok].astype(int)]
             res.append(float(ok.mean()) if len(ok) else 0.0)
         return res
 
@@ -441,6 +468,9 @@ class Tracker:
                 guess.append(tr.T_world_obj)
         poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
         evidence = self._assess(obs, poses)
+        for g in moving:  # too little in sight to trust a fit: keep the prediction
+            if evidence[g]["visible"] < c.min_visible:
+                poses[g] = guess[g]
         for g, tr in enumerate(self.tracks):
             if g in moving:
                 tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
