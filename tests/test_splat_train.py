@@ -88,8 +88,8 @@ def test_training_can_be_cancelled_between_steps(small_dataset):
     assert result.steps <= 6
 
 
-def test_feature_distillation_learns_teacher_features(small_dataset, tmp_path):
-    # a teacher that is a smooth function of the image: the splat must learn to render it
+def _with_teacher(small_dataset, tmp_path):
+    """A copy of the dataset with a teacher that is a smooth function of the image."""
     import shutil
 
     root = tmp_path / "ds"
@@ -102,7 +102,37 @@ def test_feature_distillation_learns_teacher_features(small_dataset, tmp_path):
         np.save(root / f"features/{i:04d}.npy", teacher.astype(np.float16))
         f["feature_file_path"] = f"features/{i:04d}.npy"
     (root / "transforms.json").write_text(json.dumps(meta))
-    ds = load_dataset(root)
+    return load_dataset(root)
+
+
+def test_features_start_from_the_teacher_not_from_zero(small_dataset, tmp_path):
+    from pogs_bt.perception.splat.model import Camera, GaussianModel
+    from pogs_bt.perception.splat.ply import read_points
+    from pogs_bt.perception.splat.train import load_views, seed_features
+
+    ds = _with_teacher(small_dataset, tmp_path)
+    xyz, rgb = read_points(ds.ply_path)
+    model = GaussianModel.from_points(xyz, rgb, 2, 0, 0.5, "cpu")
+    views = load_views(ds, list(range(len(ds.frames))), 1.0, torch.device("cpu"))
+    assert seed_features(model, views) > 0.5 * len(xyz)
+    f = ds.frames[0]
+    with torch.no_grad():
+        out = model.render(
+            [Camera.from_pose(f.T_world_camera, f.K, f.width, f.height)], with_features=True
+        )
+    rendered, teacher = out.features[0][::4, ::4].numpy(), f.features()
+    seen = out.alpha[0, ::4, ::4, 0].numpy() > 0.9
+    # before any training step the rendered features are at the teacher's scale and place
+    ratio = (
+        np.linalg.norm(rendered[seen], axis=-1).mean()
+        / np.linalg.norm(teacher[seen], axis=-1).mean()
+    )
+    assert 0.6 < ratio < 1.3, ratio
+    assert np.abs(rendered - teacher)[seen].mean() < 0.3
+
+
+def test_feature_distillation_learns_teacher_features(small_dataset, tmp_path):
+    ds = _with_teacher(small_dataset, tmp_path)
     cfg = make_config(
         "fast",
         steps=150,

@@ -194,6 +194,49 @@ def load_views(
     return views
 
 
+@torch.no_grad()
+def seed_features(model: GaussianModel, views: list[View], depth_tolerance: float = 0.03) -> int:
+    """Start each Gaussian's feature at the mean teacher feature of the pixels it lands on
+    in the views that see it (depth-tested), the way colours start from the seed cloud.
+
+    From zero, Adam moves a feature by about its learning rate per step, so a short
+    schedule (a few hundred steps) leaves rendered features at a fraction of the
+    teacher's scale; the tracker then compares live features against shrunken ones and
+    the feature term stops telling objects apart. Returns how many Gaussians were seen.
+    """
+    if "features" not in model.params:
+        return 0
+    means = model.params["means"]
+    dim = model.params["features"].shape[1]
+    total = torch.zeros(len(means), dim, device=means.device)
+    count = torch.zeros(len(means), device=means.device)
+    for v in views:
+        if v.features is None:
+            continue
+        cam = v.camera
+        pc = means @ cam.viewmat[:3, :3].T + cam.viewmat[:3, 3]
+        z = pc[:, 2]
+        ok = z > 0.05
+        zs = torch.where(ok, z, torch.ones_like(z))
+        u = cam.K[0, 0] * pc[:, 0] / zs + cam.K[0, 2]  # rasteriser convention: centres at +0.5
+        w = cam.K[1, 1] * pc[:, 1] / zs + cam.K[1, 2]
+        ok &= (u >= 0) & (u < cam.width) & (w >= 0) & (w < cam.height)
+        if v.depth is not None:
+            dh, dw = v.depth.shape[:2]
+            du = (u * dw / cam.width).long().clamp(0, dw - 1)
+            dv = (w * dh / cam.height).long().clamp(0, dh - 1)
+            d = v.depth[dv, du, 0]
+            ok &= (d > 0) & ((d - z).abs() < depth_tolerance)
+        fh, fw = v.features.shape[:2]
+        fu = (u * fw / cam.width).long().clamp(0, fw - 1)
+        fv = (w * fh / cam.height).long().clamp(0, fh - 1)
+        total[ok] += v.features[fv[ok], fu[ok]]
+        count[ok] += 1
+    seen = count > 0
+    model.params["features"][seen] = total[seen] / count[seen, None]
+    return int(seen.sum())
+
+
 # --- the trainer -----------------------------------------------------------------------
 
 
@@ -247,6 +290,8 @@ def train(
             device,
             config.initial_scale,
         )
+        if feature_dim:
+            seed_features(model, views)
     model.active_sh_degree = 0
     extent = scene_extent(dataset)
     lrs = {

@@ -94,3 +94,83 @@ def extrapolate(T_prev: np.ndarray, T_now: np.ndarray, ratio: float) -> np.ndarr
     T[:3, :3] = exp_so3(log_so3(dR) * ratio) @ T_now[:3, :3]
     T[:3, 3] = T_now[:3, 3] + (T_now[:3, 3] - T_prev[:3, 3]) * ratio
     return T
+
+
+# --- quaternion algebra as constant tensors ------------------------------------------------
+# The tracker composes poses on every optimiser step; written component by component that
+# is dozens of tiny tensor ops (and as many in backward), which on a GPU costs far more
+# launch time than arithmetic. Both the Hamilton product and the rotation matrix of a
+# quaternion are bilinear in its components, so each becomes one outer product and one
+# matmul against a constant table.
+
+
+def _hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def _rotation_homogeneous(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix entries of q, written homogeneous (exact for unit q, quadratic in q)."""
+    w, x, y, z = q
+    return np.array(
+        [
+            w * w + x * x - y * y - z * z,
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            w * w - x * x + y * y - z * z,
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            w * w - x * x - y * y + z * z,
+        ]
+    )
+
+
+E4 = np.eye(4)
+# HAMILTON[i, j, k]: (a * b)_i = sum_jk HAMILTON[i, j, k] a_j b_k
+HAMILTON = np.zeros((4, 4, 4))
+# ROTATION[i, k, l]: R.flat[i] = sum_kl ROTATION[i, k, l] q_k q_l (symmetric in k, l)
+ROTATION = np.zeros((9, 4, 4))
+for _j in range(4):
+    HAMILTON[:, _j, :] = np.stack([_hamilton(E4[_j], E4[_k]) for _k in range(4)], -1)
+    for _k in range(4):  # polarisation of the quadratic form
+        both = _rotation_homogeneous(E4[_j] + E4[_k])
+        ROTATION[:, _j, _k] = (
+            _rotation_homogeneous(E4[_j])
+            if _j == _k
+            else (both - _rotation_homogeneous(E4[_j]) - _rotation_homogeneous(E4[_k])) / 2
+        )
+
+
+def left_matrix(a: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    """(..., 4, 4) matrices L with L @ b = a * b (Hamilton product, a on the left)."""
+    if isinstance(a, torch.Tensor):
+        H = torch.as_tensor(HAMILTON, dtype=a.dtype, device=a.device)
+        return torch.einsum("ijk,...j->...ik", H, a)
+    return np.einsum("ijk,...j->...ik", HAMILTON, a)
+
+
+def right_matrix(b: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    """(..., 4, 4) matrices M with M @ a = a * b (Hamilton product, b on the right)."""
+    if isinstance(b, torch.Tensor):
+        H = torch.as_tensor(HAMILTON, dtype=b.dtype, device=b.device)
+        return torch.einsum("ijk,...k->...ij", H, b)
+    return np.einsum("ijk,...k->...ij", HAMILTON, b)
+
+
+def quat_rotmat(q: torch.Tensor, table: torch.Tensor | None = None) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4): two ops, one matmul.
+    ``table``: :data:`ROTATION` as a (16, 9) tensor on q's device (pass it to save a copy)."""
+    if table is None:
+        table = torch.as_tensor(ROTATION, dtype=q.dtype, device=q.device).reshape(9, 16).T
+    qq = (q[..., :, None] * q[..., None, :]).reshape(*q.shape[:-1], 16)
+    return (qq @ table).reshape(*q.shape[:-1], 3, 3)

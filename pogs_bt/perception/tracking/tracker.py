@@ -34,10 +34,19 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from pogs_bt.perception.splat.model import Camera, quat_multiply
+from pogs_bt.perception.splat.model import Camera
 from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
 from pogs_bt.perception.splat.rasterize import rasterize
-from pogs_bt.perception.tracking.se3 import extrapolate, quat_exp, rot_z, rotmat_to_quat, yaw_of
+from pogs_bt.perception.tracking.se3 import (
+    ROTATION,
+    extrapolate,
+    left_matrix,
+    quat_exp,
+    right_matrix,
+    rot_z,
+    rotmat_to_quat,
+    yaw_of,
+)
 
 TRACKING, UNCERTAIN, LOST = "tracking", "uncertain", "lost"
 
@@ -65,7 +74,11 @@ class TrackerConfig:
     relocalize_candidates: int = 6
     relocalize_refine: int = 3  # hypotheses refined
     relocalize_iterations: int = 20
-    accept_relocalized: float = 0.35
+    accept_relocalized: float = 0.35  # at least this, and ...
+    accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
+    relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
+    reference_full: float = 0.6  # a reference confidence at or above this: thresholds as set
+    reference_floor: float = 0.5  # thresholds scale down with the reference to this fraction
     seed: int = 0
 
 
@@ -98,6 +111,9 @@ class ObjectTrack:
     evidence: dict[str, float] = field(default_factory=dict)
     losses: int = 0
     recoveries: int = 0
+    # the confidence the object reached at the start on its scan pose: how well this model
+    # can explain this object at all (thin rack legs give poorer stereo than a box)
+    reference: float = 1.0
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -108,6 +124,15 @@ class ObjectTrack:
             "confidence": round(self.confidence, 3),
             "state": self.state,
         }
+
+
+@dataclass
+class _PoseTensors:
+    """One set of object poses as the constant tensors every render on them needs."""
+
+    compose: torch.Tensor  # (G, 4, 4): q_group = compose @ exp(w) = q_pose * exp(w) * q_scan^-1
+    R_pose: torch.Tensor  # (G, 3, 3)
+    p_pose: torch.Tensor  # (G, 3)
 
 
 class Tracker:
@@ -143,14 +168,24 @@ class Tracker:
         self.opac = opac[self.idx]
         self.feats = p["features"].detach()[self.idx] if "features" in p else None
         self.onehot = F.one_hot(self.local, self.G).to(self.means0.dtype)
-        self.T0 = [o.T_world_obj.copy() for o in objects]
-        # the scan-time frames as tensors, made once (every render of every frame uses them)
-        dt, dev = self.means0.dtype, self.device
-        q0 = torch.tensor(np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0]), dtype=dt)
-        self._scan_frames = (
-            (q0 * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=dt)).to(dev),
-            torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=dev),
+        # per-Gaussian values rendered every step: features, then one weight per object
+        self._values = (
+            self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
         )
+        self.T0 = [o.T_world_obj.copy() for o in objects]
+        # constants made once: every render of every frame uses them (see _render)
+        dt, dev = self.means0.dtype, self.device
+        q0 = np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0])
+        self._scan_inverse = right_matrix(q0 * np.array([1.0, -1.0, -1.0, -1.0]))  # (G, 4, 4)
+        self._scan_origin = torch.tensor(
+            np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=dev
+        )
+        self._rotation_table = torch.as_tensor(ROTATION, dtype=dt, device=dev).reshape(9, 16).T
+        self._times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4): q -> q * quats0
+        self._means0_np = self.means0.cpu().numpy()
+        self._local_np = self.local.cpu().numpy()
+        self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
+        self._bg_last: tuple[Observation, tuple] | None = None
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         self._local_top = [
@@ -243,32 +278,49 @@ class Tracker:
         return self._bg_cache[key]
 
     # --- rendering ----------------------------------------------------------------------
-    def _group_transforms(
-        self, poses: list[np.ndarray], w: torch.Tensor, v: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per object: quaternion and translation moving scan-time Gaussians to
-        ``pose · exp(w, v)``."""
-        dt = self.means0.dtype
-        q_now = torch.tensor(
-            np.stack([rotmat_to_quat(P[:3, :3]) for P in poses]), dtype=dt, device=self.device
+    def _pose_tensors(self, poses: list[np.ndarray]) -> _PoseTensors:
+        dt, dev = self.means0.dtype, self.device
+        q_pose = np.stack([rotmat_to_quat(P[:3, :3]) for P in poses])
+        compose = left_matrix(q_pose) @ self._scan_inverse  # q * e * q0^-1 = L(q) R(q0^-1) e
+        return _PoseTensors(
+            torch.tensor(compose, dtype=dt, device=dev),
+            torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt, device=dev),
+            torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt, device=dev),
         )
-        p_now = torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt, device=self.device)
-        R_now = torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt, device=self.device)
-        q0_inv, p0 = self._scan_frames
-        q_g = quat_multiply(quat_multiply(q_now, quat_exp(w)), q0_inv)
-        R_g = quat_to_rotmat(q_g)
-        t_g = p_now + torch.einsum("gij,gj->gi", R_now, v) - torch.einsum("gij,gj->gi", R_g, p0)
-        return q_g, t_g
+
+    def _background_of(self, obs: Observation) -> tuple:
+        if self._bg_last is None or self._bg_last[0] is not obs:
+            self._bg_last = (obs, self._background(obs.camera))
+        return self._bg_last[1]
 
     def _render(
-        self, obs: Observation, poses: list[np.ndarray], w: torch.Tensor, v: torch.Tensor
+        self,
+        obs: Observation,
+        poses: list[np.ndarray] | _PoseTensors,
+        w: torch.Tensor,
+        v: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
-        q_g, t_g = self._group_transforms(poses, w, v)
-        q = q_g[self.local]
-        R = quat_to_rotmat(q)
-        means = torch.einsum("nij,nj->ni", R, self.means0) + t_g[self.local]
-        quats = quat_multiply(q, self.quats0)
-        vals = self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
+        """Render the objects at ``pose · exp(w, v)`` each (``w``, ``v``: (G, 3), in the
+        object's frame) over the static background.
+
+        Written for few tensor ops (each costs a kernel launch forward and backward, which
+        on a GPU outweighs the arithmetic): the per-object transforms come from constant
+        tables (:mod:`~pogs_bt.perception.tracking.se3`), and reach the Gaussians through
+        one matmul with the one-hot object membership instead of an indexed gather.
+        """
+        st = poses if isinstance(poses, _PoseTensors) else self._pose_tensors(poses)
+        G, N = self.G, len(self.idx)
+        q_g = (st.compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
+        qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
+        R_g = (qq @ self._rotation_table).reshape(G, 3, 3)
+        t_g = (
+            st.p_pose
+            + (st.R_pose @ v[..., None])[..., 0]
+            - (R_g @ self._scan_origin[..., None])[..., 0]
+        )
+        R_n = (self.onehot @ R_g.reshape(G, 9)).reshape(N, 3, 3)
+        means = (R_n @ self.means0[..., None])[..., 0] + self.onehot @ t_g
+        quats = (self._times_scan_quat @ (self.onehot @ q_g)[..., None])[..., 0]
         cam = obs.camera
         out = rasterize(
             means,
@@ -279,14 +331,14 @@ class Tracker:
             cam.K[None],
             cam.width,
             cam.height,
-            features=vals,
+            features=self._values,
             backend=self.backend,
             layer=self.cfg.layer,
         )
         acc = out.features[0]
         alpha = out.alpha[0, ..., 0]
         weights = acc[..., -self.G :]
-        bg_f, bg_dacc, bg_a = self._background(cam)
+        bg_f, bg_dacc, bg_a = self._background_of(obs)
         through = 1.0 - alpha
         d_acc = out.depth[0, ..., 0] * alpha + through * bg_dacc
         a_all = alpha + through * bg_a
@@ -299,6 +351,7 @@ class Tracker:
         return res
 
     def _loss(self, obs: Observation, r: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Masked sums, no branching on tensor values: nothing here waits for the GPU."""
         c = self.cfg
         loss = torch.zeros((), device=self.device)
         # pixels nothing renders (the table under where an object stood at scan time was
@@ -306,14 +359,13 @@ class Tracker:
         known = r["alpha_all"] > 0.5
         if obs.valid is not None:
             known = known & obs.valid
-        if "features" in r and bool(known.any()):
+        if "features" in r:
             res = (r["features"] - obs.features).norm(dim=-1)
             loss = loss + c.feature_weight * (res * known).sum() / known.numel()
         valid = (obs.depth > 0) & known
-        if bool(valid.any()):
-            e2 = (r["depth"] - obs.depth)[valid] ** 2
-            gm = e2 / (e2 + c.depth_scale**2)
-            loss = loss + c.depth_weight * gm.sum() / (valid.numel() * 0.05)
+        e2 = (r["depth"] - obs.depth) ** 2
+        gm = e2 / (e2 + c.depth_scale**2)
+        loss = loss + c.depth_weight * (gm * valid).sum() / (valid.numel() * 0.05)
         return loss
 
     # --- optimisation -------------------------------------------------------------------
@@ -329,8 +381,9 @@ class Tracker:
         frozen = torch.ones(self.G, 1, device=self.device)
         frozen[moving] = 0.0
         loss = torch.zeros(())
+        state = self._pose_tensors(poses)
         for _ in range(iterations):
-            r = self._render(obs, poses, w, v)
+            r = self._render(obs, state, w, v)
             loss = self._loss(obs, r)
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
@@ -376,59 +429,67 @@ class Tracker:
         c = self.cfg
         zero = torch.zeros(self.G, 3, device=self.device)
         r = self._render(obs, poses, zero, zero)
-        wts = r["weights"]
-        own = wts > 0.5
+        own = r["weights"] > 0.5  # (H, W, G)
         if obs.valid is not None:  # the robot's pixels say nothing about any object
             own = own & obs.valid[..., None]
-        H, W = obs.depth.shape
+        n = own.sum((0, 1))
+        has_depth = obs.depth > 0
+        close = ((r["depth"] - obs.depth).abs() < c.depth_tolerance) & has_depth
+        d_ok = (own & close[..., None]).sum((0, 1)) / (own & has_depth[..., None]).sum(
+            (0, 1)
+        ).clamp(min=1)
+        # silhouette IoU within each object's padded box; foreground no other object claims
+        box = self._span(own.any(1))[:, None, :] & self._span(own.any(0))[None, :, :]
+        others = (own.sum(-1, keepdim=True) - own.int()) > 0
+        fg = obs.above_table[..., None] & ~others
+        sil = (own & fg & box).sum((0, 1)) / ((own | fg) & box).sum((0, 1)).clamp(min=1)
+        feat = torch.ones(self.G, device=self.device)
+        if "features" in r and r.get("bg_features") is not None:
+            ownf = own.to(r["features"].dtype)
+            e_obj = ((r["features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((0, 1))
+            e_bg = ((r["bg_features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((0, 1))
+            feat = (1 - e_obj / e_bg.clamp(min=1e-6)).clamp(0, 1)
+        stats = torch.stack([n.to(d_ok.dtype), d_ok, sil.to(d_ok.dtype), feat.to(d_ok.dtype)])
+        stats = stats.cpu().numpy()  # the one wait for the GPU per assessment
         vis = self._visible_fraction(obs, poses)
         out = []
         for g in range(self.G):
-            m = own[..., g]
-            n = int(m.sum())
-            ev = {"visible": vis[g], "pixels": float(n)}
-            if n < 6:
+            pixels, depth_ok, silhouette, features = (float(x) for x in stats[:, g])
+            ev = {"visible": vis[g], "pixels": pixels}
+            if pixels < 6:
                 out.append(
                     {**ev, "depth": 0.0, "silhouette": 0.0, "features": 0.0, "confidence": 0.0}
                 )
                 continue
-            dv = m & (obs.depth > 0)
-            d_ok = (
-                float(((r["depth"] - obs.depth).abs()[dv] < c.depth_tolerance).float().mean())
-                if bool(dv.any())
-                else 0.0
-            )
-            ys, xs = torch.nonzero(m, as_tuple=True)
-            pad = 3
-            y0, y1 = max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, H)
-            x0, x1 = max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, W)
-            others = (
-                (wts[..., torch.arange(self.G, device=self.device) != g] > 0.5).any(-1)
-                if self.G > 1
-                else torch.zeros_like(m)
-            )
-            fg = obs.above_table & ~others
-            mb, fb = m[y0:y1, x0:x1], fg[y0:y1, x0:x1]
-            sil = float((mb & fb).sum()) / max(float((mb | fb).sum()), 1.0)
-            feat = 1.0
-            if "features" in r and r.get("bg_features") is not None:
-                e_obj = (r["features"] - obs.features).norm(dim=-1)[m].mean()
-                e_bg = (r["bg_features"] - obs.features).norm(dim=-1)[m].mean()
-                feat = float((1 - e_obj / e_bg.clamp(min=1e-6)).clamp(0, 1))
             gate = min(1.0, vis[g] / 0.5)
-            conf = gate * math.sqrt(d_ok * sil)
+            conf = gate * math.sqrt(depth_ok * silhouette)
             out.append(
-                {**ev, "depth": d_ok, "silhouette": sil, "features": feat, "confidence": conf}
+                {
+                    **ev,
+                    "depth": depth_ok,
+                    "silhouette": silhouette,
+                    "features": features,
+                    "confidence": conf,
+                }
             )
         return out
+
+    @staticmethod
+    def _span(along: torch.Tensor, pad: int = 3) -> torch.Tensor:
+        """(L, G) bool 'object present at this row/column' -> its [first, last] span,
+        widened by ``pad`` on both sides."""
+        f = along.float()
+        inside = (f.cumsum(0) > 0) & (f.flip(0).cumsum(0).flip(0) > 0)
+        grown = F.max_pool1d(inside.T.float()[None], 2 * pad + 1, 1, pad)[0].T
+        return grown > 0
 
     def _visible_fraction(self, obs: Observation, poses: list[np.ndarray]) -> list[float]:
         cam = obs.camera
         K = cam.K.cpu().numpy()
         Tcw = cam.viewmat.cpu().numpy()
         res = []
-        m0 = self.means0.cpu().numpy()
-        loc = self.local.cpu().numpy()
+        m0 = self._means0_np
+        loc = self._local_np
         valid = None if obs.valid is None else obs.valid.cpu().numpy()
         for g, P in enumerate(poses):
             pts = m0[loc == g]
@@ -487,15 +548,28 @@ class Tracker:
             tr.state, tr.low_frames = UNCERTAIN, 0
             tr.T_prev = tr.T_world_obj  # hold still while out of sight
             return
-        if tr.confidence >= c.confident:
+        confident, lost_below = self.thresholds(tr)
+        if tr.confidence >= confident:
             tr.state, tr.low_frames = TRACKING, 0
-        elif tr.confidence < c.lost_below:
+        elif tr.confidence < lost_below:
             tr.low_frames += 1
             tr.state = LOST if tr.low_frames >= c.lost_after else UNCERTAIN
             if tr.state == LOST:
                 tr.losses += 1
         else:
             tr.state, tr.low_frames = UNCERTAIN, 0
+
+    def thresholds(self, tr: ObjectTrack) -> tuple[float, float]:
+        """(confident, lost_below) for this object, scaled by its reference confidence.
+
+        Confidence measures agreement with stereo depth and silhouette, and some objects
+        never agree as well as others even at their true pose (measured: a trained shelf
+        model 0.37, the iron beside it 0.79); fixed thresholds would call the shelf lost
+        forever, or let a search move it to a wrong pose that scores a little higher.
+        """
+        c = self.cfg
+        scale = min(1.0, max(c.reference_floor, tr.reference / c.reference_full))
+        return c.confident * scale, c.lost_below * scale
 
     # --- re-localisation ---------------------------------------------------------------------
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
@@ -533,8 +607,8 @@ class Tracker:
         cam = obs.camera
         K = cam.K.cpu().numpy()
         Tcw = cam.viewmat.cpu().numpy()
-        sel = (self.local == g).cpu().numpy()
-        pts = self.means0.cpu().numpy()[sel]
+        sel = self._local_np == g
+        pts = self._means0_np[sel]
         Tg = T @ np.linalg.inv(self.T0[g])
         pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
         z = pc[:, 2]
@@ -551,14 +625,20 @@ class Tracker:
         front = known & (zz < d - 2 * self.cfg.depth_tolerance)
         sim = np.ones(int(ok.sum()))
         if self.feats is not None:
-            f_g = self.feats.cpu().numpy()[sel][ok]
+            f_g = self._feats_np[sel][ok]
             f_o = obs.features.cpu().numpy()[v[ok], u[ok]]
             e = np.linalg.norm(f_g - f_o, axis=1)
             sim = np.exp(-((e / (np.median(np.linalg.norm(f_o, axis=1)) + 1e-6)) ** 2))
         return float((agree * sim).sum() - 0.5 * front.sum()) / len(pts)
 
     def relocalize(self, obs: Observation, names: list[str] | None = None) -> dict[str, bool]:
-        """Global search for the named (default: lost) objects; True where found."""
+        """Global search for the named (default: lost) objects; True where found.
+
+        A hypothesis is accepted when its refined confidence reaches ``accept_relocalized``
+        and ``accept_of_reference`` of the object's reference; for an object not lost, its
+        current pose (refined the same way) competes too, and a search result must beat it
+        by ``relocalize_margin``: a search never trades a right pose for a look-alike.
+        """
         c = self.cfg
         result = {}
         targets = [
@@ -586,7 +666,16 @@ class Tracker:
                 ev = self._assess(obs, refined)[g]
                 if ev["confidence"] > best_conf:
                     best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
-            found = best_T is not None and best_conf >= c.accept_relocalized
+            accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
+            found = best_T is not None and best_conf >= accept
+            if found and tr.state != LOST:
+                poses = [t.T_world_obj for t in self.tracks]
+                held, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
+                held_conf = self._assess(obs, held)[g]["confidence"]
+                if held_conf + c.relocalize_margin >= best_conf:
+                    best_T, best_conf = held[g], held_conf
+                    best_ev = self._assess(obs, held)[g]
+                    found = best_conf >= accept
             if found:
                 was_lost = tr.state == LOST
                 tr.T_world_obj = tr.T_prev = best_T
@@ -613,14 +702,21 @@ class Tracker:
         for g, tr in enumerate(self.tracks):
             tr.T_world_obj = tr.T_prev = poses[g]
             tr.evidence, tr.confidence, tr.t = ev[g], ev[g]["confidence"], obs.t
-            if ev[g]["confidence"] >= self.cfg.confident:
-                tr.state = TRACKING
+            # objects are where they were scanned unless the evidence says otherwise: a
+            # fit that is not poor is kept, and sets the object's reference confidence
+            if ev[g]["confidence"] >= self.cfg.lost_below:
+                tr.reference = ev[g]["confidence"]
+                confident, _ = self.thresholds(tr)
+                tr.state = TRACKING if tr.confidence >= confident else UNCERTAIN
             else:
                 misfit.append(tr.name)
         found = self.relocalize(obs, misfit) if misfit else {}
         for tr in self.tracks:
-            if tr.name in found and not found[tr.name]:
-                tr.state = LOST
+            if tr.name in found:
+                if found[tr.name]:
+                    tr.reference = tr.confidence
+                else:
+                    tr.state = LOST
         return {tr.name: tr.state == TRACKING for tr in self.tracks}
 
     def track(self, name: str) -> ObjectTrack:
