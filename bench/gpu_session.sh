@@ -28,9 +28,11 @@ if [ "$STAGE" = check ]; then
 elif [ "$STAGE" = track ]; then
   nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/device.txt"
   python -c "from gsplat.cuda._backend import _C; print('gsplat ready:', _C is not None)" 2>&1 | tail -1
-  for w in 320 640; do
-    python bench/tracking_gpu.py "$DATASET" --frames 40 --width $w --iterations 8 2>&1 | tail -4 \
-      | tee -a "$OUT/tracking_gpu.txt"
+  for it in 8 4; do
+    for w in 320 640; do
+      python bench/tracking_gpu.py "$DATASET" --frames 40 --width $w --iterations $it 2>&1 \
+        | tail -4 | tee -a "$OUT/tracking_gpu.txt"
+    done
   done
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
