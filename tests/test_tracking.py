@@ -99,3 +99,25 @@ def test_icp_baseline_runs_on_the_same_observations(setup):
     truth = sim_truth_fn(model, world)()
     errs = [pose_error(P, truth[n])[0] for P, n in zip(poses, icp.names, strict=True)]
     assert np.median(errs) < 0.05, errs
+
+
+def test_an_object_put_down_stays_where_it_was_put():
+    """The arm lowers the iron (its motion is the hint), lets go: the track must not go on
+    sinking at the lowering speed (the constant-velocity warm start)."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    iron = world.object("clothes iron")
+    T0 = iron.T_world_obj.copy()
+    for dz in (0.05, 0.10, 0.15, 0.10, 0.05, 0.0):  # lifted and put down, 5 cm a frame
+        iron.T_world_obj = T0.copy()
+        iron.T_world_obj[2, 3] += dz
+        tracker.step(_frame(clock, world, tracker), {"clothes_iron": truth()["clothes_iron"]})
+    for _ in range(3):
+        tracker.step(_frame(clock, world, tracker))
+    dt, _ = _errors(tracker, truth)["clothes_iron"]
+    assert dt < 0.015, dt
+    assert tracker.track("clothes_iron").state == TRACKING

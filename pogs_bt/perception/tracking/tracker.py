@@ -189,6 +189,7 @@ class Tracker:
         self._local_np = self.local.cpu().numpy()
         self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
         self._bg_last: tuple[Observation, tuple] | None = None
+        self._hinted: set[str] = set()  # objects given a hint on the last step
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         self._local_top = [
@@ -539,6 +540,11 @@ class Tracker:
             if tr.name in hints and tr.state == LOST:  # a hint is evidence of where it is
                 tr.state, tr.low_frames = UNCERTAIN, 0
                 tr.recoveries += 1
+            if tr.name in self._hinted and tr.name not in hints:
+                # the hint ended: the gripper let go, and what it put down is at rest. Its
+                # last motion was the arm's (lowering it), not one to continue.
+                tr.T_prev = tr.T_world_obj
+        self._hinted = set(hints)
         moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         guess = []
         for tr in self.tracks:
