@@ -22,7 +22,7 @@ tree:
       - scan: {name: scan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
       - move_joints: {name: back_home, pose: home}
       - train: {name: train, dataset: "{dataset}", steps: "${steps}", grouping_steps: 200}
-      - track: {name: start_tracking, rate_hz: 2, iterations: 6}
+      - track: {name: start_tracking, rate_hz: 3, iterations: 6}
       - repeat:
           name: resets
           count: "${resets}"

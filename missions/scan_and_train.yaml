@@ -15,6 +15,7 @@ params:
   miss_rate: 0.0     # simulated detector errors: masks missed,
   edge_px: 0         # edges eroded (-) or dilated (+),
   merge_rate: 0.0    # touching masks merged
+  encoder: colour_gradient  # teacher features: colour_gradient, rgb (the paper's "No DINO"), dinov2
 world: {backend: sim, scene: "${scene}"}
 executive: {rate_hz: 20, max_duration_s: 900}
 tree:
@@ -32,6 +33,11 @@ tree:
           mask_merge_rate: "${merge_rate}"
           dataset: "{dataset}"
       - move_joints: {name: back_home, pose: home}
-      - train: {name: train, dataset: "{dataset}", steps: "${steps}", model: "{model}"}
+      - train:
+          name: train
+          dataset: "{dataset}"
+          steps: "${steps}"
+          encoder: "${encoder}"
+          model: "{model}"
       - query: {name: find, text: "${query}", result: "{target}"}
       - log: {message: "'${query}' is {target.name} (score {target.score}); model in {model}"}

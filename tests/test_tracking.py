@@ -121,3 +121,17 @@ def test_an_object_put_down_stays_where_it_was_put():
     dt, _ = _errors(tracker, truth)["clothes_iron"]
     assert dt < 0.015, dt
     assert tracker.track("clothes_iron").state == TRACKING
+
+
+def test_two_estimates_in_one_place_lose_the_less_confident(setup):
+    clock, world, model = setup
+    tracker = Tracker(model)
+    truth = sim_truth_fn(model, world)
+    tracker.start(_frame(clock, world, tracker))
+    iron, jigsaw = tracker.track("clothes_iron"), tracker.track("jigsaw")
+    # the jigsaw's estimate slides onto the iron (what a tracker that lost its object does)
+    T = truth()["clothes_iron"].copy()
+    T[2, 3] = jigsaw.T_world_obj[2, 3]
+    jigsaw.T_world_obj = jigsaw.T_prev = T
+    tracker.step(_frame(clock, world, tracker))
+    assert jigsaw.state == LOST and iron.state != LOST

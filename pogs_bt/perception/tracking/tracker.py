@@ -196,6 +196,18 @@ class Tracker:
             float(np.percentile((m_all[o.indices] - T[:3, 3]) @ T[:3, 2], 98))
             for o, T in zip(objects, self.T0, strict=True)
         ]
+        # each object's solid core in its own frame, for the "two objects cannot be in one
+        # place" check: a radius well inside its footprint, and its height range
+        self._core = []
+        for o, T in zip(objects, self.T0, strict=True):
+            loc = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
+            self._core.append(
+                (
+                    0.3 * float(min(o.size[0], o.size[1])),
+                    float(np.percentile(loc[:, 2], 10)),
+                    float(np.percentile(loc[:, 2], 90)),
+                )
+            )
         self.background = model.splat.group_ids < 0
         self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
@@ -566,8 +578,31 @@ class Tracker:
             if g in moving:
                 tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
             self._update_state(tr, evidence[g], obs.t)
+        self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
+
+    def _resolve_overlaps(self) -> None:
+        """Two solid objects cannot be in one place. When two estimates overlap (cores
+        closer than their radii and heights overlapping by more than half the lower one),
+        the less confident has slid onto the other's points (an object the tracker could
+        not follow latches onto its neighbour): it is declared lost, so a search runs."""
+        live = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
+        for i, g in enumerate(live):
+            for h in live[i + 1 :]:
+                a, b = self.tracks[g], self.tracks[h]
+                if LOST in (a.state, b.state):
+                    continue
+                (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
+                pa, pb = a.T_world_obj[:3, 3], b.T_world_obj[:3, 3]
+                if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb:
+                    continue
+                lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
+                if hi - lo <= 0.5 * min(za1 - za0, zb1 - zb0):
+                    continue  # one on top of the other
+                worse = a if a.confidence < b.confidence else b
+                worse.state, worse.low_frames = LOST, 0
+                worse.losses += 1
 
     def _update_state(self, tr: ObjectTrack, ev: dict[str, float], t: float) -> None:
         c = self.cfg
