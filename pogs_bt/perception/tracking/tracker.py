@@ -404,7 +404,10 @@ class Tracker:
             prior[anchored] = c.hint_weight
         w = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
         v = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
-        opt = torch.optim.Adam([{"params": [w], "lr": c.lr_rot}, {"params": [v], "lr": c.lr_trans}])
+        opt = torch.optim.Adam(
+            [{"params": [w], "lr": c.lr_rot}, {"params": [v], "lr": c.lr_trans}],
+            fused=self.device.type == "cuda",  # one kernel per step on a GPU
+        )
         gamma = c.lr_decay ** (1.0 / max(iterations - 1, 1))
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
         frozen = torch.ones(self.G, 1, device=self.device)
