@@ -1,8 +1,9 @@
 mission: quickstart
 description: >
-  A short object reset, start to finish, on a laptop CPU in about ten minutes: the
+  A short object reset, start to finish, on a laptop CPU in about five minutes: the
   wrist camera scans the table, one job trains the scene model (splat, features,
-  grouping, objects), tracking starts, then twice: the scripted human moves things,
+  grouping, objects), tracking starts, then (once; --set resets=3 for more) the
+  scripted human moves things,
   the robot finds "the clothes iron" by language, grasps it, puts it on the shelf,
   checks the placement by tracking, and puts it back. `pogs-bt report RUN_DIR` prints
   the results table; the run directory has the model picture and the tracking plot.
