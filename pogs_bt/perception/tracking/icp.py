@@ -3,8 +3,9 @@
 Each object's model cloud is its Gaussians' means (with normals from each Gaussian's
 shortest axis). Per frame, the observed depth points near the object's predicted pose
 (constant velocity, as our tracker) and above the table are the target; ICP moves the
-object cloud onto them. No features, no occlusion reasoning, no re-localisation: the
-benchmark runs it on the same frames as our tracker. open3d is imported lazily.
+object cloud onto them. No features, no occlusion reasoning, no re-localisation (a fit
+matching under ``min_fitness`` of the model, or no points at all, holds the last pose):
+the benchmark runs it on the same frames as our tracker. open3d is imported lazily.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class ICPConfig:
     max_correspondence: float = 0.02  # m
     iterations: int = 30
     voxel: float = 0.004
+    min_fitness: float = 0.3  # fraction of model points with a correspondence to accept a fit
 
 
 class ICPTracker:
@@ -67,9 +69,9 @@ class ICPTracker:
             guess = extrapolate(self.prev[g], self.poses[g], 1.0)
             near = np.linalg.norm(pts - guess[:3, 3], axis=1) < self.extent[g] + self.cfg.radius
             target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[near]))
-            self.prev[g] = self.poses[g]
-            if len(target.points) < 20:
-                self.poses[g] = guess
+            last = self.poses[g]
+            self.prev[g] = last
+            if len(target.points) < 20:  # nothing there to fit: hold still, do not coast
                 continue
             target = target.voxel_down_sample(self.cfg.voxel)
             target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.015, max_nn=20))
@@ -83,6 +85,10 @@ class ICPTracker:
                     max_iteration=self.cfg.iterations
                 ),
             )
+            # a fit that matched little of the object is no measurement: hold the last
+            # pose (coasting on, or taking the fit, lets the estimate fly off the table)
+            if reg.fitness < self.cfg.min_fitness:
+                continue
             self.poses[g] = np.asarray(reg.transformation).copy()
         self.timings.append(time.perf_counter() - t0)
         return self.poses
