@@ -135,3 +135,22 @@ def test_two_estimates_in_one_place_lose_the_less_confident(setup):
     jigsaw.T_world_obj = jigsaw.T_prev = T
     tracker.step(_frame(clock, world, tracker))
     assert jigsaw.state == LOST and iron.state != LOST
+
+
+def test_one_place_check_allows_stacking_and_touching_not_sharing(setup):
+    """The geometry behind 'two estimates in one place' and the search's exclusion."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    names = [t.name for t in tracker.tracks]
+    g, h = names.index("clothes_iron"), names.index("shelf")
+    shelf = tracker.T0[h]
+    same = shelf.copy()
+    same[2, 3] = tracker.T0[g][2, 3]  # the iron's height, at the shelf's place: shared
+    assert tracker._overlap(g, same, h, shelf)
+    on_top = shelf.copy()
+    on_top[2, 3] = shelf[2, 3] + 0.5 * model.objects[h].size[2] + 0.5 * model.objects[g].size[2]
+    assert not tracker._overlap(g, on_top, h, shelf)  # stacked: what place does
+    beside = shelf.copy()
+    beside[0, 3] += 0.5 * (model.objects[h].size[0] + model.objects[g].size[0])
+    beside[2, 3] = tracker.T0[g][2, 3]
+    assert not tracker._overlap(g, beside, h, shelf)  # touching side by side

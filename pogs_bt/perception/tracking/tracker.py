@@ -117,6 +117,7 @@ class ObjectTrack:
     # the confidence the object reached at the start on its scan pose: how well this model
     # can explain this object at all (thin rack legs give poorer stereo than a box)
     reference: float = 1.0
+    steady: int = 0  # frames followed since the track was last (re)found
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -581,30 +582,40 @@ class Tracker:
             if g in moving:
                 tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
             self._update_state(tr, evidence[g], obs.t)
+            tr.steady = tr.steady + 1 if tr.state != LOST else 0
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
 
+    def _overlap(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        """Would objects g and h at these poses be in one place? (cores closer than their
+        radii, heights overlapping by more than half the lower one; stacked is fine)"""
+        (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
+        pa, pb = T_g[:3, 3], T_h[:3, 3]
+        if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb:
+            return False
+        lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
+        return hi - lo > 0.5 * min(za1 - za0, zb1 - zb0)
+
     def _resolve_overlaps(self) -> None:
-        """Two solid objects cannot be in one place. When two estimates overlap (cores
-        closer than their radii and heights overlapping by more than half the lower one),
-        the less confident has slid onto the other's points (an object the tracker could
-        not follow latches onto its neighbour): it is declared lost, so a search runs."""
+        """Two solid objects cannot be in one place. When two estimates overlap, one has
+        slid onto the other's points (an object the tracker could not follow latches
+        onto its neighbour): it is declared lost, so a search runs. The suspect is the
+        one tracked for fewer frames since it was last found (a fresh search result
+        yields to an object followed all along), else the less confident."""
         live = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         for i, g in enumerate(live):
             for h in live[i + 1 :]:
                 a, b = self.tracks[g], self.tracks[h]
                 if LOST in (a.state, b.state):
                     continue
-                (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
-                pa, pb = a.T_world_obj[:3, 3], b.T_world_obj[:3, 3]
-                if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb:
+                if not self._overlap(g, a.T_world_obj, h, b.T_world_obj):
                     continue
-                lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
-                if hi - lo <= 0.5 * min(za1 - za0, zb1 - zb0):
-                    continue  # one on top of the other
-                worse = a if a.confidence < b.confidence else b
-                worse.state, worse.low_frames = LOST, 0
+                if a.steady != b.steady:
+                    worse = a if a.steady < b.steady else b
+                else:
+                    worse = a if a.confidence < b.confidence else b
+                worse.state, worse.low_frames, worse.steady = LOST, 0, 0
                 worse.losses += 1
 
     def _update_state(self, tr: ObjectTrack, ev: dict[str, float], t: float) -> None:
@@ -725,12 +736,20 @@ class Tracker:
                     T[:3, :3] = rot_z(yaw) @ rot_z(-yaw_of(self.T0[g])) @ R0
                     T[:3, 3] = xyz
                     hyps.append((self._score(obs, g, T), T))
+            others = [h for h, t in enumerate(self.tracks) if h != g and t.state != LOST]
+            hyps = [
+                hyp
+                for hyp in hyps
+                if not any(self._overlap(g, hyp[1], h, self.tracks[h].T_world_obj) for h in others)
+            ]
             hyps.sort(key=lambda h: -h[0])
             best_conf, best_T = -1.0, None
             for _, T in hyps[: c.relocalize_refine]:
                 poses = [t.T_world_obj for t in self.tracks]
                 poses[g] = T
                 refined, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
+                if any(self._overlap(g, refined[g], h, poses[h]) for h in others):
+                    continue  # where another tracked object already is
                 ev = self._assess(obs, refined)[g]
                 if ev["confidence"] > best_conf:
                     best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
@@ -747,7 +766,7 @@ class Tracker:
             if found:
                 was_lost = tr.state == LOST
                 tr.T_world_obj = tr.T_prev = best_T
-                tr.state, tr.low_frames = TRACKING, 0
+                tr.state, tr.low_frames, tr.steady = TRACKING, 0, 0
                 tr.confidence, tr.evidence, tr.t = best_conf, best_ev, obs.t
                 if was_lost:
                     tr.recoveries += 1
@@ -772,7 +791,10 @@ class Tracker:
             tr.evidence, tr.confidence, tr.t = ev[g], ev[g]["confidence"], obs.t
             # objects are where they were scanned unless the evidence says otherwise: a
             # fit that is not poor is kept, and sets the object's reference confidence
-            if ev[g]["confidence"] >= self.cfg.lost_below:
+            if ev[g]["visible"] < self.cfg.min_visible:
+                tr.state = UNCERTAIN  # out of sight: where it was scanned until seen
+                tr.T_world_obj = tr.T_prev = self.T0[g].copy()
+            elif ev[g]["confidence"] >= self.cfg.lost_below:
                 tr.reference = ev[g]["confidence"]
                 confident, _ = self.thresholds(tr)
                 tr.state = TRACKING if tr.confidence >= confident else UNCERTAIN
