@@ -210,6 +210,13 @@ class Tracker:
                 )
             )
         self.background = model.splat.group_ids < 0
+        # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
+        # 5 cm margin): a search looks for objects there, not on the robot or the floor
+        solid = m_all[opac.cpu().numpy() > 0.5]
+        self._workspace = (
+            np.percentile(solid[:, :2], 2, axis=0) - 0.05,
+            np.percentile(solid[:, :2], 98, axis=0) + 0.05,
+        )
         self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
         from pogs_bt.perception.splat.rasterize import choose_backend
@@ -667,6 +674,8 @@ class Tracker:
         free = (obs.above_table & ~claimed).cpu().numpy()
         pts = obs.points[free]
         pts = pts[np.isfinite(pts).all(1)]
+        lo, hi = self._workspace
+        pts = pts[((pts[:, :2] >= lo) & (pts[:, :2] <= hi)).all(1)]
         cands = [self.tracks[g].T_world_obj[:3, 3].copy()]
         top = float(self._local_top[g])
         if len(pts) >= 10:
