@@ -14,10 +14,16 @@ Every object of the scene model is a group of Gaussians with its own pose
 4. confidence from evidence (:meth:`Tracker._assess`), and a state per object.
 
 Re-localisation (:meth:`Tracker.relocalize`) replaces the published code's "object left
-ROI" error: candidate positions from depth points above the table that no tracked
-object explains, a full circle of yaw hypotheses scored cheaply by projecting the
-object's Gaussians into the observed depth and features, then the best few refined with
-the same optimiser.
+ROI" error: candidate positions from depth points above the table, inside the scanned
+workspace, that no tracked object explains, a full circle of yaw hypotheses scored
+cheaply by projecting the object's Gaussians into the observed depth and features, then
+the best few refined with the same optimiser; never where another tracked object is.
+
+Pixels the caller marks as not showing objects (the robot, drawn from its joint angles:
+:mod:`pogs_bt.perception.self_filter`) carry no evidence. A hint (the held object moves
+with the arm) is the warm start and a prior; when it ends the object starts at rest.
+Confidence thresholds scale with each object's confidence at the start (its
+reference), and two estimates in one place lose the fresher one.
 
 torch + numpy + OpenCV only (runs on a bare GPU machine and in worker processes).
 """
