@@ -154,3 +154,25 @@ def test_one_place_check_allows_stacking_and_touching_not_sharing(setup):
     beside[0, 3] += 0.5 * (model.objects[h].size[0] + model.objects[g].size[0])
     beside[2, 3] = tracker.T0[g][2, 3]
     assert not tracker._overlap(g, beside, h, shelf)  # touching side by side
+
+
+def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
+    """An object the model never explains well (a rack's thin legs in stereo) gets lower
+    bars, down to half; one explained well keeps the configured ones."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    tr = tracker.tracks[0]
+    c = tracker.cfg
+    tr.reference = 0.9
+    assert tracker.thresholds(tr) == (c.confident, c.lost_below)
+    tr.reference = 0.45
+    confident, lost_below = tracker.thresholds(tr)
+    assert confident == pytest.approx(c.confident * 0.45 / c.reference_full)
+    assert lost_below == pytest.approx(c.lost_below * 0.45 / c.reference_full)
+    tr.reference = 0.05
+    assert tracker.thresholds(tr) == pytest.approx(
+        (c.confident * c.reference_floor, c.lost_below * c.reference_floor)
+    )
+    tr.state, tr.reference = "tracking", 0.45
+    tracker._update_state(tr, {"confidence": 0.3, "visible": 1.0}, 0.0)
+    assert tr.state == "tracking"  # 0.3 is confident for this object, not for a box
