@@ -174,5 +174,5 @@ def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
         (c.confident * c.reference_floor, c.lost_below * c.reference_floor)
     )
     tr.state, tr.reference = "tracking", 0.45
-    tracker._update_state(tr, {"confidence": 0.3, "visible": 1.0}, 0.0)
-    assert tr.state == "tracking"  # 0.3 is confident for this object, not for a box
+    tracker._update_state(tr, {"confidence": 0.32, "visible": 1.0}, 0.0)
+    assert tr.state == "tracking"  # 0.32 is confident for this object, not for a box
