@@ -9,6 +9,8 @@ params:
   tier: 1
   model: oracle      # "oracle": the true meshes (fast); "": scan and train here
   turn: 15
+  turns: 1           # pairs of turns (clockwise, then back); for statistics, e.g. 12
+  duration: 40       # s of servoing: at least 13 + 14 x turns
 world: {backend: sim, scene: drill_servo}
 executive: {rate_hz: 20, max_duration_s: 600}
 blackboard:
@@ -34,7 +36,7 @@ tree:
                   - move_joints: {name: back_home, pose: home}
                   - train: {dataset: "{dataset}", steps: 300}
       - track: {name: start_tracking, rate_hz: 5, objects: [drill]}
-      - grasp: {name: pick_drill, object: drill, lift: 0.15}
+      - grasp: {name: pick_drill, object: drill, lift: 0.15, candidates: 10}
       - parallel:
           name: servo_while_perturbed
           policy: all
@@ -46,14 +48,22 @@ tree:
                 axis: [1.0, 0.0, 0.0]
                 direction: [1.0, 0.0, 0.0]
                 offset: [-0.05, 0.0, 0.12]
-                duration_s: 40
+                duration_s: "${duration}"
             - sequence:
                 name: human
                 children:
                   - wait: {duration: 6}
                   - human_move_target: {name: move_target, tier: "${tier}"}
                   - wait: {duration: 7}
-                  - human_turn_tool: {name: turn_cw, angle_deg: "${turn}"}
-                  - wait: {duration: 7}
-                  - human_turn_tool: {name: turn_ccw, angle_deg: "-${turn}"}
+                  - repeat:
+                      name: turns
+                      count: "${turns}"
+                      child:
+                        sequence:
+                          name: turn_pair
+                          children:
+                            - human_turn_tool: {name: turn_cw, angle_deg: "${turn}"}
+                            - wait: {duration: 7}
+                            - human_turn_tool: {name: turn_ccw, angle_deg: "-${turn}"}
+                            - wait: {duration: 7}
       - track: {name: stop_tracking, action: stop}

@@ -135,3 +135,17 @@ def test_online_servo_stays_within_limits_while_the_target_jumps(targets):
             assert np.all(np.abs(qdd) <= a_max + 1e-9)
             assert np.all(np.abs(q - prev_q) <= v_max * servo.dt + 1e-9)
             prev_q, _prev_qd = q, qd
+
+
+def test_a_motion_starting_just_inside_the_keep_out_band_may_leave_it_not_go_deeper():
+    floor = SETTINGS.safety.table_z + SETTINGS.safety.table_clearance
+    T = KIN.fk(HOME)
+    T[:3, 3] = [-0.5, 0.0, floor - 0.0005]  # settled half a millimetre below the floor
+    q_low = KIN.ik_nearest(T, HOME)
+    up = T.copy()
+    up[2, 3] += 0.08
+    planner().linear_move(q_low, up)  # backing out is allowed
+    down = T.copy()
+    down[2, 3] -= 0.01
+    with pytest.raises(SafetyViolation, match="table keep-out plane"):
+        planner().linear_move(q_low, down)

@@ -85,6 +85,8 @@ class ServoJob(SteppedJob):
         self.left_at: float | None = None
         self.recoveries: list[float] = []
         self.errors: list[tuple[float, float, float]] = []
+        # simulation only: the same errors with the tool's true pose, for the metrics
+        self.true_errors: list[tuple[float, float, float]] = []
         self.unrecovered = 0
 
     def _look(self) -> np.ndarray | None:
@@ -135,6 +137,17 @@ class ServoJob(SteppedJob):
         err = float(np.linalg.norm(tip_now - goal_tip))
         ang = math.degrees(math.acos(np.clip(axis_now @ goal_axis, -1, 1)))
         self.errors.append((now, err, ang))
+        T_true = self._true_tool_pose()
+        if T_true is not None:
+            tip_t = T_true[:3, :3] @ self.tip + T_true[:3, 3]
+            ax_t = T_true[:3, :3] @ self.axis
+            self.true_errors.append(
+                (
+                    now,
+                    float(np.linalg.norm(tip_t - goal_tip)),
+                    math.degrees(math.acos(np.clip(ax_t @ goal_axis, -1, 1))),
+                )
+            )
         R_goal = _align(axis_now, goal_axis) @ T_tool[:3, :3]
         T_goal = np.eye(4)
         T_goal[:3, :3] = R_goal
@@ -167,13 +180,39 @@ class ServoJob(SteppedJob):
             return True
         return False
 
+    def _true_tool_pose(self) -> np.ndarray | None:
+        svc = self.b.rt.services.get("tracking")
+        if svc is None or svc.truth is None:
+            return None
+        return svc.truth().get(self.tool)
+
     def summary(self, inside: bool) -> dict:
-        return {
+        """Metrics: the tracked series' recoveries; per perturbation (from the human
+        behaviours' records) judged on the true errors in simulation, else the tracked."""
+        from pogs_bt.viz.servo_recovery import recoveries
+
+        series = self.true_errors or self.errors
+        t_end = series[-1][0] if series else 0.0
+        per = recoveries(
+            series,
+            self.b.rt.metrics.get("perturbations", []),
+            t_end,
+            self.p.tolerance,
+            self.p.tolerance_deg,
+        )
+        out = {
             "recoveries_s": [round(r, 3) for r in self.recoveries],
             "unrecovered": self.unrecovered,
             "final_inside": inside,
             "mean_error_cm": round(100 * float(np.mean([e[1] for e in self.errors])), 2),
+            "judged_on": "true" if self.true_errors else "tracked",
+            "perturbations": per,
         }
+        if self.true_errors:
+            out["mean_true_error_cm"] = round(
+                100 * float(np.mean([e[1] for e in self.true_errors])), 2
+            )
+        return out
 
     def cancel(self) -> None:
         self.robot.end_servo()
@@ -244,6 +283,9 @@ class HumanTurnTool(PogsBehaviour):
             w.set_held_offset,
         )
         self.emit("human_turn_tool", angle_deg=self.params().angle_deg)
+        self.rt.metrics.setdefault("perturbations", []).append(
+            {"t": self.rt.clock.now(), "kind": "turn_tool", "angle_deg": self.params().angle_deg}
+        )
 
     def update(self) -> Status:
         if self._error:
@@ -264,6 +306,9 @@ class HumanMoveTarget(PogsBehaviour):
     def initialise(self) -> None:
         self._end = self.rt.world.perturb_target(self.params().label, self.params().tier)
         self.emit("human_move_target", tier=self.params().tier)
+        self.rt.metrics.setdefault("perturbations", []).append(
+            {"t": self.rt.clock.now(), "kind": "move_target", "tier": self.params().tier}
+        )
 
     def update(self) -> Status:
         return Status.RUNNING if self.rt.clock.now() < self._end else Status.SUCCESS

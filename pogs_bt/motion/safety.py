@@ -127,7 +127,12 @@ def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float =
         ("finger tip A", p + finger_half_width * y_axis),
         ("finger tip B", p - finger_half_width * y_axis),
     ):
-        i = first(pts[:, 2] < floor - 1e-9)
+        # a motion that starts inside the keep-out band (the arm settled a fraction of a
+        # millimetre below a plan that touched the floor) may leave it, never go deeper:
+        # otherwise the robot could not even back out of where it stands
+        start = float(pts[0, 2])
+        allowed = min(floor, start) if start < floor else floor
+        i = first(pts[:, 2] < allowed - 1e-9)
         if i is not None:
             found.append(
                 (

@@ -24,6 +24,8 @@ TIMELINE_EVENTS = {
     "placed": "placed",
     "verified": "verified",
     "human_perturb": "human moved objects",
+    "human_turn_tool": "human turned the tool",
+    "human_move_target": "human moved the target",
     "tracking_started": "tracking started",
 }
 
@@ -56,6 +58,14 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
             "place_success": f"{sum(oks)}/{len(oks)}",
             "tracked_error_cm": _stats(tracked),
             "true_error_cm": _stats(true) if len(true) else None,
+        }
+    servo = [r for run in metrics.get("servo", []) for r in run.get("perturbations", [])]
+    if servo:
+        from pogs_bt.viz.servo_recovery import table
+
+        out["servo"] = {
+            "judged_on": metrics["servo"][0].get("judged_on", "tracked"),
+            "per_kind": table(servo),
         }
     tr = metrics.get("tracking")
     if tr and tr.get("truth"):
@@ -107,6 +117,15 @@ def report_text(run_dir: str | Path) -> str:
         ]
         if r["true_error_cm"]:
             lines.append(f"                      true    {_fmt(r['true_error_cm'])} (simulation)")
+    if "servo" in s:
+        sv = s["servo"]
+        lines += ["", f"tool servoing (paper Table II; judged on {sv['judged_on']} errors)"]
+        for kind, row in sv["per_kind"].items():
+            mean = row["mean_recovery_s"]
+            lines.append(
+                f"  {kind:22s} recovered {row['recovered']:>7}  "
+                f"mean recovery {'-' if mean is None else f'{mean:.2f} s'}"
+            )
     if "tracking" in s:
         t = s["tracking"]
         lines += [
