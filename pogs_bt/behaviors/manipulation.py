@@ -271,10 +271,20 @@ class Grasp(JobBehaviour):
                     best = (cost, cand)
             return None if best is None else best[1]
 
+        def above_table(T: np.ndarray, margin: float = 0.02) -> bool:
+            """The TCP and both open fingertips (half the stroke out along the closing
+            axis, as the motion safety check models them) clear the table."""
+            tips_z = T[2, 3] + np.array([0.0, 1.0, -1.0]) * (stroke / 2) * T[2, 1]
+            return bool((tips_z >= model.table_z + margin).all())
+
         chosen = []
         for g in grasps:
             T = reachable(g.T_world_tcp)
-            if T is not None and reachable(_offset(T, dz_tool=-p.pre_grasp)) is not None:
+            if T is None:
+                continue
+            pre = _offset(T, dz_tool=-p.pre_grasp)
+            # a grasp approached from below starts its pre-grasp under the table
+            if above_table(pre) and reachable(pre) is not None:
                 chosen.append((g, T))
             if len(chosen) >= p.candidates:
                 break
