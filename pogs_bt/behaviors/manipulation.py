@@ -75,7 +75,7 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     """The object's Gaussian means and surface normals, moved to its current pose (world).
 
     Faint Gaussians (opacity < 0.1) are left out: they do not show a surface."""
-    from pogs_bt.perception.grasping.antipodal import surface_normals
+    from pogs_bt.perception.grasping.antipodal import gaussian_normals, surface_normals
 
     model = rt.services["scene_model"]
     obj = model.object(name)
@@ -86,6 +86,14 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
         idx = idx[opac > 0.1]
     means = p["means"].detach().cpu().numpy()[idx]
     normals = surface_normals(means)
+    # where a Gaussian is clearly flat its shortest axis is the surface normal, sharper
+    # than the neighbourhood's spread on curved parts (a drill's body): use it there
+    log_s = p["scales"].detach().cpu().numpy()[idx]
+    srt = np.sort(log_s, axis=1)
+    flat = srt[:, 0] < srt[:, 1] + np.log(0.3)
+    if flat.any():
+        own = gaussian_normals(p["quats"].detach().cpu().numpy()[idx], log_s)
+        normals[flat] = own[flat]
     T = object_pose(rt, name) @ np.linalg.inv(obj.T_world_obj)
     return means @ T[:3, :3].T + T[:3, 3], normals @ T[:3, :3].T
 

@@ -71,7 +71,7 @@ class TrackerConfig:
     layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
     backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
-    hint_weight: float = 0.05  # prior on the deviation from a hint (held objects) ...
+    hint_weight: float = 0.0  # prior on the deviation from a hint (held objects) ...
     hint_sigma_trans: float = 0.01  # m: ... costing hint_weight at this distance
     hint_sigma_rot: float = 0.3  # rad: ... or this turn (a tool turned in the hand shows)
     depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
