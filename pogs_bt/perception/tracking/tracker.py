@@ -21,7 +21,7 @@ the best few refined with the same optimiser; never where another tracked object
 
 Pixels the caller marks as not showing objects (the robot, drawn from its joint angles:
 :mod:`pogs_bt.perception.self_filter`) carry no evidence. A hint (the held object moves
-with the arm) is the warm start and a prior; when it ends the object starts at rest.
+with the arm) is the warm start; when it ends the object starts at rest.
 Confidence thresholds scale with each object's confidence at the start (its
 reference), and two estimates in one place lose the fresher one.
 
@@ -71,9 +71,6 @@ class TrackerConfig:
     layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
     backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
-    hint_weight: float = 0.0  # prior on the deviation from a hint (held objects) ...
-    hint_sigma_trans: float = 0.01  # m: ... costing hint_weight at this distance
-    hint_sigma_rot: float = 0.3  # rad: ... or this turn (a tool turned in the hand shows)
     depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
     confident: float = 0.4  # confidence at or above: tracking
     lost_below: float = 0.3  # confidence below this ...
@@ -405,17 +402,10 @@ class Tracker:
         poses: list[np.ndarray],
         moving: list[int],
         iterations: int,
-        anchored: list[int] | None = None,
     ) -> tuple[list[np.ndarray], float]:
-        """Adam on each moving object's pose update. ``anchored`` objects start from a
-        hint (an object in the gripper: kinematics times the grasp offset) that is itself
-        a measurement: a Gaussian prior on the update (``hint_sigma_*``) keeps a mostly
-        hidden object from sliding where its few visible pixels happen to fit (onto the
-        shelf it is being put on), while a real turn in the hand still shows."""
+        """Adam on each moving object's pose update (rotation vector and translation in
+        the object's frame) from ``poses``; the others are held."""
         c = self.cfg
-        prior = torch.zeros(self.G, 1, device=self.device)
-        if anchored:
-            prior[anchored] = c.hint_weight
         w = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
         v = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
         opt = torch.optim.Adam(
@@ -431,11 +421,6 @@ class Tracker:
         for _ in range(iterations):
             r = self._render(obs, state, w, v)
             loss = self._loss(obs, r)
-            if anchored:
-                loss = (
-                    loss
-                    + (prior * ((v / c.hint_sigma_trans) ** 2 + (w / c.hint_sigma_rot) ** 2)).sum()
-                )
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
             opt.zero_grad(set_to_none=True)
@@ -583,10 +568,7 @@ class Tracker:
                 guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
             else:
                 guess.append(tr.T_world_obj)
-        hinted = [g for g, tr in enumerate(self.tracks) if tr.name in hints and g in moving]
-        poses, _ = (
-            self._optimise(obs, guess, moving, c.iterations, hinted) if moving else (guess, 0.0)
-        )
+        poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
         evidence = self._assess(obs, poses)
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
