@@ -130,12 +130,32 @@ class Track(PogsBehaviour):
 
     def _held_hint(self) -> dict[str, np.ndarray]:
         """Warm starts: the held object moves with the arm; a just-placed object is where
-        it was put down (one frame, then tracking carries on)."""
+        it was put down (one frame, then tracking carries on).
+
+        The held object's last tracked pose is carried by the arm's motion since that
+        frame (``T_tcp_now @ inv(T_tcp_then) @ T_tracked``), not reset to the grip
+        recorded at the grasp: a tool turned in the hand stays turned in the warm start,
+        so the tracker follows a 30-degree turn over frames instead of restarting from
+        the old grip every frame. Lost or not yet tracked: the recorded grip."""
         out = dict(self.rt.services.pop("hints", {}) or {})
         held = self.rt.services.get("held")
-        if held:
-            robot = self.rt.service("robot")
-            out[held["name"]] = robot.kin.fk(robot.state().q) @ held["T_tcp_obj"]
+        if not held:
+            self._tcp_then = None
+            return out
+        robot = self.rt.service("robot")
+        T_tcp = robot.kin.fk(robot.state().q)
+        hint = T_tcp @ held["T_tcp_obj"]
+        svc = service_of(self)
+        then = getattr(self, "_tcp_then", None)
+        if svc is not None and then is not None and then[0] == held["name"]:
+            try:
+                tr = svc.tracker.track(held["name"])
+                if tr.state != "lost":
+                    hint = T_tcp @ np.linalg.inv(then[1]) @ tr.T_world_obj
+            except KeyError:
+                pass
+        self._tcp_then = (held["name"], T_tcp)
+        out[held["name"]] = hint
         return out
 
     def _robot_pixels(self, frame: Any) -> np.ndarray:
