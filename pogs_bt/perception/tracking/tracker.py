@@ -193,6 +193,7 @@ class Tracker:
         self._local_np = self.local.cpu().numpy()
         self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
         self._bg_last: tuple[Observation, tuple] | None = None
+        self._host_last: tuple[Observation, dict[str, Any]] | None = None
         self._hinted: set[str] = set()  # objects given a hint on the last step
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
@@ -519,25 +520,47 @@ class Tracker:
         grown = F.max_pool1d(inside.T.float()[None], 2 * pad + 1, 1, pad)[0].T
         return grown > 0
 
+    def _host(self, obs: Observation) -> dict[str, Any]:
+        """The observation's camera, depth, features and valid mask as numpy, copied off
+        the device once per observation (a search scores dozens of hypotheses on it)."""
+        if self._host_last is None or self._host_last[0] is not obs:
+            cam = obs.camera
+            self._host_last = (
+                obs,
+                {
+                    "K": cam.K.cpu().numpy(),
+                    "Tcw": cam.viewmat.cpu().numpy(),
+                    "depth": obs.depth.cpu().numpy(),
+                    "features": None if obs.features is None else obs.features.cpu().numpy(),
+                    "valid": None if obs.valid is None else obs.valid.cpu().numpy(),
+                },
+            )
+        return self._host_last[1]
+
+    def _project(
+        self, obs: Observation, g: int, T: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Object g's Gaussian means at pose T in the tracking image: camera depth, pixel
+        column and row (int), and which land in the image in front of the camera."""
+        h = self._host(obs)
+        K, Tcw, cam = h["K"], h["Tcw"], obs.camera
+        Tg = T @ np.linalg.inv(self.T0[g])
+        pts = self._means0_np[self._local_np == g]
+        pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.floor(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
+        v = np.floor(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
+        ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        return z, u, v, ok
+
     def _visible_fraction(self, obs: Observation, poses: list[np.ndarray]) -> list[float]:
-        cam = obs.camera
-        K = cam.K.cpu().numpy()
-        Tcw = cam.viewmat.cpu().numpy()
+        valid = self._host(obs)["valid"]
         res = []
-        m0 = self._means0_np
-        loc = self._local_np
-        valid = None if obs.valid is None else obs.valid.cpu().numpy()
         for g, P in enumerate(poses):
-            pts = m0[loc == g]
-            Tg = P @ np.linalg.inv(self.T0[g])
-            pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
-            z = pc[:, 2]
-            ok = z > 0.05
-            u = K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]
-            v = K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]
-            ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            _z, u, v, ok = self._project(obs, g, P)
             if valid is not None:  # behind the robot is out of sight too
-                ok[ok] = valid[v[ok].astype(int), u[ok].astype(int)]
+                ok[ok] = valid[v[ok], u[ok]]
             res.append(float(ok.mean()) if len(ok) else 0.0)
         return res
 
@@ -680,32 +703,22 @@ class Tracker:
     def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
         """Cheap: project the object's Gaussians; reward those landing on observed surface
         with matching features, punish those in front of it (they would be seen)."""
-        cam = obs.camera
-        K = cam.K.cpu().numpy()
-        Tcw = cam.viewmat.cpu().numpy()
-        sel = self._local_np == g
-        pts = self._means0_np[sel]
-        Tg = T @ np.linalg.inv(self.T0[g])
-        pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
-        z = pc[:, 2]
-        ok = z > 0.05
-        u = np.floor(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
-        v = np.floor(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
-        ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        z, u, v, ok = self._project(obs, g, T)
         if not ok.any():
             return -1.0
-        d = obs.depth.cpu().numpy()[v[ok], u[ok]]
+        host = self._host(obs)
+        d = host["depth"][v[ok], u[ok]]
         zz = z[ok]
         known = d > 0
         agree = known & (np.abs(zz - d) < self.cfg.depth_tolerance)
         front = known & (zz < d - 2 * self.cfg.depth_tolerance)
         sim = np.ones(int(ok.sum()))
         if self.feats is not None:
-            f_g = self._feats_np[sel][ok]
-            f_o = obs.features.cpu().numpy()[v[ok], u[ok]]
+            f_g = self._feats_np[self._local_np == g][ok]
+            f_o = host["features"][v[ok], u[ok]]
             e = np.linalg.norm(f_g - f_o, axis=1)
             sim = np.exp(-((e / (np.median(np.linalg.norm(f_o, axis=1)) + 1e-6)) ** 2))
-        return float((agree * sim).sum() - 0.5 * front.sum()) / len(pts)
+        return float((agree * sim).sum() - 0.5 * front.sum()) / len(z)
 
     def relocalize(self, obs: Observation, names: list[str] | None = None) -> dict[str, bool]:
         """Global search for the named (default: lost) objects; True where found.
@@ -755,10 +768,9 @@ class Tracker:
             if found and tr.state != LOST:
                 poses = [t.T_world_obj for t in self.tracks]
                 held, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
-                held_conf = self._assess(obs, held)[g]["confidence"]
-                if held_conf + c.relocalize_margin >= best_conf:
-                    best_T, best_conf = held[g], held_conf
-                    best_ev = self._assess(obs, held)[g]
+                held_ev = self._assess(obs, held)[g]
+                if held_ev["confidence"] + c.relocalize_margin >= best_conf:
+                    best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
             if found:
                 was_lost = tr.state == LOST
