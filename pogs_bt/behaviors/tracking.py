@@ -71,6 +71,7 @@ class Track(PogsBehaviour):
         from pogs_bt.perception.tracking.service import ServiceSettings, make_service
         from pogs_bt.perception.tracking.tracker import TrackerConfig
 
+        self._tcp_then: tuple[str, np.ndarray] | None = None  # (held name, TCP at last hint)
         old = service_of(self)
         if old is not None:
             old.stop()
@@ -146,7 +147,7 @@ class Track(PogsBehaviour):
         T_tcp = robot.kin.fk(robot.state().q)
         hint = T_tcp @ held["T_tcp_obj"]
         svc = service_of(self)
-        then = getattr(self, "_tcp_then", None)
+        then = self._tcp_then
         if svc is not None and then is not None and then[0] == held["name"]:
             try:
                 tr = svc.tracker.track(held["name"])
