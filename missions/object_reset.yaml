@@ -55,8 +55,7 @@ tree:
                 - human_perturb: {name: human, tier: "${tier}"}
                 - wait_until_still: {name: settle, still_s: 1.5}
                 - query: {name: find_pick, text: "${pick}", result: "{pick_obj}"}
-                - subtree: {file: recover_tracking, name: ensure_pick, args: {object: "{pick_obj.name}"}}
-                - grasp: {name: pick, object: "{pick_obj.name}"}
+                - subtree: {file: pick, name: pick, args: {object: "{pick_obj.name}"}}
                 - query: {name: find_place, text: "${place}", result: "{place_obj}"}
                 - retry:
                     name: place_retry

@@ -34,8 +34,7 @@ tree:
                 - human_perturb: {name: human, tier: "${tier}"}
                 - wait_until_still: {name: settle, still_s: 1.5}
                 - query: {name: find_iron, text: the clothes iron, result: "{pick}"}
-                - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "{pick.name}"}}
-                - grasp: {name: pick, object: "{pick.name}"}
+                - subtree: {file: pick, name: pick, args: {object: "{pick.name}"}}
                 - query: {name: find_shelf, text: the shelf, result: "{dest}"}
                 - place: {name: place, onto: "{dest.name}"}
                 - move_joints: {name: clear_view, pose: home}

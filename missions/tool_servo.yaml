@@ -47,7 +47,7 @@ tree:
                 tip: [0.17, 0.0, 0.075]
                 axis: [1.0, 0.0, 0.0]
                 direction: [1.0, 0.0, 0.0]
-                offset: [-0.05, 0.0, 0.12]
+                offset: [-0.05, 0.0, 0.30]  # high enough that a 30-degree turn keeps the drill out of the table
                 duration_s: "${duration}"
             - sequence:
                 name: human

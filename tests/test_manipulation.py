@@ -136,3 +136,42 @@ def test_a_lost_object_is_relocalised_by_the_recovery_subtree(write, tmp_path):
     truth = metrics["tracking"]["truth"]["per_object"]["clothes_iron"]
     assert truth["frames"] > 5
     assert (tmp_path / "run/tracking.png").is_file()
+
+
+def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write, tmp_path):
+    """The person moves the iron while the arm reaches for it: both grasp candidates close
+    on air, grasp tells the tracker the iron is not there, and the pick subtree's retry
+    grasps it where it is now."""
+    path = write(
+        "air.yaml",
+        """
+        mission: air
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 200}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 2, iterations: 4}
+              - parallel:
+                  policy: all
+                  children:
+                    - subtree: {file: pick, name: pick, args: {object: clothes_iron, candidates: 2}}
+                    - sequence:
+                        children:
+                          - wait: {duration: 1.0}
+                          - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
+        """,
+    )
+    from support_teleport import register  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    refuted = [e for e in events if e["event"] == "tracking_refuted"]
+    assert refuted and refuted[0]["empty_closes"] == 2
+    assert [g["ok"] for g in metrics["grasps"]] == [False, True]
+    assert run.world.held is not None and run.world.held.label == "clothes iron"

@@ -10,8 +10,8 @@ import pytest
 from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
-from pogs_bt.perception.tracking.se3 import pose_error, yaw_of
-from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Tracker
+from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
+from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker
 from pogs_bt.sim.oracle_model import oracle_model
 from pogs_bt.sim.scene import yaw_pose
 from pogs_bt.sim.world import SimSettings, SimWorld
@@ -176,3 +176,69 @@ def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
     tr.state, tr.reference = "tracking", 0.45
     tracker._update_state(tr, {"confidence": 0.32, "visible": 1.0}, 0.0)
     assert tr.state == "tracking"  # 0.32 is confident for this object, not for a box
+
+
+def _turned_in_the_fingers(with_axis: bool) -> tuple[float, int]:
+    """The drill lifted (its motion the hint), then turned 30 degrees about its grip axis
+    in one frame and held there: the rotation error (degrees) after four more frames,
+    and how many turns the search found."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="drill_servo"), seed=0)
+    model = oracle_model(world)
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    drill = world.object("drill")
+    lift = np.eye(4)
+    lift[2, 3] = 0.05
+    track = tracker.track("drill")
+    for _ in range(2):
+        drill.T_world_obj = lift @ drill.T_world_obj
+        tracker.step(_frame(clock, world, tracker), {"drill": lift @ track.T_world_obj})
+    T_lifted = drill.T_world_obj.copy()
+    pivot, axis = T_lifted[:3, 3] + [0.0, 0.0, 0.03], T_lifted[:3, 1].copy()
+    turn = np.eye(4)
+    turn[:3, :3] = exp_so3(axis * math.radians(30.0))
+    turn[:3, 3] = pivot - turn[:3, :3] @ pivot
+    drill.T_world_obj = turn @ T_lifted
+    for _ in range(4):  # the arm is still: the carried pose is the last one
+        last = track.T_world_obj.copy()
+        hint = Hint(last, pivot=pivot, axis=axis) if with_axis else last
+        tracker.step(_frame(clock, world, tracker), {"drill": hint})
+    _, rot = pose_error(track.T_world_obj, truth()["drill"])
+    return math.degrees(rot), tracker.turns_found
+
+
+def test_a_tool_turned_in_the_fingers_is_found_by_the_turn_search():
+    """Measured in the servo mission: a 30-degree turn in the gripper left the optimiser
+    in a local minimum ~20 degrees off for seconds. With the grip axis in the hint, the
+    turns about it are searched and the error closes."""
+    searched, found = _turned_in_the_fingers(with_axis=True)
+    plain, none_found = _turned_in_the_fingers(with_axis=False)
+    assert found >= 1 and none_found == 0
+    assert searched < 8.0, searched
+    assert searched < plain, (searched, plain)
+
+
+def test_a_refuted_place_is_not_searched_again(setup):
+    """A grasp closed on air where the iron was tracked: it is lost, and a search may not
+    put it back there (here the place is its true one, so the search must look past the
+    best-scoring pose in the scene), until the refutation expires."""
+    clock, world, model = setup
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    iron = tracker.track("clothes_iron")
+    assert iron.state == TRACKING
+    where = iron.T_world_obj[:3, 3].copy()
+    obs = _frame(clock, world, tracker)
+    tracker.refute("clothes_iron", where, obs.t)
+    assert iron.state == LOST and iron.losses == 1
+    found = tracker.relocalize(obs, ["clothes_iron"])["clothes_iron"]
+    away = np.linalg.norm(iron.T_world_obj[:2, 3] - where[:2])
+    assert (found and away >= tracker.cfg.refuted_radius) or (not found and iron.state == LOST)
+    later = _frame(clock, world, tracker, dt=tracker.cfg.refuted_for_s + 1.0)
+    assert tracker.relocalize(later, ["clothes_iron"])["clothes_iron"]
+    assert np.linalg.norm(iron.T_world_obj[:3, 3] - where) < 0.02  # found at home again
+    elsewhere = _frame(clock, world, tracker)  # refuting a place it is not at: still tracked
+    tracker.refute("clothes_iron", where + np.array([0.3, 0.0, 0.0]), elsewhere.t)
+    assert iron.state == TRACKING

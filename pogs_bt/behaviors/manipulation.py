@@ -240,6 +240,7 @@ class Grasp(JobBehaviour):
         from pogs_bt.perception.grasping.antipodal import GripperGeometry, sample_grasps
 
         p = self.params()
+        self._empty_closes = 0  # candidates that closed on nothing (see on_failure)
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
         model = self.rt.services["scene_model"]
@@ -250,6 +251,7 @@ class Grasp(JobBehaviour):
         robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
         planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
         pts, normals = object_points(self.rt, p.object)
+        self._planned_on = object_pose(self.rt, p.object)  # where the grasps are aimed
         centre = pts.mean(0)
         obstacles = others_points(self.rt, p.object, centre)
         stroke = getattr(gripper, "stroke", 0.085)
@@ -314,6 +316,7 @@ class Grasp(JobBehaviour):
 
                 def holding() -> str | None:
                     if not gripper.object_detected():
+                        self._empty_closes += 1
                         return f"gripper closed to {gripper.width() * 1000:.0f} mm: nothing held"
                     self._record_held(name, T)
                     return None
@@ -369,9 +372,16 @@ class Grasp(JobBehaviour):
         return Status.SUCCESS
 
     def on_failure(self, message: str) -> Status:
+        name = self.params().object
         self.rt.metrics.setdefault("grasps", []).append(
-            {"object": self.params().object, "ok": False, "why": message}
+            {"object": name, "ok": False, "why": message}
         )
+        svc = self.rt.services.get("tracking")
+        if self._empty_closes >= 2 and svc is not None:
+            # two grasps closed on air where the object was tracked: it is not there. The
+            # tracker is told, so a retry searches instead of grasping the same air again.
+            svc.refute(name, self._planned_on[:3, 3])
+            self.emit("tracking_refuted", object=name, empty_closes=self._empty_closes)
         return Status.FAILURE
 
 

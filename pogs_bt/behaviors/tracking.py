@@ -137,8 +137,13 @@ class Track(PogsBehaviour):
         frame (``T_tcp_now @ inv(T_tcp_then) @ T_tracked``), not reset to the grip
         recorded at the grasp: a tool turned in the hand stays turned in the warm start,
         so the tracker follows a 30-degree turn over frames instead of restarting from
-        the old grip every frame. Lost or not yet tracked: the recorded grip."""
-        out = dict(self.rt.services.pop("hints", {}) or {})
+        the old grip every frame. Lost or not yet tracked: the recorded grip. The held
+        object's hint carries the grip axis (TCP y, the line between the finger pads,
+        through the TCP): the one axis a tool can turn about in the fingers, which the
+        tracker searches when the fit degrades."""
+        from pogs_bt.perception.tracking.tracker import Hint
+
+        out: dict[str, Any] = dict(self.rt.services.pop("hints", {}) or {})
         held = self.rt.services.get("held")
         if not held:
             self._tcp_then = None
@@ -156,7 +161,7 @@ class Track(PogsBehaviour):
             except KeyError:
                 pass
         self._tcp_then = (held["name"], T_tcp)
-        out[held["name"]] = hint
+        out[held["name"]] = Hint(hint, pivot=T_tcp[:3, 3].copy(), axis=T_tcp[:3, 1].copy())
         return out
 
     def _robot_pixels(self, frame: Any) -> np.ndarray:
@@ -216,6 +221,9 @@ class TrackingOk(Condition):
             tr = svc.tracker.track(p.object)
         except KeyError as exc:
             self.feedback_message = str(exc)
+            return Status.FAILURE
+        if svc.refute_pending(p.object):
+            self.feedback_message = f"{p.object}: not where tracked (a grasp found nothing)"
             return Status.FAILURE
         ok_states = {"tracking", "uncertain"} if p.allow_uncertain else {"tracking"}
         ok = tr.state in ok_states and (

@@ -2,7 +2,8 @@ subtree: reset_object
 description: >
   The second half of an object reset: pick the object up again from wherever it was
   placed and put it back on the table where the scan saw it. Grasp candidates are
-  retried inside grasp; the whole is retried once more from a fresh grasp plan.
+  retried inside grasp; the whole is retried once more from a fresh grasp plan, after
+  making sure the object is tracked (a grasp on air marks it lost: see pick).
 params:
   object: {description: "Object name."}
   attempts: {default: 2, description: "Grasp-and-place attempts."}
@@ -14,5 +15,6 @@ tree:
       sequence:
         name: pick_and_put_back
         children:
+          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
           - grasp: {name: regrasp, object: "${object}"}
           - place: {name: put_back, onto: table}

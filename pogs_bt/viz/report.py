@@ -20,6 +20,7 @@ TIMELINE_EVENTS = {
     "query_failed": "query failed",
     "relocalized": "re-localised",
     "relocalize_failed": "re-localisation failed",
+    "tracking_refuted": "grasp found nothing there",
     "grasped": "grasped",
     "placed": "placed",
     "verified": "verified",

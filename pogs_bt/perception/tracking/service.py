@@ -64,6 +64,7 @@ class TrackingService:
     _last_reloc: dict[str, float] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     reloc_results: list[dict] = field(default_factory=list)
+    _refutes: list[tuple[str, Any]] = field(default_factory=list)
     # simulation only, for metrics: the true pose of each tracked object (our frames)
     truth: Callable[[], dict[str, Any]] | None = None
     # predicted poses for the warm start (the held object moves with the arm)
@@ -77,6 +78,18 @@ class TrackingService:
             self._reloc_request = (
                 set(names) if names else {t.name for t in self.tracker.tracks if t.state == LOST}
             )
+
+    def refute(self, name: str, where: Any) -> None:
+        """The object is not at ``where`` (touch says so): see :meth:`Tracker.refute`.
+        Applied before the next step, on the tracking thread."""
+        with self._lock:
+            self._refutes.append((name, where))
+
+    def refute_pending(self, name: str) -> bool:
+        """A refutation not yet applied: the tracked pose is not to be trusted until the
+        next step has taken it in (the tree must not grasp at the same air again)."""
+        with self._lock:
+            return any(n == name for n, _ in self._refutes)
 
     def stop(self) -> None:
         self.stopped = True
@@ -130,6 +143,12 @@ class TrackingService:
             out["start"] = self.tracker.start(obs)
             self.started = True
         else:
+            with self._lock:
+                refutes, self._refutes = self._refutes, []
+            for name, where in refutes:
+                self.tracker.refute(name, where, obs.t)
+                if self.tracker.track(name).state == LOST:
+                    reloc = (reloc or set()) | {name}
             self.tracker.step(obs, self.hint() if self.hint is not None else None)
             if reloc:
                 out["relocalized"] = self.tracker.relocalize(obs, sorted(reloc))

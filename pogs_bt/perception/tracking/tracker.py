@@ -45,6 +45,7 @@ from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
 from pogs_bt.perception.splat.rasterize import rasterize
 from pogs_bt.perception.tracking.se3 import (
     ROTATION,
+    exp_so3,
     extrapolate,
     left_matrix,
     quat_exp,
@@ -85,7 +86,28 @@ class TrackerConfig:
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     reference_full: float = 0.6  # a reference confidence at or above this: thresholds as set
     reference_floor: float = 0.5  # thresholds scale down with the reference to this fraction
+    # a held object whose fit falls below this fraction of its reference may have turned in
+    # the fingers: turns about the grip axis by these angles (both ways) are tried
+    turn_search_below: float = 0.85
+    turn_search_deg: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0)
+    turn_refine: int = 2  # best-scoring turns refined
+    turn_margin: float = 0.05  # a turn replaces the followed pose when this much more confident
+    # a place refuted by touch (a grasp there closed on nothing) is not searched again
+    # within this radius (m) for this long (s of tracker time)
+    refuted_radius: float = 0.06
+    refuted_for_s: float = 60.0
     seed: int = 0
+
+
+@dataclass(frozen=True)
+class Hint:
+    """A predicted pose that beats constant velocity, with the axis the object may turn
+    about: a tool held between two fingers slips by turning about the line through the
+    finger pads (a person twisting it, a collision), and nowhere else."""
+
+    T_world_obj: np.ndarray
+    pivot: np.ndarray | None = None  # a point on the turn axis, world frame (m)
+    axis: np.ndarray | None = None  # the turn axis' direction, world frame
 
 
 @dataclass
@@ -195,6 +217,8 @@ class Tracker:
         self._bg_last: tuple[Observation, tuple] | None = None
         self._host_last: tuple[Observation, dict[str, Any]] | None = None
         self._hinted: set[str] = set()  # objects given a hint on the last step
+        self.turns_found = 0  # held objects found turned in the fingers (_turn_search)
+        self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         self._local_top = [
@@ -568,11 +592,15 @@ class Tracker:
     def step(
         self, obs: Observation, hints: dict[str, np.ndarray] | None = None
     ) -> list[ObjectTrack]:
-        """One frame. ``hints``: predicted poses that beat constant velocity (an object
-        held in the gripper moves with the arm), used as the warm start."""
+        """One frame. ``hints``: predicted poses (4x4 or :class:`Hint`) that beat constant
+        velocity (an object held in the gripper moves with the arm), used as the warm
+        start; a hint with a turn axis whose fit degrades gets a turn search."""
         t0 = time.perf_counter()
         c = self.cfg
-        hints = hints or {}
+        hints = {
+            n: h if isinstance(h, Hint) else Hint(np.asarray(h, float))
+            for n, h in (hints or {}).items()
+        }
         for tr in self.tracks:
             if tr.name in hints and tr.state == LOST:  # a hint is evidence of where it is
                 tr.state, tr.low_frames = UNCERTAIN, 0
@@ -586,7 +614,7 @@ class Tracker:
         guess = []
         for tr in self.tracks:
             if tr.name in hints:
-                guess.append(np.asarray(hints[tr.name], float))
+                guess.append(hints[tr.name].T_world_obj)
             elif tr.state == TRACKING and c.extrapolate > 0:
                 guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
             else:
@@ -596,6 +624,10 @@ class Tracker:
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
+        for g in moving:
+            hint = hints.get(self.tracks[g].name)
+            if hint is not None and hint.axis is not None:
+                self._turn_search(obs, g, poses, evidence, hint)
         for g, tr in enumerate(self.tracks):
             if g in moving:
                 tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
@@ -604,6 +636,52 @@ class Tracker:
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
+
+    def _turn_search(
+        self,
+        obs: Observation,
+        g: int,
+        poses: list[np.ndarray],
+        evidence: list[dict[str, float]],
+        hint: Hint,
+    ) -> None:
+        """A held object fits worse than its reference: try it turned about the grip axis.
+
+        Measured in the servo mission: the drill turned 30 degrees in the fingers within
+        0.8 s, the optimiser followed 5-10 degrees of it and settled in a local minimum
+        (confidence 0.45 against 0.70 before the turn) for seconds, or drifted to 55
+        degrees. The turns are scored cheaply (:meth:`_score`), the best few refined like
+        a frame and assessed; the best replaces the followed pose only when clearly more
+        confident. Updates ``poses[g]`` and ``evidence[g]`` in place.
+        """
+        c = self.cfg
+        ev = evidence[g]
+        tr = self.tracks[g]
+        if ev["visible"] < c.min_visible or ev["confidence"] >= c.turn_search_below * tr.reference:
+            return
+        axis = np.asarray(hint.axis, float)
+        axis = axis / (np.linalg.norm(axis) + 1e-12)
+        pivot = np.asarray(hint.pivot if hint.pivot is not None else poses[g][:3, 3], float)
+        hyps = []
+        for deg in c.turn_search_deg:
+            for sign in (1.0, -1.0):
+                turn = np.eye(4)
+                turn[:3, :3] = exp_so3(axis * math.radians(sign * deg))
+                turn[:3, 3] = pivot - turn[:3, :3] @ pivot
+                T = turn @ poses[g]
+                hyps.append((self._score(obs, g, T), T))
+        hyps.sort(key=lambda h: -h[0])
+        best_conf, best = ev["confidence"] + c.turn_margin, None
+        for _, T in hyps[: c.turn_refine]:
+            trial = list(poses)
+            trial[g] = T
+            refined, _ = self._optimise(obs, trial, [g], c.iterations)
+            trial_ev = self._assess(obs, refined)[g]
+            if trial_ev["confidence"] > best_conf:
+                best_conf, best = trial_ev["confidence"], (refined[g], trial_ev)
+        if best is not None:
+            poses[g], evidence[g] = best
+            self.turns_found += 1
 
     def _overlap(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """Would objects g and h at these poses be in one place? (cores closer than their
@@ -751,6 +829,7 @@ class Tracker:
                 hyp
                 for hyp in hyps
                 if not any(self._overlap(g, hyp[1], h, self.tracks[h].T_world_obj) for h in others)
+                and not self._is_refuted(tr, hyp[1], obs.t)
             ]
             hyps.sort(key=lambda h: -h[0])
             best_conf, best_T = -1.0, None
@@ -760,6 +839,8 @@ class Tracker:
                 refined, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
                 if any(self._overlap(g, refined[g], h, poses[h]) for h in others):
                     continue  # where another tracked object already is
+                if self._is_refuted(tr, refined[g], obs.t):
+                    continue  # the refinement slid back to where a grasp found nothing
                 ev = self._assess(obs, refined)[g]
                 if ev["confidence"] > best_conf:
                     best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
@@ -781,6 +862,28 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    def refute(self, name: str, where: np.ndarray, t: float) -> None:
+        """Touch says the object is not at ``where`` (a grasp planned on it there closed
+        on nothing): a search does not put it back within ``refuted_radius`` of that place
+        for ``refuted_for_s``, and if it is still tracked there it is lost. Without this a
+        search finds the same look-alike again (seen: the iron "found" at 0.56 confidence
+        45 cm from where it was, and grasped at until the loop gave up). Tracked somewhere
+        else by now (it was moved while the arm reached): only the place is remembered."""
+        tr = self.track(name)
+        xyz = np.asarray(where, float)[:3].copy()
+        self._refuted.setdefault(name, []).append((t, xyz))
+        if tr.state != LOST and self._is_refuted(tr, tr.T_world_obj, t):
+            tr.state, tr.low_frames, tr.steady = LOST, 0, 0
+            tr.losses += 1
+
+    def _is_refuted(self, tr: ObjectTrack, T: np.ndarray, t: float) -> bool:
+        c = self.cfg
+        return any(
+            t - when <= c.refuted_for_s
+            and float(np.linalg.norm(T[:2, 3] - xyz[:2])) < c.refuted_radius
+            for when, xyz in self._refuted.get(tr.name, ())
+        )
 
     def start(self, obs: Observation) -> dict[str, bool]:
         """First frame: refine from the scan poses; search for every object that does not

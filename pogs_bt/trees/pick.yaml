@@ -1,0 +1,21 @@
+subtree: pick
+description: >
+  Grasp an object whose tracked pose may be wrong. First make sure it is tracked
+  (recover_tracking: search, then rescan), then grasp it. When the grasp's candidates
+  close on nothing, grasp tells the tracker the object is not where it is tracked
+  (it is marked lost and that place is not searched again for a while), and the whole
+  is tried again: the retry searches instead of grasping the same air twice.
+params:
+  object: {description: "Object name, e.g. the query result's name."}
+  attempts: {default: 2, description: "Track-then-grasp attempts."}
+  candidates: {default: 6, description: "Grasp candidates per attempt."}
+tree:
+  retry:
+    name: pick_attempts
+    attempts: "${attempts}"
+    child:
+      sequence:
+        name: tracked_then_grasp
+        children:
+          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
+          - grasp: {name: grasp, object: "${object}", candidates: "${candidates}"}
