@@ -71,6 +71,9 @@ def execute(run: Run, context: AbstractContextManager[Any] | None = None) -> tup
                 fin()
             except Exception as exc:  # a failed plot must not hide the run's records
                 run.runtime.metrics.setdefault("finalizer_errors", []).append(repr(exc))
+        collisions = getattr(run.world, "collision_report", None)
+        if callable(collisions):
+            run.runtime.metrics["simulator"] = collisions()
         close = getattr(run.world, "close", None)
         if callable(close):
             close()

@@ -221,6 +221,27 @@ def test_the_human_turns_a_held_tool_in_the_gripper():
     assert angle == pytest.approx(25.0, abs=1e-6)
 
 
+def test_a_held_object_pushed_into_the_table_is_recorded():
+    """The simulator does not stop a held object at the table, so it reports each time
+    one went in (how deep, how long): a run that would have hit the table says so."""
+    world = make_world("drill_servo", depth="none")
+    drill = world.object("drill")
+    world.held = drill
+    on_table = np.linalg.inv(world.tcp_pose()) @ drill.T_world_obj  # resting: touching
+    down = np.eye(4)
+    down[2, 3] = -0.05
+    T_tcp_world = np.linalg.inv(world.tcp_pose())
+    for offset, seconds in ((on_table, 0.5), (T_tcp_world @ down @ drill.T_world_obj, 0.5)):
+        world.set_held_offset(offset)
+        world.clock.advance(seconds)
+    world.set_held_offset(on_table)
+    world.clock.advance(0.5)
+    report = world.collision_report()
+    assert report["held_object_in_table"] == 1
+    assert report["max_depth_cm"] == pytest.approx(5.0, abs=0.6)
+    assert 0.3 < report["seconds"] < 0.7
+
+
 def test_same_seed_same_frames_and_another_seed_differs():
     a = make_world("iron_shelf", seed=5).cameras["static"].read()
     b = make_world("iron_shelf", seed=5).cameras["static"].read()

@@ -165,6 +165,10 @@ class SimWorld:
         self.held: SimObject | None = None
         self.T_tcp_held = np.eye(4)
         self._pending: physics.GraspContact | None = None
+        # the simulator does not stop a held object at the table (no rigid-body contact
+        # while held); each time one goes into it is recorded, so a run that would have
+        # hit the table on a real robot says so (see collision_report)
+        self.held_in_table: list[dict] = []
         self._place_objects()
         self.gripper.contact_width = self._contact_width
         self.gripper.on_close = self._on_close
@@ -239,8 +243,27 @@ class SimWorld:
         obj.T_world_obj = physics.settle(obj, self.objects, self.table_z)
 
     def _carry(self, t_from: float, t_to: float) -> None:
-        if self.held is not None:
-            self.held.T_world_obj = self.tcp_pose() @ self.T_tcp_held
+        if self.held is None:
+            return
+        self.held.T_world_obj = self.tcp_pose() @ self.T_tcp_held
+        depth = self.table_z - float(self.held.world_vertices()[:, 2].min())
+        last = self.held_in_table[-1] if self.held_in_table else None
+        if depth > 0.005:  # 5 mm: more than a mesh's rounding
+            if last is not None and last["until"] >= t_from - 1e-9:
+                last["until"], last["depth_m"] = t_to, max(last["depth_m"], depth)
+            else:
+                self.held_in_table.append(
+                    {"t": t_from, "until": t_to, "object": self.held.label, "depth_m": depth}
+                )
+
+    def collision_report(self) -> dict:
+        """Times a held object was inside the table (a real robot would have hit it)."""
+        eps = self.held_in_table
+        return {
+            "held_object_in_table": len(eps),
+            "max_depth_cm": round(100 * max((e["depth_m"] for e in eps), default=0.0), 2),
+            "seconds": round(sum(e["until"] - e["t"] for e in eps), 2),
+        }
 
     def set_held_offset(self, T_tcp_obj: np.ndarray) -> None:
         """Used by the human turning a tool in the hand."""

@@ -144,6 +144,14 @@ def report_text(run_dir: str | Path) -> str:
             f"  held-out PSNR {m['heldout_psnr']}  Rand {m['rand']}  "
             f"query accuracy {m['query_accuracy']}  objects {m['objects']}",
         ]
+    sim = metrics.get("simulator") or {}
+    if sim.get("held_object_in_table"):
+        lines += [
+            "",
+            f"simulator: a held object went into the table {sim['held_object_in_table']} "
+            f"time(s), up to {sim['max_depth_cm']} cm, {sim['seconds']} s in all "
+            "(a real robot would have hit it)",
+        ]
     events_path = run_dir / "events.jsonl"
     if events_path.is_file():
         lines += ["", "timeline"]
