@@ -10,7 +10,7 @@ params:
   model: oracle      # "oracle": the true meshes (fast); "": scan and train here
   turn: 15
   turns: 1           # pairs of turns (clockwise, then back); for statistics, e.g. 12
-  duration: 40       # s of servoing: at least 13 + 14 x turns
+  duration: 40       # s of servoing: at least 15 + 16 x turns (each turn takes ~0.8 s, then 7 s)
 world: {backend: sim, scene: drill_servo}
 executive: {rate_hz: 20, max_duration_s: 600}
 blackboard:

@@ -160,3 +160,35 @@ def test_clusters_the_masks_call_background_are_not_objects():
     assert (ids[200:] == -1).all() and (ids[:200] == 0).all()
     kept = build_objects(means, np.ones(400), np.repeat([0, 1], 200))  # no masks: no evidence
     assert len(kept) == 2
+
+
+def test_faint_floaters_away_from_an_objects_opaque_core_are_background():
+    """Two boxes of opaque Gaussians with faint ones around them: faint ones within 3 cm
+    of a box stay with it, those 6 cm out (floaters the embeddings carried in) go to the
+    background."""
+    rng = np.random.default_rng(0)
+    boxes = [np.array([-0.5, 0.0, 0.05]), np.array([-0.5, 0.3, 0.05])]
+    means, opac, emb, part = [], [], [], []
+    for k, centre in enumerate(boxes):
+        code = np.eye(4)[k]
+        core = centre + rng.uniform(-0.03, 0.03, (300, 3))
+        top = centre + np.array([0.0, 0.0, 0.03])
+        near = top + rng.uniform([-0.03, -0.03, 0.005], [0.03, 0.03, 0.02], (60, 3))
+        far = top + rng.uniform([-0.01, -0.01, 0.06], [0.01, 0.01, 0.07], (60, 3))
+        for pts, o, what in ((core, 0.9, "core"), (near, 0.08, "near"), (far, 0.08, "far")):
+            means.append(pts)
+            opac.append(np.full(len(pts), o))
+            emb.append(np.tile(code, (len(pts), 1)) + rng.normal(0, 0.01, (len(pts), 4)))
+            part += [(k, what)] * len(pts)
+    means, opac, emb = np.concatenate(means), np.concatenate(opac), np.concatenate(emb)
+    background = np.array([0.0, 0.0, 0.0, -1.0])
+    found = cluster_gaussians(means, emb, opac, background, 0.0, ClusterConfig(min_opacity=0.05))
+    for k in range(2):
+        ids = {
+            what: found[[i for i, p in enumerate(part) if p == (k, what)]]
+            for what in ("core", "near", "far")
+        }
+        obj = np.bincount(ids["core"][ids["core"] >= 0]).argmax()
+        assert (ids["core"] == obj).mean() > 0.95  # (DBSCAN's connectivity drops stray specks)
+        assert (ids["near"] == obj).mean() > 0.95
+        assert (ids["far"] == -1).all()
