@@ -78,6 +78,59 @@ def run(model, backend: str, frames: int, width: int, iterations: int) -> dict:
     }
 
 
+def phase_breakdown(model, backend: str, frames: int, width: int, iterations: int) -> None:
+    """Where a step's time goes: each phase timed with the GPU drained before and after
+    (slower in all than an untimed step, but it shows the fixed cost beside the
+    per-iteration one), then the top operators by self CPU time from torch.profiler."""
+    tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend=backend))
+    sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
+    spent: dict[str, list[float]] = {}
+    for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_pose_tensors"):
+        fn = getattr(tracker, name)
+
+        def timed(*a, _fn=fn, _name=name, **kw):
+            sync()
+            t0 = time.perf_counter()
+            out = _fn(*a, **kw)
+            sync()
+            spent.setdefault(_name, []).append(time.perf_counter() - t0)
+            return out
+
+        setattr(tracker, name, timed)
+    T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
+    true = [t.T_world_obj.copy() for t in tracker.tracks]
+    totals = []
+    for k in range(frames):
+        for T in true:
+            T[:3, :3] = rot_z(math.radians(1.0)) @ T[:3, :3]
+            T[:3, 3] += [0.004, 0.002, 0.0]
+        obs = synthetic_obs(tracker, true, T_cam, width, 0.2 * k)
+        if k == 3:
+            spent.clear()
+            totals.clear()
+        sync()
+        t0 = time.perf_counter()
+        tracker.step(obs)
+        sync()
+        totals.append(time.perf_counter() - t0)
+    print(f"phases ({backend}, {iterations} iterations, width {width}), median ms per step:")
+    print(f"  step total {1000 * np.median(totals):.2f}")
+    for name, ts in spent.items():
+        per_step = len(ts) / max(len(totals), 1)
+        print(f"  {name:18s} {1000 * np.median(ts):.2f} x {per_step:.1f} a step")
+    from torch.profiler import ProfilerActivity, profile
+
+    acts = [ProfilerActivity.CPU] + (
+        [ProfilerActivity.CUDA] if tracker.device.type == "cuda" else []
+    )
+    obs = synthetic_obs(tracker, true, T_cam, width, 0.2 * frames)
+    with profile(activities=acts) as prof:
+        for _ in range(5):
+            tracker.step(obs)
+        sync()
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=25))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("model")
@@ -85,8 +138,15 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument(
+        "--phases", action="store_true", help="time each phase of a step and profile it"
+    )
     args = ap.parse_args()
     model = SceneModel.load(args.model, args.device)
+    if args.phases:
+        backend = "gsplat" if args.device == "cuda" else "torch"
+        phase_breakdown(model, backend, args.frames, args.width, args.iterations)
+        return
     backends = ["torch"] + (["gsplat"] if args.device == "cuda" else [])
     rows = [run(model, b, args.frames, args.width, args.iterations) for b in backends]
     name = torch.cuda.get_device_name() if args.device == "cuda" else "cpu"
