@@ -242,3 +242,54 @@ def test_a_refuted_place_is_not_searched_again(setup):
     elsewhere = _frame(clock, world, tracker)  # refuting a place it is not at: still tracked
     tracker.refute("clothes_iron", where + np.array([0.3, 0.0, 0.0]), elsewhere.t)
     assert iron.state == TRACKING
+
+
+def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(write, tmp_path):
+    """After a grasp, the tracking warm start for the held drill is its last tracked pose
+    carried by the arm's motion since that frame (not reset to the grasp-time grip), with
+    the grip axis (TCP y through the TCP) for the turn search."""
+    from pogs_bt.behaviors.tracking import Track
+    from pogs_bt.mission import load
+    from pogs_bt.runner import execute, prepare
+
+    path = write(
+        "hold.yaml",
+        """
+        mission: hold
+        world: {backend: sim, scene: drill_servo}
+        executive: {rate_hz: 20, max_duration_s: 60}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 5, objects: [drill]}
+              - grasp: {object: drill, lift: 0.15}
+        """,
+    )
+    run = prepare(load(path), tmp_path / "run")
+    result, _ = execute(run)
+    assert result.exit_code == 0, result.message
+    (track,) = [
+        b
+        for b in run.executive.root.iterate()
+        if isinstance(b, Track) and b.params().action == "start"
+    ]
+    robot = run.runtime.service("robot")
+    tracked = run.runtime.services["tracking"].tracker.track("drill")
+    tracked.state = TRACKING
+    first = track._held_hint()["drill"]  # the carried pose starts from this frame's TCP
+    T_tcp = robot.kin.fk(robot.state().q)
+    assert isinstance(first, Hint)
+    np.testing.assert_allclose(first.axis, T_tcp[:3, 1])
+    np.testing.assert_allclose(first.pivot, T_tcp[:3, 3])
+    turned = tracked.T_world_obj.copy()  # as if tracking had found the tool turned
+    turned[:3, :3] = exp_so3(T_tcp[:3, 1] * 0.3) @ turned[:3, :3]
+    tracked.T_world_obj = turned
+    robot.q = robot.q + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])  # the arm moves on
+    T_now = robot.kin.fk(robot.state().q)
+    carried = track._held_hint()["drill"].T_world_obj
+    np.testing.assert_allclose(carried, T_now @ np.linalg.inv(T_tcp) @ turned, atol=1e-9)
+    grip = T_now @ run.runtime.services["held"]["T_tcp_obj"]
+    assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
