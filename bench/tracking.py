@@ -39,7 +39,7 @@ from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.self_filter import robot_pixels
 from pogs_bt.perception.tracking.icp import ICPTracker
 from pogs_bt.perception.tracking.se3 import pose_error, yaw_of
-from pogs_bt.perception.tracking.tracker import LOST, Tracker, TrackerConfig
+from pogs_bt.perception.tracking.tracker import LOST, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 
@@ -155,7 +155,8 @@ def evaluate(name, poses_per_frame, frames, model, offsets, lost_flags=None):
 def run_ours(model, rec: Recording, args) -> tuple[list[dict], list[float], int, int]:
     """Our tracker over a recording, as the missions run it: self-filtered frames, the
     arm's motion as the hint for a held object, a search whenever something is lost."""
-    tracker = Tracker(model, TrackerConfig(iterations=args.iterations, width=args.width))
+    cfg = TrackerConfig(iterations=args.iterations, width=args.width, yaw_search=args.yaw_search)
+    tracker = Tracker(model, cfg)
     names = {t.name for t in tracker.tracks}
     label_of = {n: v["label"] for n, v in model.meta.get("sim_truth", {}).items()}
     poses, times, T_tcp_obj = [], [], {}
@@ -168,7 +169,8 @@ def run_ours(model, rec: Recording, args) -> tuple[list[dict], list[float], int,
                 if held is not None and label_of.get(t.name) == held:
                     T_tcp_obj[t.name] = np.linalg.inv(T_tcp) @ t.T_world_obj
         else:
-            tracker.step(obs, {n: T_tcp @ off for n, off in T_tcp_obj.items()})
+            grip = {"pivot": T_tcp[:3, 3], "axis": T_tcp[:3, 1]}  # as the missions give it
+            tracker.step(obs, {n: Hint(T_tcp @ off, **grip) for n, off in T_tcp_obj.items()})
             if any(t.state == LOST for t in tracker.tracks):
                 tracker.relocalize(obs)
         times.append(time.perf_counter() - t0)
@@ -223,6 +225,12 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--width", type=int, default=160)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument(
+        "--no-yaw-search",
+        dest="yaw_search",
+        action="store_false",
+        help="leave out the search about world up when an object's fit degrades",
+    )
     args = ap.parse_args()
     rows = []
     for i, kind in enumerate(args.sequences):

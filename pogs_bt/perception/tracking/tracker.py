@@ -21,7 +21,12 @@ the best few refined with the same optimiser; never where another tracked object
 
 Pixels the caller marks as not showing objects (the robot, drawn from its joint angles:
 :mod:`pogs_bt.perception.self_filter`) carry no evidence. A hint (the held object moves
-with the arm) is the warm start; when it ends the object starts at rest.
+with the arm) is the warm start; when it ends the object starts at rest. When an
+object's fit falls well below its reference, turns about one axis are tried (scored
+cheaply, the best two refined): the grip axis for a held tool (:class:`Hint`), world up
+for an object on the table; the optimiser alone follows a few degrees a frame and
+settles in a local minimum after a quick 30-degree turn. A place that touch refuted (a
+grasp closed on nothing there, :meth:`Tracker.refute`) is not searched for a while.
 Confidence thresholds scale with each object's confidence at the start (its
 reference), and two estimates in one place lose the fresher one.
 
@@ -92,6 +97,9 @@ class TrackerConfig:
     turn_search_deg: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0)
     turn_refine: int = 2  # best-scoring turns refined
     turn_margin: float = 0.05  # a turn replaces the followed pose when this much more confident
+    # the same search about world up for an object not held (a person turning it on the
+    # table faster than the optimiser's step follows)
+    yaw_search: bool = True
     # a place refuted by touch (a grasp there closed on nothing) is not searched again
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
@@ -143,6 +151,9 @@ class ObjectTrack:
     # can explain this object at all (thin rack legs give poorer stereo than a box)
     reference: float = 1.0
     steady: int = 0  # frames followed since the track was last (re)found
+    # confidence over the last frames (moving average): a sudden drop below it is what
+    # starts a turn search; a level the object always fits at does not
+    recent: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -628,11 +639,15 @@ class Tracker:
             hint = hints.get(self.tracks[g].name)
             if hint is not None and hint.axis is not None:
                 self._turn_search(obs, g, poses, evidence, hint)
+            elif hint is None and c.yaw_search and self.tracks[g].state == TRACKING:
+                up = Hint(poses[g], pivot=poses[g][:3, 3].copy(), axis=np.array([0.0, 0.0, 1.0]))
+                self._turn_search(obs, g, poses, evidence, up)
         for g, tr in enumerate(self.tracks):
             if g in moving:
                 tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
             self._update_state(tr, evidence[g], obs.t)
             tr.steady = tr.steady + 1 if tr.state != LOST else 0
+            tr.recent = tr.confidence if tr.steady <= 1 else 0.8 * tr.recent + 0.2 * tr.confidence
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
@@ -645,7 +660,8 @@ class Tracker:
         evidence: list[dict[str, float]],
         hint: Hint,
     ) -> None:
-        """A held object fits worse than its reference: try it turned about the grip axis.
+        """An object's fit dropped (below ``turn_search_below`` of its reference and of
+        its recent level): try it turned about the hint's axis (a held tool: the grip).
 
         Measured in the servo mission: the drill turned 30 degrees in the fingers within
         0.8 s, the optimiser followed 5-10 degrees of it and settled in a local minimum
@@ -657,7 +673,8 @@ class Tracker:
         c = self.cfg
         ev = evidence[g]
         tr = self.tracks[g]
-        if ev["visible"] < c.min_visible or ev["confidence"] >= c.turn_search_below * tr.reference:
+        level = min(tr.reference, tr.recent) if tr.steady > 1 else tr.reference
+        if ev["visible"] < c.min_visible or ev["confidence"] >= c.turn_search_below * level:
             return
         axis = np.asarray(hint.axis, float)
         axis = axis / (np.linalg.norm(axis) + 1e-12)
