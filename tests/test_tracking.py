@@ -293,3 +293,33 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     np.testing.assert_allclose(carried, T_now @ np.linalg.inv(T_tcp) @ turned, atol=1e-9)
     grip = T_now @ run.runtime.services["held"]["T_tcp_obj"]
     assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
+
+
+def _turned_on_the_table(yaw_search: bool) -> float:
+    """The iron turned 35 degrees on the table between two frames, then still: its
+    rotation error (degrees) two frames later."""
+    from pogs_bt.perception.tracking.tracker import TrackerConfig
+
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model, TrackerConfig(yaw_search=yaw_search))
+    tracker.start(_frame(clock, world, tracker))
+    tracker.step(_frame(clock, world, tracker))
+    iron = world.object("clothes iron")
+    T = iron.T_world_obj
+    iron.T_world_obj = yaw_pose(T[0, 3], T[1, 3], T[2, 3], yaw_of(T) + math.radians(35.0))
+    for _ in range(2):
+        tracker.step(_frame(clock, world, tracker))
+    return math.degrees(
+        pose_error(tracker.track("clothes_iron").T_world_obj, truth()["clothes_iron"])[1]
+    )
+
+
+def test_an_object_turned_quickly_on_the_table_is_found_by_the_yaw_search():
+    """The optimiser alone follows a quick turn over several frames (measured: 15 degrees
+    off two frames on); the search about world up catches it on the second."""
+    searched, plain = _turned_on_the_table(True), _turned_on_the_table(False)
+    assert searched < 8.0, searched
+    assert plain > searched + 5.0, (searched, plain)

@@ -100,6 +100,7 @@ class TrackerConfig:
     # the same search about world up for an object not held (a person turning it on the
     # table faster than the optimiser's step follows)
     yaw_search: bool = True
+    upright_deg: float = 15.0  # ... for an object standing within this of its scanned tilt
     # a place refuted by touch (a grasp there closed on nothing) is not searched again
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
@@ -228,7 +229,8 @@ class Tracker:
         self._bg_last: tuple[Observation, tuple] | None = None
         self._host_last: tuple[Observation, dict[str, Any]] | None = None
         self._hinted: set[str] = set()  # objects given a hint on the last step
-        self.turns_found = 0  # held objects found turned in the fingers (_turn_search)
+        self.turns_found = 0  # objects found turned by the turn search (_turn_search)
+        self._turned: set[int] = set()  # ... on this step
         self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
@@ -635,22 +637,39 @@ class Tracker:
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
+        self._turned: set[int] = set()
         for g in moving:
             hint = hints.get(self.tracks[g].name)
             if hint is not None and hint.axis is not None:
                 self._turn_search(obs, g, poses, evidence, hint)
-            elif hint is None and c.yaw_search and self.tracks[g].state == TRACKING:
+            elif (
+                hint is None
+                and c.yaw_search
+                and self.tracks[g].state == TRACKING
+                and self._upright(g, poses[g])
+            ):
                 up = Hint(poses[g], pivot=poses[g][:3, 3].copy(), axis=np.array([0.0, 0.0, 1.0]))
                 self._turn_search(obs, g, poses, evidence, up)
         for g, tr in enumerate(self.tracks):
             if g in moving:
-                tr.T_prev, tr.T_world_obj = tr.T_world_obj, poses[g]
+                # a turn found by the search is where the object is, not a motion to
+                # continue (most of the jump is catching up with what the optimiser missed)
+                turned = g in self._turned
+                tr.T_prev, tr.T_world_obj = (poses[g] if turned else tr.T_world_obj), poses[g]
             self._update_state(tr, evidence[g], obs.t)
             tr.steady = tr.steady + 1 if tr.state != LOST else 0
             tr.recent = tr.confidence if tr.steady <= 1 else 0.8 * tr.recent + 0.2 * tr.confidence
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
+
+    def _upright(self, g: int, T: np.ndarray) -> bool:
+        """Does object g stand as it was scanned (its up axis within ``upright_deg``)? A
+        turn about world up is how a person moves an object on the table; one lifted and
+        tilted (tier 2) turns about anything, and a yaw search there made things worse
+        (bench tier2, seed 0: 6.4 -> 18.5 degrees)."""
+        cos = float(T[:3, 2] @ self.T0[g][:3, 2])
+        return cos >= math.cos(math.radians(self.cfg.upright_deg))
 
     def _turn_search(
         self,
@@ -699,6 +718,7 @@ class Tracker:
         if best is not None:
             poses[g], evidence[g] = best
             self.turns_found += 1
+            self._turned.add(g)
 
     def _overlap(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """Would objects g and h at these poses be in one place? (cores closer than their
