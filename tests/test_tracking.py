@@ -323,3 +323,25 @@ def test_an_object_turned_quickly_on_the_table_is_found_by_the_yaw_search():
     searched, plain = _turned_on_the_table(True), _turned_on_the_table(False)
     assert searched < 8.0, searched
     assert plain > searched + 5.0, (searched, plain)
+
+
+def test_a_searched_object_must_rest_on_the_table_or_on_another_object(setup):
+    """Where the search may put an object not held: on the table or on top of another
+    tracked object (the iron on the shelf), never in the air (the arm's unexplained
+    stereo points once drew the iron 33 cm up) nor sunk into the table."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    g = next(k for k, t in enumerate(tracker.tracks) if t.name == "clothes_iron")
+    h = next(k for k, t in enumerate(tracker.tracks) if t.name == "shelf")
+    home = tracker.T0[g].copy()
+    assert tracker._supported(g, home)
+    for dz in (0.2, -0.05):
+        moved = home.copy()
+        moved[2, 3] += dz
+        assert not tracker._supported(g, moved), dz
+    shelf = tracker.tracks[h].T_world_obj
+    shelf_top = float(np.percentile((tracker._local_points[h] @ shelf[:3, :3].T)[:, 2], 98))
+    iron_bottom = float(np.percentile((tracker._local_points[g] @ home[:3, :3].T)[:, 2], 2))
+    on_shelf = home.copy()
+    on_shelf[:3, 3] = [shelf[0, 3], shelf[1, 3], shelf[2, 3] + shelf_top - iron_bottom]
+    assert tracker._supported(g, on_shelf)

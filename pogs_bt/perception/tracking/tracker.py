@@ -105,6 +105,9 @@ class TrackerConfig:
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
     refuted_for_s: float = 60.0
+    # a searched-for object rests on something: its bottom within this of the table or of
+    # the top of another tracked object under it (m)
+    support_tolerance: float = 0.03
     seed: int = 0
 
 
@@ -238,6 +241,13 @@ class Tracker:
             float(np.percentile((m_all[o.indices] - T[:3, 3]) @ T[:3, 2], 98))
             for o, T in zip(objects, self.T0, strict=True)
         ]
+        # each object's Gaussians in its own frame (subsampled), for where its bottom is
+        rng = np.random.default_rng(self.cfg.seed)
+        self._local_points = []
+        for o, T in zip(objects, self.T0, strict=True):
+            pts = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
+            keep = rng.choice(len(pts), min(len(pts), 400), replace=False)
+            self._local_points.append(pts[keep])
         # each object's solid core in its own frame, for the "two objects cannot be in one
         # place" check: a radius well inside its footprint, and its height range
         self._core = []
@@ -862,11 +872,13 @@ class Tracker:
                     T[:3, 3] = xyz
                     hyps.append((self._score(obs, g, T), T))
             others = [h for h, t in enumerate(self.tracks) if h != g and t.state != LOST]
+            free = tr.name in self._hinted  # held: may be anywhere the arm is
             hyps = [
                 hyp
                 for hyp in hyps
                 if not any(self._overlap(g, hyp[1], h, self.tracks[h].T_world_obj) for h in others)
                 and not self._is_refuted(tr, hyp[1], obs.t)
+                and (free or self._supported(g, hyp[1]))
             ]
             hyps.sort(key=lambda h: -h[0])
             best_conf, best_T = -1.0, None
@@ -878,6 +890,8 @@ class Tracker:
                     continue  # where another tracked object already is
                 if self._is_refuted(tr, refined[g], obs.t):
                     continue  # the refinement slid back to where a grasp found nothing
+                if not (free or self._supported(g, refined[g])):
+                    continue  # floating: not where an object at rest can be
                 ev = self._assess(obs, refined)[g]
                 if ev["confidence"] > best_conf:
                     best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
@@ -899,6 +913,28 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    def _supported(self, g: int, T: np.ndarray) -> bool:
+        """Could object g rest at pose T? Its bottom (2nd percentile of its points' height)
+        is at the table, or at the top of another tracked object whose footprint it is
+        over. Seen without this: the iron "found" 33 cm up in the air where the arm's
+        stereo points were left unexplained, and grasped at there until the loop failed."""
+        pts = self._local_points[g] @ T[:3, :3].T + T[:3, 3]
+        bottom = float(np.percentile(pts[:, 2], 2))
+        tol = self.cfg.support_tolerance
+        if abs(bottom - self.model.table_z) <= tol:
+            return True
+        centre = pts[:, :2].mean(0)
+        for h, other in enumerate(self.tracks):
+            if h == g or other.state == LOST:
+                continue
+            T_h = other.T_world_obj
+            below = self._local_points[h] @ T_h[:3, :3].T + T_h[:3, 3]
+            lo, hi = below[:, :2].min(0) - 0.02, below[:, :2].max(0) + 0.02
+            over = bool(((centre >= lo) & (centre <= hi)).all())
+            if over and abs(bottom - float(np.percentile(below[:, 2], 98))) <= tol:
+                return True
+        return False
 
     def refute(self, name: str, where: np.ndarray, t: float) -> None:
         """Touch says the object is not at ``where`` (a grasp planned on it there closed
