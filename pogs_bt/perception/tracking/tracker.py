@@ -797,7 +797,9 @@ class Tracker:
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
         """Positions where the object may be: clusters of unexplained points above the
         table, largest first (at the height that puts the object's top at the cluster's
-        top, so an object on a shelf is found on the shelf), plus its last estimate."""
+        top, so an object on a shelf is found on the shelf, and resting on the table, for
+        a cluster whose top is hidden or belongs to something else), plus its last
+        estimate."""
         from sklearn.cluster import DBSCAN
 
         zero = torch.zeros(self.G, 3, device=self.device)
@@ -820,9 +822,15 @@ class Tracker:
                 pts = pts[rng.choice(len(pts), 3000, replace=False)]
             lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
             sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
+            bottom = float(np.percentile(self._local_points[g][:, 2], 2))
+            on_table = self.model.table_z - bottom
             for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
                 c = pts[lab == k]
-                cands.append(np.array([*c[:, :2].mean(0), np.percentile(c[:, 2], 98) - top]))
+                xy = c[:, :2].mean(0)
+                z_top = float(np.percentile(c[:, 2], 98)) - top
+                cands.append(np.array([*xy, z_top]))
+                if abs(z_top - on_table) > 0.01:  # part of it unseen: also resting on the table
+                    cands.append(np.array([*xy, on_table]))
         return cands
 
     def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
