@@ -84,7 +84,7 @@ class TrackerConfig:
     min_visible: float = 0.15  # less of the object in view: uncertain, pose held
     relocalize_yaws: int = 12
     relocalize_candidates: int = 6
-    relocalize_refine: int = 3  # hypotheses refined
+    relocalize_refine: int = 4  # hypotheses refined
     relocalize_iterations: int = 20
     accept_relocalized: float = 0.35  # at least this, and ...
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
@@ -884,25 +884,37 @@ class Tracker:
             hyps = [
                 hyp
                 for hyp in hyps
-                if not any(self._overlap(g, hyp[1], h, self.tracks[h].T_world_obj) for h in others)
-                and not self._is_refuted(tr, hyp[1], obs.t)
-                and (free or self._supported(g, hyp[1]))
+                if not self._is_refuted(tr, hyp[1], obs.t) and (free or self._supported(g, hyp[1]))
             ]
             hyps.sort(key=lambda h: -h[0])
-            best_conf, best_T = -1.0, None
+            best_conf, best_T, displaced = -1.0, None, []
             for _, T in hyps[: c.relocalize_refine]:
                 poses = [t.T_world_obj for t in self.tracks]
                 poses[g] = T
-                refined, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
-                if any(self._overlap(g, refined[g], h, poses[h]) for h in others):
-                    continue  # where another tracked object already is
+                # another estimate where this hypothesis is: judged as if it were not there,
+                # and the hypothesis wins the place only if clearly more confident (seen:
+                # the jigsaw's estimate had slid onto the iron's points and, at 0.45
+                # confidence, kept the lost iron from ever being found there)
+                blocking = [h for h in others if self._overlap(g, T, h, poses[h])]
+                if any(self.tracks[h].name in self._hinted for h in blocking):
+                    continue  # never where the gripper holds something
+                view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
+                refined, _ = self._optimise(obs, view, [g], c.relocalize_iterations)
                 if self._is_refuted(tr, refined[g], obs.t):
                     continue  # the refinement slid back to where a grasp found nothing
                 if not (free or self._supported(g, refined[g])):
                     continue  # floating: not where an object at rest can be
+                if any(
+                    self._overlap(g, refined[g], h, poses[h]) for h in others if h not in blocking
+                ):
+                    continue  # slid onto another tracked object
                 ev = self._assess(obs, refined)[g]
+                incumbent = max((self.tracks[h].confidence for h in blocking), default=-1.0)
+                if blocking and ev["confidence"] < incumbent + c.relocalize_margin:
+                    continue
                 if ev["confidence"] > best_conf:
                     best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
+                    displaced = [h for h in blocking if self._overlap(g, best_T, h, poses[h])]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             found = best_T is not None and best_conf >= accept
             if found and tr.state != LOST:
@@ -913,6 +925,10 @@ class Tracker:
                     best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
             if found:
+                for h in displaced:  # its estimate was on this object's points
+                    other = self.tracks[h]
+                    other.state, other.low_frames, other.steady = LOST, 0, 0
+                    other.losses += 1
                 was_lost = tr.state == LOST
                 tr.T_world_obj = tr.T_prev = best_T
                 tr.state, tr.low_frames, tr.steady = TRACKING, 0, 0
@@ -921,6 +937,13 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    @staticmethod
+    def _out_of_view(T: np.ndarray) -> np.ndarray:
+        """T moved 100 m down: rendered nowhere, so it neither occludes nor claims pixels."""
+        far = T.copy()
+        far[2, 3] -= 100.0
+        return far
 
     def _supported(self, g: int, T: np.ndarray) -> bool:
         """Could object g rest at pose T? Its bottom (2nd percentile of its points' height)
