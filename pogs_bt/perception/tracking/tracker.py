@@ -100,6 +100,9 @@ class TrackerConfig:
     # the same search about world up for an object not held (a person turning it on the
     # table faster than the optimiser's step follows)
     yaw_search: bool = True
+    chronic_below: float = 0.7  # a fit under this fraction of the reference for a while ...
+    chronic_every: int = 5  # ... is searched every this many frames ...
+    chronic_deg: tuple[float, ...] = (90.0, 135.0, 180.0)  # ... over these turns too
     upright_deg: float = 15.0  # ... for an object standing within this of its scanned tilt
     # a place refuted by touch (a grasp there closed on nothing) is not searched again
     # within this radius (m) for this long (s of tracker time)
@@ -158,6 +161,7 @@ class ObjectTrack:
     # confidence over the last frames (moving average): a sudden drop below it is what
     # starts a turn search; a level the object always fits at does not
     recent: float = 0.0
+    searched_at: int = -100  # the tracker's frame count at the last turn search
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -234,6 +238,7 @@ class Tracker:
         self._hinted: set[str] = set()  # objects given a hint on the last step
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self._turned: set[int] = set()  # ... on this step
+        self._frames = 0  # steps so far
         self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
@@ -647,6 +652,7 @@ class Tracker:
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
+        self._frames += 1
         self._turned: set[int] = set()
         for g in moving:
             hint = hints.get(self.tracks[g].name)
@@ -655,7 +661,7 @@ class Tracker:
             elif (
                 hint is None
                 and c.yaw_search
-                and self.tracks[g].state == TRACKING
+                and self.tracks[g].state != LOST
                 and self._upright(g, poses[g])
             ):
                 up = Hint(poses[g], pivot=poses[g][:3, 3].copy(), axis=np.array([0.0, 0.0, 1.0]))
@@ -702,14 +708,26 @@ class Tracker:
         c = self.cfg
         ev = evidence[g]
         tr = self.tracks[g]
-        level = min(tr.reference, tr.recent) if tr.steady > 1 else tr.reference
-        if ev["visible"] < c.min_visible or ev["confidence"] >= c.turn_search_below * level:
+        if ev["visible"] < c.min_visible:
             return
+        level = min(tr.reference, tr.recent) if tr.steady > 1 else tr.reference
+        sudden = ev["confidence"] < c.turn_search_below * level
+        # long below its reference (a quick turn left it at a wrong yaw it then followed:
+        # seen 90-170 degrees off at 0.45 against a reference of 0.8): the whole circle,
+        # every few frames
+        chronic = (
+            ev["confidence"] < c.chronic_below * tr.reference
+            and self._frames - tr.searched_at >= c.chronic_every
+        )
+        if not (sudden or chronic):
+            return
+        tr.searched_at = self._frames
+        angles = c.turn_search_deg + (c.chronic_deg if chronic else ())
         axis = np.asarray(hint.axis, float)
         axis = axis / (np.linalg.norm(axis) + 1e-12)
         pivot = np.asarray(hint.pivot if hint.pivot is not None else poses[g][:3, 3], float)
         hyps = []
-        for deg in c.turn_search_deg:
+        for deg in angles:
             for sign in (1.0, -1.0):
                 turn = np.eye(4)
                 turn[:3, :3] = exp_so3(axis * math.radians(sign * deg))
