@@ -220,11 +220,13 @@ def test_a_tool_turned_in_the_fingers_is_found_by_the_turn_search():
     assert searched < plain, (searched, plain)
 
 
-def test_a_refuted_place_is_not_searched_again(setup):
+def test_a_refuted_place_is_not_searched_again():
     """A grasp closed on air where the iron was tracked: it is lost, and a search may not
     put it back there (here the place is its true one, so the search must look past the
     best-scoring pose in the scene), until the refutation expires."""
-    clock, world, model = setup
+    clock = SimClock()  # a world of its own: the shared one has objects moved by others
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
     tracker = Tracker(model)
     tracker.start(_frame(clock, world, tracker))
     iron = tracker.track("clothes_iron")
