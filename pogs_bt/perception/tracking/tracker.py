@@ -665,7 +665,7 @@ class Tracker:
                 and self._upright(g, poses[g])
             ):
                 up = Hint(poses[g], pivot=poses[g][:3, 3].copy(), axis=np.array([0.0, 0.0, 1.0]))
-                self._turn_search(obs, g, poses, evidence, up)
+                self._turn_search(obs, g, poses, evidence, up, whole_circle=True)
         for g, tr in enumerate(self.tracks):
             if g in moving:
                 # a turn found by the search is where the object is, not a motion to
@@ -694,6 +694,7 @@ class Tracker:
         poses: list[np.ndarray],
         evidence: list[dict[str, float]],
         hint: Hint,
+        whole_circle: bool = False,
     ) -> None:
         """An object's fit dropped (below ``turn_search_below`` of its reference and of
         its recent level): try it turned about the hint's axis (a held tool: the grip).
@@ -716,7 +717,8 @@ class Tracker:
         # seen 90-170 degrees off at 0.45 against a reference of 0.8): the whole circle,
         # every few frames
         chronic = (
-            ev["confidence"] < c.chronic_below * tr.reference
+            whole_circle  # not for a tool in the fingers: it slips by a few tens of degrees
+            and ev["confidence"] < c.chronic_below * tr.reference
             and self._frames - tr.searched_at >= c.chronic_every
         )
         if not (sudden or chronic):
