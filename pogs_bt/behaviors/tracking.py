@@ -254,6 +254,9 @@ class Relocalize(PogsBehaviour):
             self.feedback_message = "tracking is not running"
             return Status.FAILURE
         if self._names is None:
+            # only searches from now on count (an old result may be from before a grasp
+            # found the object missing)
+            self._seen = len(svc.reloc_results)
             self._names = p.objects or [t.name for t in svc.tracker.tracks if t.state == "lost"]
             if not self._names:
                 self.feedback_message = "nothing is lost"
