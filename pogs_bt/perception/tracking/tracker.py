@@ -242,27 +242,23 @@ class Tracker:
         self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
-        self._local_top = [
-            float(np.percentile((m_all[o.indices] - T[:3, 3]) @ T[:3, 2], 98))
-            for o, T in zip(objects, self.T0, strict=True)
-        ]
-        # each object's Gaussians in its own frame (subsampled), for where its bottom is
+        # each object's Gaussians in its own frame, made once: its highest and lowest point
+        # above its frame origin (where a search puts it), a subsample (where it would rest,
+        # _supported) and its solid core for the "two objects cannot be in one place"
+        # check (a radius well inside its footprint, and its height range)
         rng = np.random.default_rng(self.cfg.seed)
-        self._local_points = []
-        for o, T in zip(objects, self.T0, strict=True):
-            pts = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
-            keep = rng.choice(len(pts), min(len(pts), 400), replace=False)
-            self._local_points.append(pts[keep])
-        # each object's solid core in its own frame, for the "two objects cannot be in one
-        # place" check: a radius well inside its footprint, and its height range
-        self._core = []
+        self._local_top, self._local_bottom, self._local_points, self._core = [], [], [], []
         for o, T in zip(objects, self.T0, strict=True):
             loc = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
+            z = loc[:, 2]
+            self._local_top.append(float(np.percentile(z, 98)))
+            self._local_bottom.append(float(np.percentile(z, 2)))
+            self._local_points.append(loc[rng.choice(len(loc), min(len(loc), 400), replace=False)])
             self._core.append(
                 (
                     0.3 * float(min(o.size[0], o.size[1])),
-                    float(np.percentile(loc[:, 2], 10)),
-                    float(np.percentile(loc[:, 2], 90)),
+                    float(np.percentile(z, 10)),
+                    float(np.percentile(z, 90)),
                 )
             )
         self.background = model.splat.group_ids < 0
@@ -653,7 +649,7 @@ class Tracker:
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
         self._frames += 1
-        self._turned: set[int] = set()
+        self._turned = set()
         for g in moving:
             hint = hints.get(self.tracks[g].name)
             if hint is not None and hint.axis is not None:
@@ -842,8 +838,7 @@ class Tracker:
                 pts = pts[rng.choice(len(pts), 3000, replace=False)]
             lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
             sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
-            bottom = float(np.percentile(self._local_points[g][:, 2], 2))
-            on_table = self.model.table_z - bottom
+            on_table = self.model.table_z - self._local_bottom[g]
             for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
                 c = pts[lab == k]
                 xy = c[:, :2].mean(0)
