@@ -127,6 +127,7 @@ def add_s(points: np.ndarray, T_est: np.ndarray, T_true: np.ndarray) -> float:
 
 def evaluate(name, poses_per_frame, frames, model, offsets, lost_flags=None):
     errs_t, errs_r, adds, within = [], [], [], []
+    per_object: dict[str, list[tuple[float, float]]] = {}
     local = {}
     means = model.splat.params["means"].detach().cpu().numpy()
     for o in model.objects:
@@ -143,7 +144,9 @@ def evaluate(name, poses_per_frame, frames, model, offsets, lost_flags=None):
             errs_r.append(math.degrees(dr))
             adds.append(add_s(local[obj_name], T, Tt) * 100)
             within.append(dt < 0.02 and math.degrees(dr) < 10)
+            per_object.setdefault(obj_name, []).append((dt * 100, math.degrees(dr)))
     return {
+        "per_object": {n: np.mean(v, axis=0).round(2).tolist() for n, v in per_object.items()},
         "tracker": name,
         "trans_cm": float(np.mean(errs_t)),
         "rot_deg": float(np.mean(errs_r)),
@@ -155,7 +158,12 @@ def evaluate(name, poses_per_frame, frames, model, offsets, lost_flags=None):
 def run_ours(model, rec: Recording, args) -> tuple[list[dict], list[float], int, int]:
     """Our tracker over a recording, as the missions run it: self-filtered frames, the
     arm's motion as the hint for a held object, a search whenever something is lost."""
-    cfg = TrackerConfig(iterations=args.iterations, width=args.width, yaw_search=args.yaw_search)
+    cfg = TrackerConfig(
+        iterations=args.iterations,
+        width=args.width,
+        yaw_search=args.yaw_search,
+        hold_still=args.hold_still,
+    )
     tracker = Tracker(model, cfg)
     names = {t.name for t in tracker.tracks}
     label_of = {n: v["label"] for n, v in model.meta.get("sim_truth", {}).items()}
@@ -231,6 +239,12 @@ def main() -> None:
         action="store_false",
         help="leave out the search about world up when an object's fit degrades",
     )
+    ap.add_argument(
+        "--no-hold",
+        dest="hold_still",
+        action="store_false",
+        help="take every frame's fit, also where it explains a still object no better",
+    )
     args = ap.parse_args()
     rows = []
     for i, kind in enumerate(args.sequences):
@@ -270,6 +284,11 @@ def main() -> None:
             f"ADD-S ours/ICP {o['add_s_cm'] / i['add_s_cm']:.2f}, "
             f"fps ours/ICP {o['fps'] / i['fps']:.2f}"
         )
+    print("per object, ours (cm / deg):")
+    for r in rows:
+        if r["tracker"] == "ours":
+            per = ", ".join(f"{n} {t:.2f} / {d:.1f}" for n, (t, d) in r["per_object"].items())
+            print(f"  {r['sequence']}: {per}")
     o = [r for r in rows if r["tracker"] == "ours"]
     i = [r for r in rows if r["tracker"] == "icp"]
     ot, orot = (float(np.mean([r[k] for r in o])) for k in ("trans_cm", "rot_deg"))

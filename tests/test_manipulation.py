@@ -58,6 +58,7 @@ def test_object_reset_completes_a_reset_with_a_small_true_error(tmp_path):
     assert result.exit_code == 0, result.message
     (place,) = metrics["placements"]
     assert place["ok"] and place["true_error_m"] < 0.02
+    assert place["true_error_on_target_m"] < 0.03  # the shelf's tracking error included
 
 
 def test_a_missed_grasp_moves_on_to_the_next_candidate(write, tmp_path):

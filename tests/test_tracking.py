@@ -347,3 +347,36 @@ def test_a_searched_object_must_rest_on_the_table_or_on_another_object(setup):
     on_shelf = home.copy()
     on_shelf[:3, 3] = [shelf[0, 3], shelf[1, 3], shelf[2, 3] + shelf_top - iron_bottom]
     assert tracker._supported(g, on_shelf)
+
+
+def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
+    """The hold-still check on real renders: a fit that explains a still object worse
+    (the optimiser stepped 3 cm and 12 degrees off, as a biased loss does a little each
+    frame) is undone; the object a person moved fits its old pose worse, so its new
+    pose stands."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    tracker.step(_frame(clock, world, tracker))
+    g_shelf = next(g for g, t in enumerate(tracker.tracks) if t.name == "shelf")
+    g_iron = next(g for g, t in enumerate(tracker.tracks) if t.name == "clothes_iron")
+    last = {g: tracker.tracks[g].T_world_obj.copy() for g in (g_shelf, g_iron)}
+
+    iron = world.object("clothes iron")  # a person moves the iron 6 cm
+    T = iron.T_world_obj
+    iron.T_world_obj = yaw_pose(T[0, 3] + 0.06, T[1, 3], T[2, 3], yaw_of(T))
+    obs = _frame(clock, world, tracker)
+    poses = [t.T_world_obj.copy() for t in tracker.tracks]
+    drifted = last[g_shelf].copy()
+    drifted[:3, :3] = exp_so3(np.array([0, 0, math.radians(12)])) @ drifted[:3, :3]
+    drifted[:3, 3] += [0.03, 0.0, 0.0]
+    poses[g_shelf] = drifted
+    poses[g_iron] = sim_truth_fn(model, world)()["clothes_iron"]
+    evidence = tracker._assess(obs, poses)
+    before = tracker.holds
+    tracker._hold_still(obs, poses, evidence, [g_shelf, g_iron])
+    assert np.allclose(poses[g_shelf], last[g_shelf])  # undone
+    assert np.linalg.norm(poses[g_iron][:3, 3] - last[g_iron][:3, 3]) > 0.05  # followed
+    assert tracker.holds == before + 1

@@ -429,6 +429,7 @@ class Place(JobBehaviour):
         bottom = float(np.percentile(local[:, 2], 1))
         T_held_now = robot.kin.fk(robot.state().q) @ T_tcp_obj
         yaw_now = math.atan2(T_held_now[1, 0], T_held_now[0, 0])
+        self._T_target: np.ndarray | None = None
         if p.onto == "table":
             xy = np.asarray(p.xy if p.xy is not None else obj.T_world_obj[:2, 3], float)
             support = model.table_z
@@ -439,6 +440,7 @@ class Place(JobBehaviour):
             except KeyError as exc:
                 raise JobFailed(str(exc).strip('"')) from None
             pts, _ = object_points(self.rt, p.onto)
+            self._T_target = T_target.copy()
             xy = T_target[:2, 3]
             support = support_height(pts, xy)
             if support is None:
@@ -500,6 +502,8 @@ class Place(JobBehaviour):
         self.rt.services.pop("held", None)
         blackboard.write("/held", {})
         placed = {"object": self._name, "on": self._on, "T_goal": self._goal.tolist()}
+        if self._T_target is not None:  # the target as tracked when the place was planned
+            placed["T_target"] = self._T_target.tolist()
         # the tracker's next frame starts from where the object was put down, and the
         # robot remembers it (see object_pose); verify notes where tracking then sees it
         self.rt.services.setdefault("hints", {})[self._name] = self._goal.copy()
@@ -561,9 +565,18 @@ class Verify(PogsBehaviour):
             "ok": err <= p.tolerance,
         }
         if svc.truth is not None:  # simulation: the truth, kept apart
-            true = svc.truth().get(name)
+            truth = svc.truth()
+            true = truth.get(name)
             if true is not None:
                 rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)
+                # the goal was set on the target as tracked; where it is on the true
+                # target (what a tape measure would say) adds the target's tracking error
+                T_target, true_target = placed.get("T_target"), truth.get(placed["on"])
+                if T_target is not None and true_target is not None:
+                    T_goal_true = true_target @ np.linalg.inv(np.asarray(T_target)) @ goal
+                    rec["true_error_on_target_m"] = round(
+                        float(np.linalg.norm(true[:2, 3] - T_goal_true[:2, 3])), 4
+                    )
         self.rt.metrics.setdefault("placements", []).append(rec)
         self.emit("verified", **rec)
         self.feedback_message = f"{name} {err * 100:.1f} cm from the goal"

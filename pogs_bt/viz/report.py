@@ -52,6 +52,10 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
         streaks = _streaks(oks)
         tracked = np.array([p["tracked_error_m"] for p in placements]) * 100
         true = np.array([p["true_error_m"] for p in placements if "true_error_m" in p]) * 100
+        on_target = [
+            p["true_error_on_target_m"] for p in placements if "true_error_on_target_m" in p
+        ]
+        on_target = np.array(on_target) * 100
         out["resets"] = {
             "consecutive_max": max(streaks) if placements else 0,
             "consecutive_mean": round(float(np.mean(streaks)), 2) if placements else 0.0,
@@ -59,6 +63,7 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
             "place_success": f"{sum(oks)}/{len(oks)}",
             "tracked_error_cm": _stats(tracked),
             "true_error_cm": _stats(true) if len(true) else None,
+            "true_error_on_target_cm": _stats(on_target) if len(on_target) else None,
         }
     servo = [r for run in metrics.get("servo", []) for r in run.get("perturbations", [])]
     if servo:
@@ -117,7 +122,15 @@ def report_text(run_dir: str | Path) -> str:
             f"  position error      tracked {_fmt(r['tracked_error_cm'])}",
         ]
         if r["true_error_cm"]:
-            lines.append(f"                      true    {_fmt(r['true_error_cm'])} (simulation)")
+            lines.append(
+                f"                      true    {_fmt(r['true_error_cm'])} "
+                "(simulation: from the goal as planned)"
+            )
+        if r.get("true_error_on_target_cm"):
+            lines.append(
+                f"                      true    {_fmt(r['true_error_on_target_cm'])} "
+                "(simulation: on the true target)"
+            )
     if "servo" in s:
         sv = s["servo"]
         lines += ["", f"tool servoing (paper Table II; judged on {sv['judged_on']} errors)"]

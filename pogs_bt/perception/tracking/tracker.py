@@ -77,6 +77,11 @@ class TrackerConfig:
     layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
     backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
+    # an object not held keeps its last pose where the frame's fit explains it worse by
+    # more than this (confidence): what is not pushed does not move, and the optimiser's
+    # steps on a still object are noise that adds up (see :meth:`Tracker._hold_still`)
+    hold_still: bool = True
+    hold_margin: float = 0.0
     depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
     confident: float = 0.4  # confidence at or above: tracking
     lost_below: float = 0.3  # confidence below this ...
@@ -237,6 +242,7 @@ class Tracker:
         self._host_last: tuple[Observation, dict[str, Any]] | None = None
         self._hinted: set[str] = set()  # objects given a hint on the last step
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
+        self.holds = 0  # object-frames kept at the last pose (_hold_still)
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
@@ -645,6 +651,10 @@ class Tracker:
                 guess.append(tr.T_world_obj)
         poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
         evidence = self._assess(obs, poses)
+        if c.hold_still:
+            self._hold_still(
+                obs, poses, evidence, [g for g in moving if self.tracks[g].name not in hints]
+            )
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
@@ -674,6 +684,34 @@ class Tracker:
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
+
+    def _hold_still(
+        self,
+        obs: Observation,
+        poses: list[np.ndarray],
+        evidence: list[dict[str, float]],
+        candidates: list[int],
+    ) -> None:
+        """Keep an object's last pose where the frame's fit is no better there.
+
+        Measured in the quickstart (trained model): the shelf, which nothing touched, was
+        tracked 10-35 degrees and 2-8 cm off over 30 s while its confidence fell from 0.49
+        to 0.41: each frame's optimiser steps (a loss that favours slightly wrong poses of
+        a poorly explained object, the arm hiding part of it) were taken, and constant
+        velocity carried them on. Judged on the frame itself, by the confidence (what the
+        thresholds are calibrated on) at the last pose against the new one: an object a
+        person moves fits its last pose worse at once, so it is followed; a still one is
+        held, and its velocity becomes zero. Updates ``poses`` and ``evidence`` in place.
+        """
+        candidates = [g for g in candidates if self.tracks[g].state == TRACKING]
+        if not candidates:
+            return
+        last = [tr.T_world_obj for tr in self.tracks]
+        held = self._assess(obs, last)
+        for g in candidates:
+            if evidence[g]["confidence"] < held[g]["confidence"] - self.cfg.hold_margin:
+                poses[g], evidence[g] = last[g], held[g]
+                self.holds += 1
 
     def _upright(self, g: int, T: np.ndarray) -> bool:
         """Does object g stand as it was scanned (its up axis within ``upright_deg``)? A
@@ -731,14 +769,20 @@ class Tracker:
                 turn[:3, :3] = exp_so3(axis * math.radians(sign * deg))
                 turn[:3, 3] = pivot - turn[:3, :3] @ pivot
                 T = turn @ poses[g]
-                hyps.append((self._score(obs, g, T), T))
+                hyps.append((self._score(obs, g, T), T, deg))
         hyps.sort(key=lambda h: -h[0])
         best_conf, best = ev["confidence"] + c.turn_margin, None
-        for _, T in hyps[: c.turn_refine]:
+        for _, T, deg in hyps[: c.turn_refine]:
             trial = list(poses)
             trial[g] = T
             refined, _ = self._optimise(obs, trial, [g], c.iterations)
             trial_ev = self._assess(obs, refined)[g]
+            # a box turned half around fills the same depth and silhouette: only its
+            # features (the picture on the jigsaw's lid) tell. Seen: the jigsaw flipped
+            # 180 degrees at 0.56 against 0.53. A large turn must not explain them worse.
+            large = bool(c.chronic_deg) and deg >= min(c.chronic_deg)
+            if large and trial_ev["features"] < ev["features"]:
+                continue
             if trial_ev["confidence"] > best_conf:
                 best_conf, best = trial_ev["confidence"], (refined[g], trial_ev)
         if best is not None:
