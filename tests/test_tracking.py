@@ -376,7 +376,9 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
     poses[g_iron] = sim_truth_fn(model, world)()["clothes_iron"]
     evidence = tracker._assess(obs, poses)
     before = tracker.holds
-    tracker._hold_still(obs, poses, evidence, [g_shelf, g_iron])
+    tracker._hold_still(
+        obs, poses, evidence, [g_shelf, g_iron], [t.T_world_obj for t in tracker.tracks]
+    )
     assert np.allclose(poses[g_shelf], last[g_shelf])  # undone
     assert np.linalg.norm(poses[g_iron][:3, 3] - last[g_iron][:3, 3]) > 0.05  # followed
     assert tracker.holds == before + 1

@@ -77,6 +77,9 @@ class Track(PogsBehaviour):
             old.stop()
             if old.tick in self.rt.tickers:
                 self.rt.tickers.remove(old.tick)
+            # a restart (after a retrain) keeps the records of the tracking before it:
+            # the run's plot and metrics cover the whole run, not the last stretch
+            self.rt.services.setdefault("tracking_before", []).append(old)
         model = self.rt.services.get("scene_model")
         if model is None:
             self._error = "no scene model yet: run 'train' or 'load_model' first"
@@ -176,26 +179,36 @@ class Track(PogsBehaviour):
 
     def _write_records(self) -> None:
         svc = service_of(self)
-        if svc is None or not svc.history:
+        services = [*self.rt.services.get("tracking_before", []), *([svc] if svc else [])]
+        history = [h for s in services for h in s.history]
+        if not history:
             return
         from pogs_bt.viz.tracking_plot import tracking_errors, tracking_plot
 
+        steps = [x for s in services for x in s.step_seconds]
+        losses: dict[str, int] = {}
+        recoveries: dict[str, int] = {}
+        for s in services:
+            for t in s.tracker.tracks:
+                losses[t.name] = losses.get(t.name, 0) + t.losses
+                recoveries[t.name] = recoveries.get(t.name, 0) + t.recoveries
         metrics: dict[str, Any] = {
-            "frames": len(svc.step_seconds),
-            "mean_step_s": round(float(np.mean(svc.step_seconds)), 4) if svc.step_seconds else None,
-            "losses": {t.name: t.losses for t in svc.tracker.tracks},
-            "recoveries": {t.name: t.recoveries for t in svc.tracker.tracks},
+            "frames": len(steps),
+            "mean_step_s": round(float(np.mean(steps)), 4) if steps else None,
+            "losses": losses,
+            "recoveries": recoveries,
+            "restarts": len(services) - 1,
         }
-        if svc.truth is not None:
-            metrics["truth"] = tracking_errors(svc.history)
+        if any(s.truth is not None for s in services):
+            metrics["truth"] = tracking_errors(history)
         if self.rt.run_dir is not None:
             import json
 
             path = self.rt.run_dir / "tracking.jsonl"
             with path.open("w", encoding="utf-8") as fh:
-                for h in svc.history:
+                for h in history:
                     fh.write(json.dumps(h.__dict__) + "\n")
-            metrics["plot"] = str(tracking_plot(svc.history, self.rt.run_dir / "tracking.png"))
+            metrics["plot"] = str(tracking_plot(history, self.rt.run_dir / "tracking.png"))
         self.rt.metrics["tracking"] = metrics
 
 

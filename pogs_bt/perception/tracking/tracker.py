@@ -652,9 +652,12 @@ class Tracker:
         poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
         evidence = self._assess(obs, poses)
         if c.hold_still:
-            self._hold_still(
-                obs, poses, evidence, [g for g in moving if self.tracks[g].name not in hints]
-            )
+            free = [
+                g
+                for g in moving
+                if self.tracks[g].name not in hints and self.tracks[g].state == TRACKING
+            ]
+            self._hold_still(obs, poses, evidence, free, [t.T_world_obj for t in self.tracks])
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
@@ -691,6 +694,7 @@ class Tracker:
         poses: list[np.ndarray],
         evidence: list[dict[str, float]],
         candidates: list[int],
+        last: list[np.ndarray],
     ) -> None:
         """Keep an object's last pose where the frame's fit is no better there.
 
@@ -701,12 +705,12 @@ class Tracker:
         velocity carried them on. Judged on the frame itself, by the confidence (what the
         thresholds are calibrated on) at the last pose against the new one: an object a
         person moves fits its last pose worse at once, so it is followed; a still one is
-        held, and its velocity becomes zero. Updates ``poses`` and ``evidence`` in place.
+        held, and its velocity becomes zero. At the start ``last`` is the scan pose: the
+        20-iteration first fit had moved the untouched shelf 2.2 cm. Updates ``poses`` and
+        ``evidence`` in place.
         """
-        candidates = [g for g in candidates if self.tracks[g].state == TRACKING]
         if not candidates:
             return
-        last = [tr.T_world_obj for tr in self.tracks]
         held = self._assess(obs, last)
         for g in candidates:
             if evidence[g]["confidence"] < held[g]["confidence"] - self.cfg.hold_margin:
@@ -1060,6 +1064,8 @@ class Tracker:
             self.cfg.relocalize_iterations,
         )
         ev = self._assess(obs, poses)
+        if self.cfg.hold_still:  # where the scan pose explains the frame as well, it stands
+            self._hold_still(obs, poses, ev, list(range(self.G)), [T.copy() for T in self.T0])
         misfit = []
         for g, tr in enumerate(self.tracks):
             tr.T_world_obj = tr.T_prev = poses[g]
