@@ -382,3 +382,33 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
     assert np.allclose(poses[g_shelf], last[g_shelf])  # undone
     assert np.linalg.norm(poses[g_iron][:3, 3] - last[g_iron][:3, 3]) > 0.05  # followed
     assert tracker.holds == before + 1
+
+
+def test_a_search_result_is_checked_turned_half_round(monkeypatch):
+    """When the cheap score ranks only the wrong-way-round yaws first (seen on a trained
+    iron: found 180 degrees off, then grasped, placed and regrasped that way), the best
+    refined hypothesis turned half round competes and wins on confidence."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    iron = world.object("clothes iron")
+    T = iron.T_world_obj
+    iron.T_world_obj = yaw_pose(T[0, 3] - 0.05, T[1, 3] + 0.08, T[2, 3], yaw_of(T) + 1.2)
+    obs = _frame(clock, world, tracker)
+    true_yaw = yaw_of(truth()["clothes_iron"])
+    real_score = tracker._score
+
+    def wrong_way_first(obs_, g, T_):
+        s = real_score(obs_, g, T_)
+        off = abs(math.remainder(yaw_of(T_) - true_yaw, 2 * math.pi))
+        return s + (10.0 if off > math.radians(120) else 0.0)
+
+    monkeypatch.setattr(tracker, "_score", wrong_way_first)
+    tr = tracker.track("clothes_iron")
+    tr.state = LOST
+    assert tracker.relocalize(obs, ["clothes_iron"]) == {"clothes_iron": True}
+    dt, dr = pose_error(tr.T_world_obj, truth()["clothes_iron"])
+    assert math.degrees(dr) < 15 and dt < 0.03, (dt, math.degrees(dr))

@@ -94,6 +94,7 @@ class TrackerConfig:
     accept_relocalized: float = 0.35  # at least this, and ...
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
+    flip_tie: float = 0.02  # search results this close in confidence: the better features win
     reference_full: float = 0.6  # a reference confidence at or above this: thresholds as set
     reference_floor: float = 0.5  # thresholds scale down with the reference to this fraction
     # a held object whose fit falls below this fraction of its reference may have turned in
@@ -950,34 +951,26 @@ class Tracker:
                 if not self._is_refuted(tr, hyp[1], obs.t) and (free or self._supported(g, hyp[1]))
             ]
             hyps.sort(key=lambda h: -h[0])
-            best_conf, best_T, displaced = -1.0, None, []
+            best: dict[str, Any] = {"conf": -1.0, "T": None, "ev": None, "displaced": []}
+
             for _, T in hyps[: c.relocalize_refine]:
-                poses = [t.T_world_obj for t in self.tracks]
-                poses[g] = T
-                # another estimate where this hypothesis is: judged as if it were not there,
-                # and the hypothesis wins the place only if clearly more confident (seen:
-                # the jigsaw's estimate had slid onto the iron's points and, at 0.45
-                # confidence, kept the lost iron from ever being found there)
-                blocking = [h for h in others if self._overlap(g, T, h, poses[h])]
-                if any(self.tracks[h].name in self._hinted for h in blocking):
-                    continue  # never where the gripper holds something
-                view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
-                refined, _ = self._optimise(obs, view, [g], c.relocalize_iterations)
-                if self._is_refuted(tr, refined[g], obs.t):
-                    continue  # the refinement slid back to where a grasp found nothing
-                if not (free or self._supported(g, refined[g])):
-                    continue  # floating: not where an object at rest can be
-                if any(
-                    self._overlap(g, refined[g], h, poses[h]) for h in others if h not in blocking
-                ):
-                    continue  # slid onto another tracked object
-                ev = self._assess(obs, refined)[g]
-                incumbent = max((self.tracks[h].confidence for h in blocking), default=-1.0)
-                if blocking and ev["confidence"] < incumbent + c.relocalize_margin:
-                    continue
-                if ev["confidence"] > best_conf:
-                    best_conf, best_T, best_ev = ev["confidence"], refined[g], ev
-                    displaced = [h for h in blocking if self._overlap(g, best_T, h, poses[h])]
+                self._consider(obs, g, T, others, free, best)
+            if best["T"] is not None:
+                # the best hypothesis turned half round: an iron lifted and turned by a
+                # person was found 180 degrees off at 0.66 (its shape nearly fills the
+                # same depth either way) and grasped, placed and regrasped that way; the
+                # cheap score had not put its true yaw among the refined
+                half = np.eye(4)
+                half[:3, :3] = rot_z(math.pi)
+                centre = best["T"][:3, 3]
+                half[:3, 3] = centre - half[:3, :3] @ centre
+                self._consider(obs, g, half @ best["T"], others, free, best)
+            best_conf, best_T, best_ev, displaced = (
+                best["conf"],
+                best["T"],
+                best["ev"],
+                best["displaced"],
+            )
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             found = best_T is not None and best_conf >= accept
             if found and tr.state != LOST:
@@ -1000,6 +993,46 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    def _consider(
+        self,
+        obs: Observation,
+        g: int,
+        T: np.ndarray,
+        others: list[int],
+        free: bool,
+        best: dict[str, Any],
+    ) -> None:
+        """Refine one hypothesis; it becomes the best if it passes every check and
+        is more confident (a tie on confidence goes to the better features); a
+        relocalisation step. Updates ``best`` in place."""
+        c, tr = self.cfg, self.tracks[g]
+        poses = [t.T_world_obj for t in self.tracks]
+        poses[g] = T
+        # another estimate where this hypothesis is: judged as if it were not there,
+        # and the hypothesis wins the place only if clearly more confident (seen:
+        # the jigsaw's estimate had slid onto the iron's points and, at 0.45
+        # confidence, kept the lost iron from ever being found there)
+        blocking = [h for h in others if self._overlap(g, T, h, poses[h])]
+        if any(self.tracks[h].name in self._hinted for h in blocking):
+            return  # never where the gripper holds something
+        view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
+        refined, _ = self._optimise(obs, view, [g], c.relocalize_iterations)
+        if self._is_refuted(tr, refined[g], obs.t):
+            return  # the refinement slid back to where a grasp found nothing
+        if not (free or self._supported(g, refined[g])):
+            return  # floating: not where an object at rest can be
+        if any(self._overlap(g, refined[g], h, poses[h]) for h in others if h not in blocking):
+            return  # slid onto another tracked object
+        ev = self._assess(obs, refined)[g]
+        incumbent = max((self.tracks[h].confidence for h in blocking), default=-1.0)
+        if blocking and ev["confidence"] < incumbent + c.relocalize_margin:
+            return
+        better = ev["confidence"] > best["conf"] + c.flip_tie
+        tie = abs(ev["confidence"] - best["conf"]) <= c.flip_tie
+        if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
+            best.update(conf=ev["confidence"], T=refined[g], ev=ev)
+            best["displaced"] = [h for h in blocking if self._overlap(g, refined[g], h, poses[h])]
 
     @staticmethod
     def _out_of_view(T: np.ndarray) -> np.ndarray:
