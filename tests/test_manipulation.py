@@ -96,6 +96,7 @@ def test_a_missed_grasp_moves_on_to_the_next_candidate(write, tmp_path):
     assert calls["n"] >= 2
     (grasp,) = metrics["grasps"]
     assert grasp["ok"] and grasp["attempt"] >= 2, grasp
+    assert grasp["true_object_held"] == "clothes iron" and grasp["true_object_right"]
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "grasped" and e["attempt"] >= 2 for e in events)
     # the iron really is on the shelf now (simulator truth)

@@ -29,7 +29,7 @@ def _metrics():
         },
         {"tracked_error_m": 0.01, "ok": True},  # a real robot: no truth
     ]
-    grasps = [{"ok": True}] * 4 + [{"ok": False}]
+    grasps = [{"ok": True}] * 3 + [{"ok": True, "true_object_right": False}, {"ok": False}]
     return {
         "mission": "object_reset",
         "outcome": "failed",
@@ -53,3 +53,4 @@ def test_report_prints_both_true_errors(tmp_path):
     text = report_text(tmp_path)
     assert "from the goal as planned" in text and "on the true target" in text
     assert "max 2" in text
+    assert "wrong object held   1 grasp(s)" in text

@@ -365,11 +365,28 @@ class Grasp(JobBehaviour):
         blackboard.write("/held", {"name": name, "T_tcp_obj": T_tcp_obj.tolist()})
 
     def on_success(self, result: Any) -> Status:
-        self.rt.metrics.setdefault("grasps", []).append(
-            {"object": self.params().object, "ok": True, "attempt": result["attempt"] + 1}
-        )
-        self.emit("grasped", object=self.params().object, attempt=result["attempt"] + 1)
+        name = self.params().object
+        rec: dict[str, Any] = {"object": name, "ok": True, "attempt": result["attempt"] + 1}
+        truly = self._truly_held()
+        if truly is not None:  # simulation: what the fingers really hold, kept apart
+            rec["true_object_held"] = truly["held"]
+            rec["true_object_right"] = truly["held"] == truly["wanted"]
+        self.rt.metrics.setdefault("grasps", []).append(rec)
+        self.emit("grasped", **rec)
         return Status.SUCCESS
+
+    def _truly_held(self) -> dict[str, str | None] | None:
+        """In simulation: the label of the object the fingers hold and of the one meant.
+        A grasp that closes on the wrong object (its estimate had slid onto a neighbour)
+        passes the gripper's check; a real robot learns it only at verify, if then."""
+        world = getattr(self.rt, "world", None)
+        model = self.rt.services.get("scene_model")
+        truth = getattr(model, "meta", {}).get("sim_truth") if model is not None else None
+        if not truth or not hasattr(world, "truth") or not hasattr(world, "held"):
+            return None
+        wanted = truth.get(self.params().object, {}).get("label")
+        held = getattr(world.held, "label", None)
+        return {"held": held, "wanted": wanted}
 
     def on_failure(self, message: str) -> Status:
         name = self.params().object

@@ -64,6 +64,7 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
             "tracked_error_cm": _stats(tracked),
             "true_error_cm": _stats(true) if len(true) else None,
             "true_error_on_target_cm": _stats(on_target) if len(on_target) else None,
+            "wrong_object_grasps": sum(g.get("true_object_right") is False for g in grasps),
         }
     servo = [r for run in metrics.get("servo", []) for r in run.get("perturbations", [])]
     if servo:
@@ -126,6 +127,8 @@ def report_text(run_dir: str | Path) -> str:
                 f"                      true    {_fmt(r['true_error_cm'])} "
                 "(simulation: from the goal as planned)"
             )
+        if r.get("wrong_object_grasps"):
+            lines.append(f"  wrong object held   {r['wrong_object_grasps']} grasp(s) (simulation)")
         if r.get("true_error_on_target_cm"):
             lines.append(
                 f"                      true    {_fmt(r['true_error_on_target_cm'])} "
