@@ -580,6 +580,7 @@ class Verify(PogsBehaviour):
             "on": placed["on"],
             "tracked_error_m": round(err, 4),
             "ok": err <= p.tolerance,
+            "tolerance_m": p.tolerance,
         }
         if svc.truth is not None:  # simulation: the truth, kept apart
             truth = svc.truth()

@@ -56,8 +56,15 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
             p["true_error_on_target_m"] for p in placements if "true_error_on_target_m" in p
         ]
         on_target = np.array(on_target) * 100
+        # in simulation, the same streaks judged on where the object truly is on the true
+        # target: a placement verify passed on a wrong belief does not count
+        judged = [p for p in placements if "true_error_on_target_m" in p]
+        true_streaks = _streaks(
+            [p["true_error_on_target_m"] <= p.get("tolerance_m", 0.04) for p in judged]
+        )
         out["resets"] = {
             "consecutive_max": max(streaks) if placements else 0,
+            "consecutive_max_true": max(true_streaks) if judged else None,
             "consecutive_mean": round(float(np.mean(streaks)), 2) if placements else 0.0,
             "pick_success": f"{sum(g['ok'] for g in grasps)}/{len(grasps)}",
             "place_success": f"{sum(oks)}/{len(oks)}",
@@ -118,6 +125,11 @@ def report_text(run_dir: str | Path) -> str:
             "",
             "object resets (paper Table I)",
             f"  consecutive resets  max {r['consecutive_max']}  mean {r['consecutive_mean']}",
+            *(
+                [f"                      max {r['consecutive_max_true']} on the truth (simulation)"]
+                if r.get("consecutive_max_true") is not None
+                else []
+            ),
             f"  pick success        {r['pick_success']}",
             f"  place success       {r['place_success']}",
             f"  position error      tracked {_fmt(r['tracked_error_cm'])}",

@@ -95,6 +95,12 @@ class TrackerConfig:
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     flip_tie: float = 0.02  # search results this close in confidence: the better features win
+    # search results are ranked by confidence less this much per metre from the object's
+    # last estimate: most objects stay where they were, and two of similar size fill each
+    # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
+    # own 0.71; an iron and jigsaw swapped places that way and the iron's grasp took the
+    # jigsaw)
+    relocalize_distance_cost: float = 0.4
     reference_full: float = 0.6  # a reference confidence at or above this: thresholds as set
     reference_floor: float = 0.5  # thresholds scale down with the reference to this fraction
     # a held object whose fit falls below this fraction of its reference may have turned in
@@ -951,7 +957,13 @@ class Tracker:
                 if not self._is_refuted(tr, hyp[1], obs.t) and (free or self._supported(g, hyp[1]))
             ]
             hyps.sort(key=lambda h: -h[0])
-            best: dict[str, Any] = {"conf": -1.0, "T": None, "ev": None, "displaced": []}
+            best: dict[str, Any] = {
+                "conf": -1.0,
+                "rank": -math.inf,
+                "T": None,
+                "ev": None,
+                "displaced": [],
+            }
 
             for _, T in hyps[: c.relocalize_refine]:
                 self._consider(obs, g, T, others, free, best)
@@ -1004,7 +1016,8 @@ class Tracker:
         best: dict[str, Any],
     ) -> None:
         """Refine one hypothesis; it becomes the best if it passes every check and
-        is more confident (a tie on confidence goes to the better features); a
+        ranks higher (confidence, less a cost for distance from the last estimate; a tie
+        goes to the better features); a
         relocalisation step. Updates ``best`` in place."""
         c, tr = self.cfg, self.tracks[g]
         poses = [t.T_world_obj for t in self.tracks]
@@ -1028,10 +1041,12 @@ class Tracker:
         incumbent = max((self.tracks[h].confidence for h in blocking), default=-1.0)
         if blocking and ev["confidence"] < incumbent + c.relocalize_margin:
             return
-        better = ev["confidence"] > best["conf"] + c.flip_tie
-        tie = abs(ev["confidence"] - best["conf"]) <= c.flip_tie
+        away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
+        rank = ev["confidence"] - c.relocalize_distance_cost * away
+        better = rank > best["rank"] + c.flip_tie
+        tie = abs(rank - best["rank"]) <= c.flip_tie
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
-            best.update(conf=ev["confidence"], T=refined[g], ev=ev)
+            best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
             best["displaced"] = [h for h in blocking if self._overlap(g, refined[g], h, poses[h])]
 
     @staticmethod
