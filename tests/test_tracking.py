@@ -412,3 +412,22 @@ def test_a_search_result_is_checked_turned_half_round(monkeypatch):
     assert tracker.relocalize(obs, ["clothes_iron"]) == {"clothes_iron": True}
     dt, dr = pose_error(tr.T_world_obj, truth()["clothes_iron"])
     assert math.degrees(dr) < 15 and dt < 0.03, (dt, math.degrees(dr))
+
+
+def test_a_refuted_pose_leaves_the_place_open_at_other_yaws(setup):
+    """A grasp refutes the pose it was planned on: the same place 20 degrees turned (the
+    object there, the estimate off) may still be found; the refuted pose may not."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    tr = tracker.track("clothes_iron")
+    T = tr.T_world_obj.copy()
+    tracker.refute("clothes_iron", T, 0.0)
+    turned = T.copy()
+    turned[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(20)])) @ T[:3, :3]
+    nudged = T.copy()
+    nudged[:3, 3] += [0.02, 0.0, 0.0]
+    assert tracker._is_refuted(tr, nudged, 1.0)
+    assert not tracker._is_refuted(tr, turned, 1.0)
+    assert not tracker._is_refuted(tr, nudged, tracker.cfg.refuted_for_s + 1.0)
+    tracker.refute("clothes_iron", T[:3, 3], 2.0)  # a place: every yaw there
+    assert tracker._is_refuted(tr, turned, 3.0)

@@ -397,7 +397,7 @@ class Grasp(JobBehaviour):
         if self._empty_closes >= 2 and svc is not None:
             # two grasps closed on air where the object was tracked: it is not there. The
             # tracker is told, so a retry searches instead of grasping the same air again.
-            svc.refute(name, self._planned_on[:3, 3])
+            svc.refute(name, self._planned_on)  # the pose: the object may be there, turned
             self.emit("tracking_refuted", object=name, empty_closes=self._empty_closes)
         return Status.FAILURE
 

@@ -120,6 +120,7 @@ class TrackerConfig:
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
     refuted_for_s: float = 60.0
+    refuted_yaw_deg: float = 8.0  # a refuted pose: also within this yaw (see _is_refuted)
     # a searched-for object rests on something: its bottom within this of the table or of
     # the top of another tracked object under it (m)
     support_tolerance: float = 0.03
@@ -1086,19 +1087,32 @@ class Tracker:
         45 cm from where it was, and grasped at until the loop gave up). Tracked somewhere
         else by now (it was moved while the arm reached): only the place is remembered."""
         tr = self.track(name)
-        xyz = np.asarray(where, float)[:3].copy()
-        self._refuted.setdefault(name, []).append((t, xyz))
+        where = np.asarray(where, float)
+        if where.shape == (4, 4):  # a pose: only that pose is refuted, not the place
+            xyz, yaw = where[:3, 3].copy(), yaw_of(where)
+        else:
+            xyz, yaw = where[:3].copy(), None
+        self._refuted.setdefault(name, []).append((t, xyz, yaw))
         if tr.state != LOST and self._is_refuted(tr, tr.T_world_obj, t):
             tr.state, tr.low_frames, tr.steady = LOST, 0, 0
             tr.losses += 1
 
     def _is_refuted(self, tr: ObjectTrack, T: np.ndarray, t: float) -> bool:
+        """Within ``refuted_radius`` of a refuted place, and, where a pose was refuted,
+        within ``refuted_yaw_deg`` of its yaw: a grasp planned on an estimate 15 degrees
+        off the truth closes on air beside a thin handle while the object is there, and
+        banning the whole place sent the search to a look-alike (jigsaw, seen)."""
         c = self.cfg
-        return any(
-            t - when <= c.refuted_for_s
-            and float(np.linalg.norm(T[:2, 3] - xyz[:2])) < c.refuted_radius
-            for when, xyz in self._refuted.get(tr.name, ())
-        )
+        for when, xyz, yaw in self._refuted.get(tr.name, ()):
+            if t - when > c.refuted_for_s:
+                continue
+            if float(np.linalg.norm(T[:2, 3] - xyz[:2])) >= c.refuted_radius:
+                continue
+            if yaw is None or abs(math.remainder(yaw_of(T) - yaw, 2 * math.pi)) < math.radians(
+                c.refuted_yaw_deg
+            ):
+                return True
+        return False
 
     def start(self, obs: Observation) -> dict[str, bool]:
         """First frame: refine from the scan poses; search for every object that does not
