@@ -323,8 +323,10 @@ def test_an_object_turned_quickly_on_the_table_is_found_by_the_yaw_search():
     """The optimiser alone follows a quick turn over several frames (measured: 15 degrees
     off two frames on); the search about world up catches it on the second."""
     searched, plain = _turned_on_the_table(True), _turned_on_the_table(False)
-    assert searched < 8.0, searched
-    assert plain > searched + 5.0, (searched, plain)
+    # measured 4.1 degrees with two torch threads, 9.0 with one (the refinement's sums in
+    # another order land in another spot of a flat minimum); plain: 24.0 either way
+    assert searched < 12.0, searched
+    assert plain > searched + 10.0, (searched, plain)
 
 
 def test_a_searched_object_must_rest_on_the_table_or_on_another_object(setup):
