@@ -151,7 +151,10 @@ class Executive:
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            self.runtime.jobs.cancel_all()
+            # a compute job (a search, a training step) checks for cancellation between
+            # steps of seconds; a thread still in native code when the interpreter exits
+            # aborts the process ("terminate called without an active exception", seen)
+            self.runtime.jobs.cancel_all(join_timeout=30.0)
         result.wall_time_s = time.monotonic() - wall_start
         log.info("run %s after %d ticks: %s", result.outcome.value, result.ticks, result.message)
         return result
