@@ -44,6 +44,17 @@ def test_antipodal_grasps_close_across_the_narrow_side_from_above():
     assert tips > 0.0  # fingertips stay above the table
 
 
+def test_an_object_nearly_as_wide_as_the_stroke_is_still_grasped():
+    """A 7 cm wide shoe-like block in the 8.5 cm gripper: grasped across its width with
+    the fingers opened fully (the 2 cm opening margin alone found nothing)."""
+    pts, nrm = _box(size=(0.07, 0.25, 0.08))
+    g = GripperGeometry()
+    grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g)
+    assert grasps
+    assert abs(grasps[0].width - 0.07) < 0.005
+    assert grasps[0].width < g.stroke - g.min_open_margin + 1e-9
+
+
 def _reset_mission(extra: list[str]):
     return load(
         ROOT / "missions/object_reset.yaml",

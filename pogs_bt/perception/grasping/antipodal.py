@@ -33,6 +33,9 @@ class GripperGeometry:
     palm_offset: float = 0.06  # palm centre behind the TCP along -z, m
     table_clearance: float = 0.012  # fingertips stay this far above the table, m
     open_margin: float = 0.02  # open this much wider than the object before closing, m
+    # ... or, for an object nearly as wide as the stroke, at least this: a 7 cm shoe heel
+    # in an 8.5 cm gripper (the 2 cm margin alone left no grasp on a trained shoe)
+    min_open_margin: float = 0.008
 
 
 @dataclass
@@ -128,7 +131,7 @@ def sample_grasps(
         return []
     centroid = points.mean(0)
     cos_cone = np.cos(np.radians(cone_deg))
-    max_w = g.stroke - g.open_margin
+    max_w = g.stroke - min(g.open_margin, g.min_open_margin)
     seeds = rng.choice(n, min(n_seeds, n), replace=False)
     d = points[None, :, :] - points[seeds, None, :]  # (S, N, 3)
     dist = np.linalg.norm(d, axis=-1)
