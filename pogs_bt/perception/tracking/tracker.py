@@ -94,7 +94,7 @@ class TrackerConfig:
     accept_relocalized: float = 0.35  # at least this, and ...
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
-    flip_tie: float = 0.02  # search results this close in confidence: the better features win
+    relocalize_tie: float = 0.02  # search results ranked this close: the better features win
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -253,7 +253,7 @@ class Tracker:
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
-        self._refuted: dict[str, list[tuple[float, np.ndarray]]] = {}  # name: (t, xyz)
+        self._refuted: dict[str, list[tuple[float, np.ndarray, float | None]]] = {}  # (t, xyz, yaw)
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         # each object's Gaussians in its own frame, made once: its highest and lowest point
@@ -978,12 +978,7 @@ class Tracker:
                 centre = best["T"][:3, 3]
                 half[:3, 3] = centre - half[:3, :3] @ centre
                 self._consider(obs, g, half @ best["T"], others, free, best)
-            best_conf, best_T, best_ev, displaced = (
-                best["conf"],
-                best["T"],
-                best["ev"],
-                best["displaced"],
-            )
+            best_conf, best_T, best_ev = best["conf"], best["T"], best["ev"]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             found = best_T is not None and best_conf >= accept
             if found and tr.state != LOST:
@@ -994,7 +989,7 @@ class Tracker:
                     best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
             if found:
-                for h in displaced:  # its estimate was on this object's points
+                for h in best["displaced"]:  # its estimate was on this object's points
                     other = self.tracks[h]
                     other.state, other.low_frames, other.steady = LOST, 0, 0
                     other.losses += 1
@@ -1016,10 +1011,9 @@ class Tracker:
         free: bool,
         best: dict[str, Any],
     ) -> None:
-        """Refine one hypothesis; it becomes the best if it passes every check and
-        ranks higher (confidence, less a cost for distance from the last estimate; a tie
-        goes to the better features); a
-        relocalisation step. Updates ``best`` in place."""
+        """One relocalisation hypothesis, refined: it becomes ``best`` (updated in place)
+        if it passes every check and ranks higher (confidence less a cost for distance
+        from the last estimate; a tie goes to the better features)."""
         c, tr = self.cfg, self.tracks[g]
         poses = [t.T_world_obj for t in self.tracks]
         poses[g] = T
@@ -1044,8 +1038,8 @@ class Tracker:
             return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
         rank = ev["confidence"] - c.relocalize_distance_cost * away
-        better = rank > best["rank"] + c.flip_tie
-        tie = abs(rank - best["rank"]) <= c.flip_tie
+        better = rank > best["rank"] + c.relocalize_tie
+        tie = abs(rank - best["rank"]) <= c.relocalize_tie
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
             best["displaced"] = [h for h in blocking if self._overlap(g, refined[g], h, poses[h])]
