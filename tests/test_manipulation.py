@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 
 from pogs_bt.mission import load
-from pogs_bt.perception.grasping.antipodal import GripperGeometry, sample_grasps
+from pogs_bt.perception.grasping.antipodal import (
+    GripperGeometry,
+    sample_grasps,
+    section_grasps,
+)
 from pogs_bt.runner import execute, prepare
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -53,6 +57,64 @@ def test_an_object_nearly_as_wide_as_the_stroke_is_still_grasped():
     assert grasps
     assert abs(grasps[0].width - 0.07) < 0.005
     assert grasps[0].width < g.stroke - g.min_open_margin + 1e-9
+
+
+def test_both_fingertips_of_a_tilted_grasp_clear_the_table():
+    """On a low block, grasps closing along a tilted axis put one finger lower than the
+    TCP; the motion's safety check models it at half the stroke out, and a grasp the
+    sampler gives must pass it (a low shoe's grasp was stopped by it in the approach)."""
+    pts, nrm = _box(size=(0.04, 0.10, 0.03))
+    g = GripperGeometry()
+    grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g, keep=40)
+    assert grasps
+    for gr in grasps:
+        T = gr.T_world_tcp
+        lower_tip = T[2, 3] + T[2, 2] * g.pad_half_z - abs(T[2, 1]) * g.stroke / 2
+        assert lower_tip >= g.table_clearance - 1e-9, lower_tip
+
+
+def _heel(a=0.035, b=0.13, height=0.08, n=4000, noise_deg=35.0, seed=0):
+    """An upright elliptic cylinder (a shoe's heel and walls, 7 cm wide, 26 cm long) whose
+    normals are as rough as a trained splat's."""
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0.0, height, n)
+    pts = np.stack([a * np.cos(t), b * np.sin(t), z], 1)
+    nrm = np.stack([np.cos(t) / a, np.sin(t) / b, np.zeros(n)], 1)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    tilt = np.radians(rng.uniform(-noise_deg, noise_deg, n))
+    nrm = np.stack([nrm[:, 0] * np.cos(tilt), nrm[:, 1] * np.cos(tilt), np.sin(tilt)], 1)
+    return pts, nrm
+
+
+def test_section_grasps_take_a_curved_heel_across_its_width_from_above():
+    pts, nrm = _heel()
+    g = GripperGeometry()
+    grasps = section_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g)
+    assert len(grasps) >= 4
+    for gr in grasps:
+        T = gr.T_world_tcp
+        assert T[2, 2] < -0.99  # straight down
+        assert abs(T[:3, 1] @ [1.0, 0.0, 0.0]) > 0.99  # across the narrow (x) side
+        assert gr.width <= g.stroke - g.min_open_margin + 1e-9
+        assert 0.0 < T[2, 3] < 0.08  # below the top, above the table
+    widest = max(grasps, key=lambda gr: gr.width)
+    assert abs(widest.width - 0.07) < 0.006
+    # the narrower ends come too: sections spread along the long axis
+    ys = [gr.T_world_tcp[1, 3] for gr in grasps]
+    assert max(ys) - min(ys) > 0.05
+
+
+def test_section_grasps_respect_neighbours():
+    """A wall of another object's Gaussians where a finger would go: no grasp there."""
+    pts, nrm = _heel()
+    free = section_grasps(pts, nrm, np.zeros((0, 3)), 0.0)
+    rng = np.random.default_rng(1)
+    wall = np.stack(
+        [np.full(3000, 0.048), rng.uniform(-0.2, 0.2, 3000), rng.uniform(0.0, 0.1, 3000)], 1
+    )
+    blocked = section_grasps(pts, nrm, wall, 0.0)
+    assert free and not blocked
 
 
 def _reset_mission(extra: list[str]):

@@ -433,3 +433,35 @@ def test_a_refuted_pose_leaves_the_place_open_at_other_yaws(setup):
     assert not tracker._is_refuted(tr, nudged, tracker.cfg.refuted_for_s + 1.0)
     tracker.refute("clothes_iron", T[:3, 3], 2.0)  # a place: every yaw there
     assert tracker._is_refuted(tr, turned, 3.0)
+
+
+def test_a_hypothesis_off_its_objects_centre_is_scored_at_its_best_shift(setup):
+    """A cluster's centre is not the object's (part of it claimed by its old estimate):
+    the right yaw 5 cm off must be scored where it fits, and win over the same yaw
+    unshifted (a trained shoe's true yaw, unshifted, ranked below 40 others)."""
+    clock, world, model = setup
+    truth = sim_truth_fn(model, world)
+    tracker = Tracker(model)
+    obs = _frame(clock, world, tracker)
+    tracker.start(obs)
+    g = [t.name for t in tracker.tracks].index("clothes_iron")
+    T_true = truth()["clothes_iron"]
+    off = T_true.copy()
+    off[:2, 3] += [0.04, -0.03]
+    score, shifted = tracker._best_shift(obs, g, off)
+    assert score > tracker._score(obs, g, off)
+    assert np.linalg.norm(shifted[:2, 3] - T_true[:2, 3]) < 0.02
+    assert np.allclose(shifted[:3, :3], off[:3, :3]) and shifted[2, 3] == off[2, 3]
+
+
+def test_refined_hypotheses_are_distinct_places_or_yaws():
+    T = np.eye(4)
+    near = T.copy()
+    near[0, 3] = 0.01
+    turned = T.copy()
+    turned[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(45)]))
+    far = T.copy()
+    far[1, 3] = 0.2
+    chosen = Tracker._distinct([(0.9, T), (0.8, near), (0.7, turned), (0.6, far)], 3)
+    assert [c is T or c is turned or c is far for c in chosen] == [True, True, True]
+    assert len(chosen) == 3 and chosen[1] is turned

@@ -215,6 +215,16 @@ def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.nd
     return out
 
 
+def _duplicate(g: Any, grasps: list[Any], radius: float = 0.01) -> bool:
+    """A grasp at the place of one in ``grasps`` closing along the same line."""
+    T = g.T_world_tcp
+    return any(
+        np.linalg.norm(T[:3, 3] - o.T_world_tcp[:3, 3]) < radius
+        and abs(T[:3, 1] @ o.T_world_tcp[:3, 1]) > 0.95
+        for o in grasps
+    )
+
+
 def _flip(T: np.ndarray) -> np.ndarray:
     """The same grasp with the hand turned 180 degrees about its approach axis."""
     F = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -235,9 +245,30 @@ class Grasp(JobBehaviour):
         pre_grasp: float = Field(0.10, gt=0, le=0.3, description="Approach distance, m.")
         lift: float = Field(0.12, ge=0, le=0.4, description="Lift after closing, m.")
         speed_scale: float | None = Field(None, gt=0, le=1, description="Arm speed scale.")
+        cone_deg: float = Field(
+            25.0, gt=0, lt=90, description="Contact normals within this of the closing axis."
+        )
+        wider_cone_deg: float = Field(
+            35.0,
+            gt=0,
+            lt=90,
+            description="Where the cone gives fewer than 'candidates' grasps, also those "
+            "within this, ranked after: normals from a splat are a few degrees off, and a "
+            "shoe's curved heel gave one grasp at 25 degrees, twelve at 35 (two of them held).",
+        )
+
+        sections: bool = Field(
+            True,
+            description="Where still fewer than 'candidates': top-down grasps across the "
+            "object's narrow side, slice by slice (a shoe by its heel).",
+        )
 
     def make_job(self) -> Job:
-        from pogs_bt.perception.grasping.antipodal import GripperGeometry, sample_grasps
+        from pogs_bt.perception.grasping.antipodal import (
+            GripperGeometry,
+            sample_grasps,
+            section_grasps,
+        )
 
         p = self.params()
         self._empty_closes = 0  # candidates that closed on nothing (see on_failure)
@@ -255,15 +286,27 @@ class Grasp(JobBehaviour):
         centre = pts.mean(0)
         obstacles = others_points(self.rt, p.object, centre)
         stroke = getattr(gripper, "stroke", 0.085)
-        grasps = sample_grasps(
-            pts,
-            normals,
-            obstacles,
-            model.table_z,
-            GripperGeometry(stroke=stroke),
-            seed=int(self.rt.clock.now() * 1000) % 2**31,
-            keep=p.candidates * 2,
-        )
+
+        def sample(cone_deg: float) -> list[Any]:
+            return sample_grasps(
+                pts,
+                normals,
+                obstacles,
+                model.table_z,
+                GripperGeometry(stroke=stroke),
+                cone_deg=cone_deg,
+                seed=int(self.rt.clock.now() * 1000) % 2**31,
+                keep=p.candidates * 2,
+            )
+
+        grasps = sample(p.cone_deg)
+        if len(grasps) < p.candidates and p.wider_cone_deg > p.cone_deg:
+            grasps += [g for g in sample(p.wider_cone_deg) if not _duplicate(g, grasps)]
+        if len(grasps) < p.candidates and p.sections:
+            found = section_grasps(
+                pts, normals, obstacles, model.table_z, GripperGeometry(stroke=stroke)
+            )
+            grasps += [g for g in found if not _duplicate(g, grasps)]
         if not grasps:
             raise JobFailed(f"no antipodal grasp found on {p.object}")
         kin = robot.kin

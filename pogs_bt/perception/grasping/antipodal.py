@@ -148,7 +148,6 @@ def sample_grasps(
     best: dict[int, int] = {}
     for k in np.argsort(-antip):
         best.setdefault(int(si[k]), int(k))
-    others = obstacles
     grasps: list[Grasp] = []
     tilts = tuple(np.radians(tilts_deg))
     for k in best.values():
@@ -158,45 +157,70 @@ def sample_grasps(
         width = float(np.linalg.norm(q - p))
         c = (p + q) / 2
         for T in _frames(c, y, tilts):
-            z = T[:3, 2]
-            # fingertips (the pad's far edge) above the table: back off along -z if needed
-            tip_z = c[2] + z[2] * g.pad_half_z
-            lift = max(0.0, table_z + g.table_clearance - tip_z)
-            if lift > 0:
-                if z[2] > -1e-3:
-                    continue
-                back = lift / -z[2]
-                if back > g.pad_half_z * 0.8:  # the contact would leave the pad
-                    continue
-                T = T.copy()
-                T[:3, 3] = c - z * back
-            open_w = min(g.stroke, width + g.open_margin)
-            finger_c = np.array([0.0, open_w / 2 + g.finger_thickness / 2, 0.0])
-            finger_h = np.array([g.pad_half_x, g.finger_thickness / 2, g.pad_half_z + 0.02])
-            hits = 0
-            for side in (1.0, -1.0):
-                fc = finger_c * np.array([1.0, side, 1.0]) - np.array([0.0, 0.0, 0.02])
-                hits += _points_in_box(points, T, fc, finger_h)
-                hits += _points_in_box(others, T, fc, finger_h) if len(others) else 0
-            palm_c = np.array([0.0, 0.0, -g.palm_offset])
-            palm_h = np.asarray(g.palm_half)
-            hits += _points_in_box(points, T, palm_c, palm_h)
-            hits += _points_in_box(others, T, palm_c, palm_h) if len(others) else 0
-            if hits > 2:  # a couple of stray Gaussians are noise, more is a collision
-                continue
-            terms = {
-                "antipodal": float(antip[k]),
-                "approach": float(max(0.0, -T[2, 2])),
-                "clearance": 1.0 - hits / 3.0,
-                "centring": float(np.exp(-np.linalg.norm(T[:3, 3] - centroid) / 0.05)),
-            }
-            score = (
-                0.4 * terms["antipodal"]
-                + 0.3 * terms["approach"]
-                + 0.1 * terms["clearance"]
-                + 0.2 * terms["centring"]
-            )
-            grasps.append(Grasp(T, width, score, terms))
+            gr = _evaluate(T, width, float(antip[k]), points, obstacles, centroid, table_z, g)
+            if gr is not None:
+                grasps.append(gr)
+    return _spread(grasps, keep)
+
+
+def _evaluate(
+    T: np.ndarray,
+    width: float,
+    antipodal: float,
+    points: np.ndarray,
+    others: np.ndarray,
+    centroid: np.ndarray,
+    table_z: float,
+    g: GripperGeometry,
+) -> Grasp | None:
+    """A gripper frame on contacts ``width`` apart, checked and scored; None where the
+    fingertips cannot clear the table or a finger or the palm would hit something."""
+    c, y, z = T[:3, 3].copy(), T[:3, 1], T[:3, 2]
+    # both fingertips (the pad's far edge, the fingers open to the full stroke as the
+    # motion's safety check models them) above the table: back off along -z if needed.
+    # The lower finger of a tilted closing axis is what touched the table first on a low
+    # shoe (the centre line alone was checked before)
+    tip_z = c[2] + z[2] * g.pad_half_z - abs(y[2]) * g.stroke / 2
+    lift = max(0.0, table_z + g.table_clearance - tip_z)
+    if lift > 0:
+        if z[2] > -1e-3:
+            return None
+        back = lift / -z[2]
+        if back > g.pad_half_z * 0.8:  # the contact would leave the pad
+            return None
+        T = T.copy()
+        T[:3, 3] = c - z * back
+    open_w = min(g.stroke, width + g.open_margin)
+    finger_c = np.array([0.0, open_w / 2 + g.finger_thickness / 2, 0.0])
+    finger_h = np.array([g.pad_half_x, g.finger_thickness / 2, g.pad_half_z + 0.02])
+    hits = 0
+    for side in (1.0, -1.0):
+        fc = finger_c * np.array([1.0, side, 1.0]) - np.array([0.0, 0.0, 0.02])
+        hits += _points_in_box(points, T, fc, finger_h)
+        hits += _points_in_box(others, T, fc, finger_h) if len(others) else 0
+    palm_c = np.array([0.0, 0.0, -g.palm_offset])
+    palm_h = np.asarray(g.palm_half)
+    hits += _points_in_box(points, T, palm_c, palm_h)
+    hits += _points_in_box(others, T, palm_c, palm_h) if len(others) else 0
+    if hits > 2:  # a couple of stray Gaussians are noise, more is a collision
+        return None
+    terms = {
+        "antipodal": antipodal,
+        "approach": float(max(0.0, -T[2, 2])),
+        "clearance": 1.0 - hits / 3.0,
+        "centring": float(np.exp(-np.linalg.norm(T[:3, 3] - centroid) / 0.05)),
+    }
+    score = (
+        0.4 * terms["antipodal"]
+        + 0.3 * terms["approach"]
+        + 0.1 * terms["clearance"]
+        + 0.2 * terms["centring"]
+    )
+    return Grasp(T, width, score, terms)
+
+
+def _spread(grasps: list[Grasp], keep: int) -> list[Grasp]:
+    """The best ``keep``, skipping near-duplicates (same place and closing direction)."""
     grasps.sort(key=lambda gr: -gr.score)
     # spread the kept grasps: skip near-duplicates (same place and direction)
     kept: list[Grasp] = []
@@ -210,3 +234,65 @@ def sample_grasps(
         if len(kept) >= keep:
             break
     return kept
+
+
+def section_grasps(
+    points: np.ndarray,
+    normals: np.ndarray,
+    obstacles: np.ndarray,
+    table_z: float,
+    gripper: GripperGeometry | None = None,
+    slice_step: float = 0.015,
+    depths: tuple[float, ...] = (0.015, 0.025, 0.035, 0.045),
+    min_points: int = 12,
+    keep: int = 20,
+) -> list[Grasp]:
+    """Top-down grasps across the object's narrow horizontal axis, slice by slice along
+    its long one, each a few centimetres below the slice's top: how a person lifts a shoe
+    by its heel.
+
+    Pairs of single Gaussians miss these on a curved wall: a trained shoe's normals gave
+    one antipodal pair within 25 degrees and none that held, while the simulator's
+    friction cone holds the true heel across its width at most heights. A section uses
+    every Gaussian in the band the pads would touch: its width is the band's extent
+    (2nd to 98th percentile) across the object, its antipodality the mean agreement of
+    the normals near both contacts with the closing axis.
+    """
+    g = gripper or GripperGeometry()
+    if len(points) < min_points:
+        return []
+    centroid = points.mean(0)
+    xy = points[:, :2] - centroid[:2]
+    _, vecs = np.linalg.eigh(xy.T @ xy)
+    minor, major = vecs[:, 0], vecs[:, 1]
+    along, across, z = xy @ major, xy @ minor, points[:, 2]
+    y = np.array([minor[0], minor[1], 0.0])
+    down = np.array([0.0, 0.0, -1.0])
+    x = np.cross(y, down)
+    max_w = g.stroke - min(g.open_margin, g.min_open_margin)
+    lo, hi = np.percentile(along, [2, 98])
+    grasps: list[Grasp] = []
+    for s in np.arange(lo + slice_step / 2, hi, slice_step):
+        in_slice = np.abs(along - s) < slice_step / 2
+        if in_slice.sum() < min_points:
+            continue
+        top = float(np.percentile(z[in_slice], 98))
+        for depth in depths:
+            zc = top - depth
+            band = in_slice & (np.abs(z - zc) < g.pad_half_z)
+            if band.sum() < min_points:
+                continue
+            a, b = np.percentile(across[band], [2, 98])
+            width = float(b - a)
+            if not 0.006 < width <= max_w:
+                continue
+            near = band & ((across < a + 0.01) | (across > b - 0.01))
+            antipodal = float(np.abs(normals[near] @ y).mean()) if near.any() else 0.0
+            T = np.eye(4)
+            T[:3, 0], T[:3, 1], T[:3, 2] = x, y, down
+            T[:2, 3] = centroid[:2] + s * major + 0.5 * (a + b) * minor
+            T[2, 3] = zc
+            gr = _evaluate(T, width, antipodal, points, obstacles, centroid, table_z, g)
+            if gr is not None:
+                grasps.append(gr)
+    return _spread(grasps, keep)

@@ -89,7 +89,13 @@ class TrackerConfig:
     min_visible: float = 0.15  # less of the object in view: uncertain, pose held
     relocalize_yaws: int = 12
     relocalize_candidates: int = 6
-    relocalize_refine: int = 4  # hypotheses refined
+    relocalize_refine: int = 6  # hypotheses refined (distinct places or yaws)
+    # each hypothesis' cheap score is the best over xy shifts up to this far (m), in this
+    # step: a cluster's centre is not the object's (a 27 cm shoe half claimed by its old
+    # estimate), and unshifted the score put the shoe's true yaw 5 cm off below 40 others
+    # (refined it reached 0.70, the shoe rack's slats 0.57)
+    relocalize_shift: float = 0.06
+    relocalize_shift_step: float = 0.02
     relocalize_iterations: int = 20
     accept_relocalized: float = 0.35  # at least this, and ...
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
@@ -949,7 +955,7 @@ class Tracker:
                     T = np.eye(4)
                     T[:3, :3] = rot_z(yaw) @ rot_z(-yaw_of(self.T0[g])) @ R0
                     T[:3, 3] = xyz
-                    hyps.append((self._score(obs, g, T), T))
+                    hyps.append(self._best_shift(obs, g, T))
             others = [h for h, t in enumerate(self.tracks) if h != g and t.state != LOST]
             free = tr.name in self._hinted  # held: may be anywhere the arm is
             hyps = [
@@ -966,7 +972,7 @@ class Tracker:
                 "displaced": [],
             }
 
-            for _, T in hyps[: c.relocalize_refine]:
+            for T in self._distinct(hyps, c.relocalize_refine):
                 self._consider(obs, g, T, others, free, best)
             if best["T"] is not None:
                 # the best hypothesis turned half round: an iron lifted and turned by a
@@ -1001,6 +1007,47 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    def _best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
+        """The cheap score's best xy shift of hypothesis T (``relocalize_shift``): the
+        score counts projected Gaussians landing on the observed surface, and a few
+        centimetres off, the right yaw scores below wrong ones that happen to overlap."""
+        c = self.cfg
+        n = round(c.relocalize_shift / c.relocalize_shift_step)
+        steps = np.arange(-n, n + 1) * c.relocalize_shift_step
+        best = (-math.inf, T)
+        for dx in steps:
+            for dy in steps:
+                moved = T.copy()
+                moved[0, 3] += dx
+                moved[1, 3] += dy
+                score = self._score(obs, g, moved)
+                if score > best[0]:
+                    best = (score, moved)
+        return best
+
+    @staticmethod
+    def _distinct(
+        hyps: list[tuple[float, np.ndarray]],
+        n: int,
+        radius: float = 0.03,
+        yaw_deg: float = 20.0,
+    ) -> list[np.ndarray]:
+        """The ``n`` best-scoring hypotheses (sorted best first) that differ from each
+        other by ``radius`` in place or ``yaw_deg`` in yaw: shifted to their best, many
+        hypotheses land on the same pose, and refining it twice wastes the search."""
+        chosen: list[np.ndarray] = []
+        for _, T in hyps:
+            same = any(
+                np.linalg.norm(T[:2, 3] - C[:2, 3]) < radius
+                and abs(math.remainder(yaw_of(T) - yaw_of(C), 2 * math.pi)) < math.radians(yaw_deg)
+                for C in chosen
+            )
+            if not same:
+                chosen.append(T)
+            if len(chosen) >= n:
+                break
+        return chosen
 
     def _consider(
         self,
