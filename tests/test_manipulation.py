@@ -213,6 +213,45 @@ def test_a_lost_object_is_relocalised_by_the_recovery_subtree(write, tmp_path):
     assert (tmp_path / "run/tracking.png").is_file()
 
 
+def test_look_around_finds_a_lost_object_from_wrist_views(write, tmp_path):
+    """The iron is teleported and lost; look_around takes the wrist camera to views over
+    the table and the search in a wrist frame finds it (the static camera not used)."""
+    path = write(
+        "look.yaml",
+        """
+        mission: look
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 200}
+        tree:
+          sequence:
+            children:
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 5, auto_relocalize: false}
+              - wait: {duration: 0.5}
+              - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
+              - wait: {duration: 1.5}
+              - look_around: {objects: [clothes_iron], views: 4}
+              - tracking_ok: {object: clothes_iron, allow_uncertain: true}
+        """,
+    )
+    from support_teleport import register  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    (looked,) = [e for e in events if e["event"] == "looked_around"]
+    assert looked["found"] == {"clothes_iron": looked["views"] - 1}
+    svc = run.runtime.services["tracking"]
+    assert set(svc.reloc_cameras.values()) == {"wrist"}  # searched in wrist frames only
+    assert svc.tracker.track("clothes_iron").recoveries >= 1
+    home = run.runtime.service("robot_settings").pose("home")
+    assert np.abs(run.world.robot.q - home).max() > 0.1  # the arm went to look
+    truth = metrics["tracking"]["truth"]["per_object"]["clothes_iron"]
+    assert truth["frames"] > 5
+
+
 def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write, tmp_path):
     """The person moves the iron while the arm reaches for it: both grasp candidates close
     on air, grasp tells the tracker the iron is not there, and the pick subtree's retries

@@ -465,3 +465,48 @@ def test_refined_hypotheses_are_distinct_places_or_yaws():
     chosen = Tracker._distinct([(0.9, T), (0.8, near), (0.7, turned), (0.6, far)], 3)
     assert [c is T or c is turned or c is far for c in chosen] == [True, True, True]
     assert len(chosen) == 3 and chosen[1] is turned
+
+
+def test_an_object_standing_inside_another_is_not_in_its_place():
+    """A shoe put in a shoe rack stands on the rack's floor inside its walls: not two
+    objects in one place. The shoe's estimate on the rack's points at table height is."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="shoe_rack"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model)
+    names = [t.name for t in tracker.tracks]
+    g, h = names.index("shoe"), names.index("shoe_rack")
+    rack = tracker.T0[h]
+    on_table = tracker.T0[g].copy()
+    on_table[:2, 3] = rack[:2, 3]  # the shoe's height on the table, at the rack's place
+    assert tracker._overlap(g, on_table, h, rack)
+    inside = on_table.copy()
+    inside[2, 3] += 0.01  # on the rack's 1 cm floor
+    assert not tracker._overlap(g, inside, h, rack)
+
+
+def test_an_object_the_robot_put_in_another_shares_its_place_until_either_moves():
+    """Told by the place behaviour: the shoe is in the rack. Even tracked tilted (its
+    bottom below the rack's floor, which the geometry alone calls one place), the two
+    are not 'one place' until one of them moves away."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="shoe_rack"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model)
+    names = [t.name for t in tracker.tracks]
+    g, h = names.index("shoe"), names.index("shoe_rack")
+    rack = tracker.T0[h]
+    in_rack = tracker.T0[g].copy()
+    in_rack[:2, 3] = rack[:2, 3]
+    assert tracker._overlap(g, in_rack, h, rack)
+    tracker.rests_on("shoe", "shoe_rack", in_rack)
+    assert not tracker._overlap(g, in_rack, h, rack)
+    assert not tracker._overlap(h, rack, g, in_rack)
+    nudged = in_rack.copy()
+    nudged[0, 3] += 0.02  # still in the rack
+    assert not tracker._overlap(g, nudged, h, rack)
+    moved_rack = rack.copy()
+    moved_rack[0, 3] += 0.3  # the person took the rack away: a fresh question
+    back = in_rack.copy()
+    assert tracker._overlap(g, back, h, rack) is False
+    assert tracker._overlap(g, moved_rack @ np.linalg.inv(rack) @ back, h, moved_rack)

@@ -568,6 +568,9 @@ class Place(JobBehaviour):
         # robot remembers it (see object_pose); verify notes where tracking then sees it
         self.rt.services.setdefault("hints", {})[self._name] = self._goal.copy()
         self.rt.services.setdefault("placed_at", {})[self._name] = (self._goal.copy(), None)
+        svc = self.rt.services.get("tracking")
+        if svc is not None and self._on != "table":  # on or in it: not 'one place' with it
+            svc.rests_on(self._name, self._on, self._goal.copy())
         self.rt.services["placed"] = placed
         blackboard.write("/placed", placed)
         self.emit(

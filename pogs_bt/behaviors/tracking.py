@@ -1,4 +1,5 @@
-"""Tracking behaviours: ``track`` (start/stop the service), ``tracking_ok``, ``relocalize``.
+"""Tracking behaviours: ``track`` (start/stop the service), ``tracking_ok``, ``relocalize``,
+``look_around`` (search from wrist-camera views).
 
 The service (:mod:`pogs_bt.perception.tracking.service`) runs beside the tree and
 publishes ``/tracking/<object>`` = {pose, xyz, yaw, t, confidence, state}; these
@@ -14,8 +15,11 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt import blackboard
-from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
+from pogs_bt.behaviors.base import Condition, JobBehaviour, NodeParams, PogsBehaviour
 from pogs_bt.blackboard import declare_key
+from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
+from pogs_bt.motion.safety import SafetyViolation
+from pogs_bt.motion.trajectory import PlanningError
 from pogs_bt.plugins import behavior
 
 declare_key(
@@ -296,3 +300,151 @@ class Relocalize(PogsBehaviour):
             self._asked += 1
         self.feedback_message = f"searching for {', '.join(self._names)} ({self._asked})"
         return Status.RUNNING
+
+
+class LookAroundJob(SteppedJob):
+    """Take the wrist camera to a few views over the table and search each for the
+    objects, until all are found or the views run out.
+
+    A lost object the static camera sees badly (a jigsaw turned end-on, 111 pixels at
+    the tracking size, fit 0.48 at its true pose: a look-alike 70 cm away scored the
+    same) is close and large in a wrist view. The views are the scan's hemisphere,
+    planned the same way (reachable, safe, ordered for short moves); each search runs
+    on the tracking service's thread (the tracker is not shared), in the wrist frame,
+    posed by the arm's kinematics.
+    """
+
+    def __init__(self, rt: Any, names: list[str], settings: dict[str, Any]) -> None:
+        super().__init__("look around")
+        self.rt, self.names, self.s = rt, list(names), settings
+        self.robot = rt.service("robot")
+        self.svc = service_of_rt(rt)
+        self.views: list[Any] | None = None
+        self.index, self.stage = 0, "move"
+        self.sub: Job | None = None
+        self.settle_until = 0.0
+        self.seen = 0
+        self.found: dict[str, int] = {}  # name -> view index it was found in
+
+    def _wrist_frame(self) -> Any:
+        import dataclasses
+
+        frame = self.rt.service("cameras")[self.s["camera"]].read()
+        T = self.robot.kin.fk_camera(self.robot.state().q)  # posed by kinematics
+        return dataclasses.replace(frame, T_world_camera=T)
+
+    def step(self, now: float) -> bool:
+        from pogs_bt.perception.scan_plan import plan_scan
+
+        if self.views is None:
+            plan = plan_scan(
+                self.robot.kin,
+                self.robot.planner.limits,
+                np.asarray(self.s["centre"]),
+                self.robot.state().q,
+                self.s["views"],
+                self.s["radius"],
+                tuple(self.s["elevation_deg"]),
+                self.robot.planner.finger_half_width,
+            )
+            if not plan.views:
+                raise JobFailed("look around: no reachable view")
+            self.views = plan.views
+        if self.stage == "move":
+            if self.sub is None:
+                try:
+                    traj = self.robot.planner.joint_move(
+                        self.robot.state().q, self.views[self.index].q
+                    )
+                except (PlanningError, SafetyViolation) as exc:
+                    raise JobFailed(f"look around, view {self.index + 1}: {exc}") from None
+                self.sub = self.robot.execute(traj, name=f"look view {self.index + 1}")
+                self.rt.jobs.add(self.sub)
+                self.sub.start()
+            state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
+            if state is JobState.FAILED:
+                raise JobFailed(f"look around, view {self.index + 1}: {self.sub.message}")
+            if state is not JobState.SUCCEEDED:
+                self.message = f"to view {self.index + 1}/{len(self.views)}"
+                return False
+            self.sub, self.stage = None, "settle"
+            self.settle_until = now + self.s["settle_s"]
+        if self.stage == "settle":
+            if now < self.settle_until:
+                return False
+            if self.svc._reloc_request is not None:  # one search at a time
+                return False
+            self.seen = len(self.svc.reloc_results)
+            self.svc.request_relocalize(self.names, view=self._wrist_frame)
+            self.stage = "search"
+            self.message = f"searching view {self.index + 1}/{len(self.views)}"
+        if self.stage == "search":
+            new = [
+                (i, r)
+                for i, r in enumerate(self.svc.reloc_results[self.seen :], self.seen)
+                if self.svc.reloc_cameras.get(i) == self.s["camera"]
+            ]
+            if not new:
+                return False
+            for n, ok in new[0][1].items():
+                if n != "t" and ok and n in self.names:
+                    self.found[n] = self.index
+            self.names = [n for n in self.names if n not in self.found]
+            self.index += 1
+            self.progress = self.index / len(self.views)
+            if not self.names:
+                self.result = {"found": self.found, "views": self.index}
+                return True
+            if self.index >= len(self.views):
+                raise JobFailed(
+                    f"look around: {', '.join(self.names)} not found from {self.index} views"
+                )
+            self.stage = "move"
+        return False
+
+    def cancel(self) -> None:
+        if self.sub is not None and not self.sub.state.done:
+            self.sub.cancel()
+        super().cancel()
+
+
+def service_of_rt(rt: Any) -> Any:
+    svc = rt.services.get("tracking")
+    if svc is None or not svc.started:
+        raise JobFailed("look around needs tracking (start it with 'track')")
+    return svc
+
+
+@behavior
+class LookAround(JobBehaviour):
+    type_name = "look_around"
+    summary = "Search for objects from wrist-camera views over the table (the arm moves)."
+
+    class Params(NodeParams):
+        objects: list[str] | None = Field(None, description="Objects to find (default: lost).")
+        views: int = Field(6, ge=1, le=40, description="Views planned on the hemisphere.")
+        radius: float = Field(0.45, gt=0.1, le=1.0, description="Camera distance, m.")
+        elevation_deg: tuple[float, float] = Field((45.0, 75.0), description="Elevation, deg.")
+        camera: str = Field("wrist", description="The camera the arm carries.")
+        settle_s: float = Field(0.2, ge=0, description="Wait at each view, s.")
+
+    def make_job(self) -> Job:
+        p = self.params()
+        svc = service_of_rt(self.rt)
+        names = p.objects or [t.name for t in svc.tracker.tracks if t.state == "lost"]
+        if not names:
+            raise JobFailed("look around: nothing is lost")
+        world = self.rt.world
+        bounds = getattr(world, "table_bounds", None)
+        z = getattr(world, "table_z", 0.0)
+        centre = (
+            ((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, z + 0.05)
+            if bounds is not None
+            else (-0.55, 0.0, z + 0.05)
+        )
+        settings = {**p.model_dump(), "centre": centre}
+        return LookAroundJob(self.rt, names, settings)
+
+    def on_success(self, result: Any) -> Status:
+        self.emit("looked_around", **result)
+        return Status.SUCCESS

@@ -61,10 +61,13 @@ class TrackingService:
     next_due: float = 0.0
     step_seconds: list[float] = field(default_factory=list)
     _reloc_request: set[str] | None = None
+    _reloc_view: Callable[[], Any] | None = None
     _last_reloc: dict[str, float] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     reloc_results: list[dict] = field(default_factory=list)
+    reloc_cameras: dict[int, str] = field(default_factory=dict)  # result index -> camera
     _refutes: list[tuple[str, Any]] = field(default_factory=list)
+    _rests: list[tuple[str, str, Any]] = field(default_factory=list)
     # simulation only, for metrics: the true pose of each tracked object (our frames)
     truth: Callable[[], dict[str, Any]] | None = None
     # predicted poses for the warm start (the held object moves with the arm)
@@ -73,17 +76,34 @@ class TrackingService:
     exclude: Callable[[Any], Any] | None = None
 
     # --- control from the tree --------------------------------------------------------
-    def request_relocalize(self, names: list[str] | None = None) -> None:
+    def request_relocalize(
+        self, names: list[str] | None = None, view: Callable[[], Any] | None = None
+    ) -> None:
+        """Search for ``names`` (default: the lost ones) on the next step. ``view``: a
+        function giving another camera's frame (the wrist camera where the arm has taken
+        it) to search in instead of the tracking camera's; the step still tracks on its
+        own camera. Its result lands in ``reloc_results`` with the camera's name."""
         with self._lock:
             self._reloc_request = (
                 set(names) if names else {t.name for t in self.tracker.tracks if t.state == LOST}
             )
+            self._reloc_view = view
 
     def refute(self, name: str, where: Any) -> None:
         """The object is not at ``where`` (touch says so): see :meth:`Tracker.refute`.
         Applied before the next step, on the tracking thread."""
         with self._lock:
             self._refutes.append((name, where))
+
+    def rests_on(self, name: str, other: str, T_world_obj: Any = None) -> None:
+        """The robot put ``name`` on or in ``other``: see :meth:`Tracker.rests_on`.
+        Applied before the next step, on the tracking thread; objects not tracked are
+        left out."""
+        tracked = {t.name for t in self.tracker.tracks}
+        if name not in tracked or other not in tracked:
+            return
+        with self._lock:
+            self._rests.append((name, other, T_world_obj))
 
     def refute_pending(self, name: str) -> bool:
         """A refutation not yet applied: the tracked pose is not to be trusted until the
@@ -112,8 +132,8 @@ class TrackingService:
             return
         self.next_due = now + 1.0 / self.settings.rate_hz
         with self._lock:
-            reloc = self._reloc_request
-            self._reloc_request = None
+            reloc, view = self._reloc_request, self._reloc_view
+            self._reloc_request, self._reloc_view = None, None
         if reloc is None and self.settings.auto_relocalize and self.started:
             lost = [
                 t.name
@@ -124,11 +144,13 @@ class TrackingService:
             reloc = set(lost) if lost else None
         for n in reloc or ():
             self._last_reloc[n] = now
-        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc))
+        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc, view))
         self.track_jobs.add(self.job)
         self.job.start()
 
-    def _step(self, ctx: JobContext, reloc: set[str] | None) -> dict[str, Any]:
+    def _step(
+        self, ctx: JobContext, reloc: set[str] | None, view: Callable[[], Any] | None = None
+    ) -> dict[str, Any]:
         import time
 
         t0 = time.perf_counter()
@@ -145,12 +167,23 @@ class TrackingService:
         else:
             with self._lock:
                 refutes, self._refutes = self._refutes, []
+                rests, self._rests = self._rests, []
+            for name, other, T in rests:
+                self.tracker.rests_on(name, other, T)
             for name, where in refutes:
                 self.tracker.refute(name, where, obs.t)
                 if self.tracker.track(name).state == LOST:
                     reloc = (reloc or set()) | {name}
             self.tracker.step(obs, self.hint() if self.hint is not None else None)
-            if reloc:
+            if reloc and view is not None:
+                other = view()
+                if other.depth is None:
+                    raise RuntimeError(f"camera {other.camera} gives no depth; search needs it")
+                ex = self.exclude(other) if self.exclude is not None else None
+                seen = self.tracker.observe(other, other.depth, t=obs.t, exclude=ex)
+                out["relocalized"] = self.tracker.relocalize(seen, sorted(reloc))
+                out["relocalized_in"] = other.camera
+            elif reloc:
                 out["relocalized"] = self.tracker.relocalize(obs, sorted(reloc))
         out["seconds"] = time.perf_counter() - t0
         return out
@@ -164,6 +197,8 @@ class TrackingService:
         self.step_seconds.append(res["seconds"])
         if "relocalized" in res:
             self.reloc_results.append({"t": res["t"], **res["relocalized"]})
+            if "relocalized_in" in res:
+                self.reloc_cameras[len(self.reloc_results) - 1] = res["relocalized_in"]
         true = self.truth() if self.truth is not None else {}
         for tr in self.tracker.tracks:
             rec = tr.summary()

@@ -130,6 +130,10 @@ class TrackerConfig:
     # a searched-for object rests on something: its bottom within this of the table or of
     # the top of another tracked object under it (m)
     support_tolerance: float = 0.03
+    # two estimates in one place are one too many unless one stands this much higher (m):
+    # then it is on or inside the other (a shoe in its rack; see Tracker._overlap)
+    inside_step: float = 0.006
+    rest_radius: float = 0.05  # m: an object put on another rests there until either moves this far
     seed: int = 0
 
 
@@ -260,6 +264,8 @@ class Tracker:
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._refuted: dict[str, list[tuple[float, np.ndarray, float | None]]] = {}  # (t, xyz, yaw)
+        # object -> (the object it was put on or in, where each was then: xy): see rests_on
+        self._resting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         # each object's Gaussians in its own frame, made once: its highest and lowest point
@@ -810,13 +816,54 @@ class Tracker:
 
     def _overlap(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """Would objects g and h at these poses be in one place? (cores closer than their
-        radii, heights overlapping by more than half the lower one; stacked is fine)"""
+        radii, heights overlapping by more than half the lower one; stacked is fine, and
+        so is one standing inside the other: its bottom clearly above the other's and on
+        the other's floor. A shoe put in a shoe rack stands 1 cm up, inside the rack's
+        walls, and was declared lost there at 0.70 confidence until a search moved it
+        20 cm off; an estimate slid onto a neighbour's points floats over no floor.)"""
         (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
         pa, pb = T_g[:3, 3], T_h[:3, 3]
         if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb:
             return False
+        if self._rests(g, T_g, h, T_h) or self._rests(h, T_h, g, T_g):
+            return False
+        if self._inside(g, T_g, h, T_h) or self._inside(h, T_h, g, T_g):
+            return False
         lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
         return hi - lo > 0.5 * min(za1 - za0, zb1 - zb0)
+
+    def rests_on(self, name: str, other: str, T_world_obj: np.ndarray | None = None) -> None:
+        """The robot put ``name`` on or in ``other`` (at ``T_world_obj``, default: where
+        it is tracked): the two are not 'one place' while both stay within
+        ``rest_radius`` of where they were then. Geometry alone did not say so: a shoe
+        in its rack, tracked 17 degrees tilted, reached below the rack's floor and was
+        declared lost at 0.74 confidence, then searched 16 cm away."""
+        g, h = self.tracks.index(self.track(name)), self.tracks.index(self.track(other))
+        T_g = self.tracks[g].T_world_obj if T_world_obj is None else np.asarray(T_world_obj)
+        self._resting[g] = (h, T_g[:2, 3].copy(), self.tracks[h].T_world_obj[:2, 3].copy())
+
+    def _rests(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        entry = self._resting.get(g)
+        if entry is None or entry[0] != h:
+            return False
+        r = self.cfg.rest_radius
+        return bool(
+            np.linalg.norm(T_g[:2, 3] - entry[1]) < r and np.linalg.norm(T_h[:2, 3] - entry[2]) < r
+        )
+
+    def _inside(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        """Does g stand on h's floor: its bottom ``inside_step`` or more above h's, and
+        h's points under g's centre topping out at g's bottom (within
+        ``support_tolerance``)?"""
+        pts_g = self._local_points[g] @ T_g[:3, :3].T + T_g[:3, 3]
+        bottom_g = float(np.percentile(pts_g[:, 2], 2))
+        pts_h = self._local_points[h] @ T_h[:3, :3].T + T_h[:3, 3]
+        if bottom_g - float(np.percentile(pts_h[:, 2], 2)) < self.cfg.inside_step:
+            return False
+        column = pts_h[np.linalg.norm(pts_h[:, :2] - T_g[:2, 3], axis=1) < 0.03]
+        if len(column) < 3:
+            return False
+        return abs(float(np.percentile(column[:, 2], 95)) - bottom_g) <= self.cfg.support_tolerance
 
     def _resolve_overlaps(self) -> None:
         """Two solid objects cannot be in one place. When two estimates overlap, one has
