@@ -252,6 +252,39 @@ def test_look_around_finds_a_lost_object_from_wrist_views(write, tmp_path):
     assert truth["frames"] > 5
 
 
+def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path):
+    """Before the first candidate, the arm takes the wrist camera above the iron; the
+    tracker refines the iron's pose in that frame and the grasp follows the correction
+    (small here: the static camera tracks an oracle iron well) and holds the iron."""
+    path = write(
+        "look_grasp.yaml",
+        """
+        mission: look_grasp
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 2, iterations: 4}
+              - wait: {duration: 1.0}
+              - grasp: {object: clothes_iron}
+        """,
+    )
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    (look,) = [e for e in events if e["event"] == "grasp_look"]
+    assert look["found"] and look["used"] and look["moved_m"] < 0.03, look
+    svc = run.runtime.services["tracking"]
+    assert "wrist" in svc.reloc_cameras.values()
+    (grasp,) = metrics["grasps"]
+    assert grasp["ok"] and grasp["true_object_right"], grasp
+
+
 def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write, tmp_path):
     """The person moves the iron while the arm reaches for it: both grasp candidates close
     on air, grasp tells the tracker the iron is not there, and the pick subtree's retries

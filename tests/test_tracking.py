@@ -510,3 +510,29 @@ def test_an_object_the_robot_put_in_another_shares_its_place_until_either_moves(
     back = in_rack.copy()
     assert tracker._overlap(g, back, h, rack) is False
     assert tracker._overlap(g, moved_rack @ np.linalg.inv(rack) @ back, h, moved_rack)
+
+
+def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
+    """A fit tilted 12 degrees on a still object is the optimiser's: put back upright
+    about the object's centre, yaw kept. The same tilt on an object moving 3 cm in the
+    frame (carried tilted) is kept."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    g = [t.name for t in tracker.tracks].index("clothes_iron")
+    T0 = tracker.T0[g]
+    yawed = T0.copy()
+    yawed[:3, :3] = exp_so3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]
+    tilted = yawed.copy()
+    tilted[:3, :3] = exp_so3(np.array([math.radians(12), 0.0, 0.0])) @ yawed[:3, :3]
+    settled = tracker._settled(g, tilted, tilted)
+    assert math.degrees(pose_error(settled, yawed)[1]) < 1.0  # upright, same yaw
+    centre = tracker._local_centre[g]
+    assert np.allclose(
+        settled[:3, :3] @ centre + settled[:3, 3], tilted[:3, :3] @ centre + tilted[:3, 3]
+    )
+    before = tilted.copy()
+    before[0, 3] -= 0.03
+    assert np.allclose(tracker._settled(g, tilted, before), tilted)  # moving: as fitted
+    fallen = yawed.copy()
+    fallen[:3, :3] = exp_so3(np.array([math.radians(60), 0.0, 0.0])) @ yawed[:3, :3]
+    assert np.allclose(tracker._settled(g, fallen, fallen), fallen)  # on its side: as fitted

@@ -209,6 +209,41 @@ class _Check(SteppedJob):
         return True
 
 
+class _WristSearch(SteppedJob):
+    """Ask the tracking service to refine objects' poses in another camera's frame and
+    wait for that result; ``done(found)`` is called with it (all refined or not)."""
+
+    def __init__(
+        self,
+        name: str,
+        svc: Any,
+        names: list[str],
+        frame: Callable[[], Any],
+        camera: str,
+        done: Callable[[bool], None],
+    ) -> None:
+        super().__init__(name)
+        self.svc, self.names, self.frame, self.camera, self.done = svc, names, frame, camera, done
+        self.seen: int | None = None
+
+    def step(self, now: float) -> bool:
+        if self.svc.stopped:
+            self.done(False)
+            return True
+        if self.seen is None:
+            if self.svc._reloc_request is not None:  # one search at a time
+                return False
+            self.seen = len(self.svc.reloc_results)
+            self.svc.request_relocalize(self.names, view=self.frame, refine_only=True)
+            return False
+        for i in range(self.seen, len(self.svc.reloc_results)):
+            if self.svc.reloc_cameras.get(i) == self.camera:
+                r = self.svc.reloc_results[i]
+                self.done(all(r.get(n, False) for n in self.names))
+                return True
+        return False
+
+
 def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.ndarray:
     out = T.copy()
     out[:3, 3] += np.array([0.0, 0.0, dz_world]) + T[:3, 2] * dz_tool
@@ -262,6 +297,25 @@ class Grasp(JobBehaviour):
             description="Where still fewer than 'candidates': top-down grasps across the "
             "object's narrow side, slice by slice (a shoe by its heel).",
         )
+        look: bool = Field(
+            True,
+            description="At the pre-grasp, correct the object's pose from the wrist camera "
+            "(a tracking search in that frame) and move the grasp with it.",
+        )
+        look_camera: str = Field("wrist", description="The camera the arm carries.")
+        look_distance: float = Field(
+            0.42,
+            gt=0.15,
+            le=0.8,
+            description="Camera to object for the look, m (stereo "
+            "from the 6 cm wrist pair is biased closer than about 35 cm).",
+        )
+        max_correction: float = Field(
+            0.05,
+            gt=0,
+            description="A wrist look moving the object more than this (m) is "
+            "not trusted: the grasp goes as planned.",
+        )
 
     def make_job(self) -> Job:
         from pogs_bt.perception.grasping.antipodal import (
@@ -272,6 +326,8 @@ class Grasp(JobBehaviour):
 
         p = self.params()
         self._empty_closes = 0  # candidates that closed on nothing (see on_failure)
+        self._look_missed = False  # the pre-grasp look did not find it where tracked
+        self._planned_on = np.eye(4)
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
         model = self.rt.services["scene_model"]
@@ -301,13 +357,27 @@ class Grasp(JobBehaviour):
 
         grasps = sample(p.cone_deg)
         if len(grasps) < p.candidates and p.wider_cone_deg > p.cone_deg:
-            grasps += [g for g in sample(p.wider_cone_deg) if not _duplicate(g, grasps)]
+            wider = [g for g in sample(p.wider_cone_deg) if not _duplicate(g, grasps)]
+            for g in wider:
+                g.source = f"antipodal {p.wider_cone_deg:g} deg"
+            grasps += wider
         if len(grasps) < p.candidates and p.sections:
             found = section_grasps(
                 pts, normals, obstacles, model.table_z, GripperGeometry(stroke=stroke)
             )
             grasps += [g for g in found if not _duplicate(g, grasps)]
         if not grasps:
+            if len(obstacles) and sample_grasps(
+                pts, normals, np.zeros((0, 3)), model.table_z, GripperGeometry(stroke=stroke)
+            ):
+                # grasps there are, each into a neighbour: the estimate is inside or under
+                # another object (a jigsaw 'found' under the shelf top, 66 cm from where
+                # it was). Not where an object can be grasped from; likely not where it is.
+                self._refute(p.object, "every grasp there runs into a neighbour")
+                raise JobFailed(
+                    f"every grasp on {p.object} as tracked runs into another object: "
+                    "its estimate is refuted, a retry searches"
+                )
             raise JobFailed(f"no antipodal grasp found on {p.object}")
         kin = robot.kin
 
@@ -346,11 +416,30 @@ class Grasp(JobBehaviour):
         self._chosen = chosen
         name = p.object
 
-        def attempt(g: Any, T: np.ndarray) -> Callable[[], list[Step]]:
+        look = self._look_job(p) if p.look else None
+        look_q = self._look_q(p, centre) if look is not None else None
+        self._correction = np.eye(4)  # from the look, for every candidate after it
+        self._looked = False
+
+        def attempt(g: Any, T_planned: np.ndarray) -> Callable[[], list[Step]]:
             def steps() -> list[Step]:
-                pre = _offset(T, dz_tool=-p.pre_grasp)
-                lifted = _offset(T, dz_world=p.lift)
                 job = self.job
+
+                def corrected() -> np.ndarray:
+                    return self._correction @ T_planned
+
+                looking: list[Step] = []
+                if look is not None and look_q is not None and not self._looked:
+                    self._looked = True
+                    looking = [
+                        (
+                            "to look",
+                            lambda: robot.execute(
+                                planner.joint_move(robot.state().q, look_q), "look"
+                            ),
+                        ),
+                        ("look", look),
+                    ]
 
                 def close() -> Job:
                     if isinstance(job, StepsJob):
@@ -364,21 +453,38 @@ class Grasp(JobBehaviour):
                     self._record_held(name, T)
                     return None
 
+                def seen() -> str | None:
+                    return "the wrist camera did not see it there" if self._look_missed else None
+
                 return [
                     ("open", lambda: gripper.open()),
+                    *looking,
+                    ("seen", lambda: _Check("seen", seen)),
                     (
                         "to pre-grasp",
-                        lambda: robot.execute(planner.pose_move(robot.state().q, pre), "pre-grasp"),
+                        lambda: robot.execute(
+                            planner.pose_move(
+                                robot.state().q, _offset(corrected(), dz_tool=-p.pre_grasp)
+                            ),
+                            "pre-grasp",
+                        ),
                     ),
                     (
                         "approach",
-                        lambda: robot.execute(planner.linear_move(robot.state().q, T), "approach"),
+                        lambda: robot.execute(
+                            planner.linear_move(robot.state().q, corrected()), "approach"
+                        ),
                     ),
                     ("close", close),
                     ("check hold", lambda: _Check("check hold", holding)),
                     (
                         "lift",
-                        lambda: robot.execute(planner.linear_move(robot.state().q, lifted), "lift"),
+                        lambda: robot.execute(
+                            planner.linear_move(
+                                robot.state().q, _offset(corrected(), dz_world=p.lift)
+                            ),
+                            "lift",
+                        ),
                     ),
                 ]
 
@@ -400,6 +506,64 @@ class Grasp(JobBehaviour):
 
         return StepsJob(f"grasp {name}", [attempt(g, T) for g, T in chosen], self.rt.jobs, recover)
 
+    def _look_q(self, p: Any, centre: np.ndarray) -> np.ndarray | None:
+        """Joints that put the wrist camera ``look_distance`` from the object's centre,
+        looking down at it from a little towards the robot (any roll that is reachable
+        and safe), or None: then the grasp goes without a look."""
+        from pogs_bt.motion.kinematics import invert
+        from pogs_bt.perception.cameras import look_at
+        from pogs_bt.perception.scan_plan import static_problem
+
+        robot = self.rt.service("robot")
+        kin, q0 = robot.kin, robot.state().q
+        towards = -centre[:2] / (np.linalg.norm(centre[:2]) + 1e-9)  # the base is at 0
+        h = p.look_distance * np.cos(np.radians(20))
+        eye = np.array([*(centre[:2] + towards * p.look_distance * np.sin(np.radians(20))), 0])
+        eye[2] = centre[2] + h
+        T_camera_tcp = invert(kin.T_flange_camera) @ kin.T_flange_tcp
+        for roll in (0.0, 90.0, -90.0, 180.0):
+            T_tcp = look_at(eye, centre, np.radians(roll)) @ T_camera_tcp
+            for q in kin.ik(T_tcp, q0):
+                if not static_problem(
+                    kin, q, robot.planner.limits, robot.planner.finger_half_width
+                ):
+                    return q
+        return None
+
+    def _look_job(self, p: Any) -> Callable[[], Job] | None:
+        """The pre-grasp look: a tracking search for the object in the wrist frame, its
+        result (the object's pose seen close) turned into a correction of the grasp. A
+        shoe tracked 1-2 cm and 10-15 degrees off from the static camera closed the
+        fingers on air eleven times; the heel leaves a centimetre either side."""
+        svc = self.rt.services.get("tracking")
+        cameras = self.rt.services.get("cameras") or getattr(self.rt.world, "cameras", {}) or {}
+        if svc is None or not svc.started or p.look_camera not in cameras:
+            return None
+        robot, name = self.rt.service("robot"), p.object
+        camera = cameras[p.look_camera]
+
+        def frame() -> Any:
+            import dataclasses
+
+            f = camera.read()
+            T = robot.kin.fk_camera(robot.state().q)  # posed by kinematics
+            return dataclasses.replace(f, T_world_camera=T)
+
+        def done(found: bool) -> None:
+            if not found:
+                self._look_missed = True
+                self.emit("grasp_look", object=name, found=False)
+                return
+            seen = svc.tracker.track(name).T_world_obj.copy()
+            D = seen @ np.linalg.inv(self._planned_on)
+            moved = float(np.linalg.norm(seen[:3, 3] - self._planned_on[:3, 3]))
+            ok = moved <= p.max_correction
+            if ok:
+                self._correction = D
+            self.emit("grasp_look", object=name, found=True, moved_m=round(moved, 4), used=ok)
+
+        return lambda: _WristSearch("look", svc, [name], frame, p.look_camera, done)
+
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         T_obj = object_pose(self.rt, name)
         forget_placements(self.rt, name)
@@ -410,6 +574,7 @@ class Grasp(JobBehaviour):
     def on_success(self, result: Any) -> Status:
         name = self.params().object
         rec: dict[str, Any] = {"object": name, "ok": True, "attempt": result["attempt"] + 1}
+        rec["source"] = self._chosen[result["attempt"]][0].source  # which sampler's grasp
         truly = self._truly_held()
         if truly is not None:  # simulation: what the fingers really hold, kept apart
             rec["true_object_held"] = truly["held"]
@@ -436,13 +601,22 @@ class Grasp(JobBehaviour):
         self.rt.metrics.setdefault("grasps", []).append(
             {"object": name, "ok": False, "why": message}
         )
-        svc = self.rt.services.get("tracking")
-        if self._empty_closes >= 2 and svc is not None:
+        if self._empty_closes >= 2:
             # two grasps closed on air where the object was tracked: it is not there. The
             # tracker is told, so a retry searches instead of grasping the same air again.
-            svc.refute(name, self._planned_on)  # the pose: the object may be there, turned
-            self.emit("tracking_refuted", object=name, empty_closes=self._empty_closes)
+            self._refute(name, f"{self._empty_closes} grasps closed on air")
+        elif self._look_missed:
+            self._refute(name, "the wrist camera did not see it there")
         return Status.FAILURE
+
+    def _refute(self, name: str, why: str) -> None:
+        """Tell the tracker the object is not at the pose the grasps were planned on (the
+        pose: it may be there, turned)."""
+        svc = self.rt.services.get("tracking")
+        if svc is None:
+            return
+        svc.refute(name, self._planned_on)
+        self.emit("tracking_refuted", object=name, why=why, empty_closes=self._empty_closes)
 
 
 # --- place ------------------------------------------------------------------------------

@@ -59,7 +59,11 @@ def hemisphere_eyes(
         yield np.asarray(centre, float) + radius * offset, elev, az
 
 
-def _static_ok(kin: URKinematics, q: np.ndarray, limits: SafetyLimits, half_width: float) -> str:
+def static_problem(
+    kin: URKinematics, q: np.ndarray, limits: SafetyLimits, half_width: float
+) -> str:
+    """Why the arm may not stand at ``q`` (the safety check of a motionless trajectory),
+    or '' where it may."""
     traj = JointTrajectory(
         np.array([0.0, 0.01]), np.stack([q, q]), np.zeros((2, 6)), np.zeros((2, 6))
     )
@@ -134,7 +138,7 @@ def plan_scan(
             T_tcp = T_cam @ T_camera_flange @ kin.T_flange_tcp
             sols = kin.ik(T_tcp, q_start)
             for q in sols:
-                reason = _static_ok(kin, q, limits, finger_half_width)
+                reason = static_problem(kin, q, limits, finger_half_width)
                 if not reason:
                     if best is None or _cost(q, q_start) < _cost(best[1], q_start):
                         best = (T_cam, q)

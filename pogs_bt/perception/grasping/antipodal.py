@@ -44,6 +44,7 @@ class Grasp:
     width: float  # object width at the contacts, m
     score: float
     terms: dict[str, float] = field(default_factory=dict)
+    source: str = "antipodal"  # which sampler found it (antipodal, section), for records
 
     @property
     def approach(self) -> np.ndarray:
@@ -294,5 +295,6 @@ def section_grasps(
             T[2, 3] = zc
             gr = _evaluate(T, width, antipodal, points, obstacles, centroid, table_z, g)
             if gr is not None:
+                gr.source = "section"
                 grasps.append(gr)
     return _spread(grasps, keep)

@@ -62,6 +62,7 @@ class TrackingService:
     step_seconds: list[float] = field(default_factory=list)
     _reloc_request: set[str] | None = None
     _reloc_view: Callable[[], Any] | None = None
+    _reloc_refine: bool = False
     _last_reloc: dict[str, float] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     reloc_results: list[dict] = field(default_factory=list)
@@ -77,17 +78,23 @@ class TrackingService:
 
     # --- control from the tree --------------------------------------------------------
     def request_relocalize(
-        self, names: list[str] | None = None, view: Callable[[], Any] | None = None
+        self,
+        names: list[str] | None = None,
+        view: Callable[[], Any] | None = None,
+        refine_only: bool = False,
     ) -> None:
         """Search for ``names`` (default: the lost ones) on the next step. ``view``: a
         function giving another camera's frame (the wrist camera where the arm has taken
         it) to search in instead of the tracking camera's; the step still tracks on its
-        own camera. Its result lands in ``reloc_results`` with the camera's name."""
+        own camera. Its result lands in ``reloc_results`` with the camera's name.
+        ``refine_only``: refine the current estimates there, search nowhere else
+        (:meth:`Tracker.refine`)."""
         with self._lock:
             self._reloc_request = (
                 set(names) if names else {t.name for t in self.tracker.tracks if t.state == LOST}
             )
             self._reloc_view = view
+            self._reloc_refine = refine_only
 
     def refute(self, name: str, where: Any) -> None:
         """The object is not at ``where`` (touch says so): see :meth:`Tracker.refute`.
@@ -133,7 +140,8 @@ class TrackingService:
         self.next_due = now + 1.0 / self.settings.rate_hz
         with self._lock:
             reloc, view = self._reloc_request, self._reloc_view
-            self._reloc_request, self._reloc_view = None, None
+            refine = self._reloc_refine
+            self._reloc_request, self._reloc_view, self._reloc_refine = None, None, False
         if reloc is None and self.settings.auto_relocalize and self.started:
             lost = [
                 t.name
@@ -144,12 +152,16 @@ class TrackingService:
             reloc = set(lost) if lost else None
         for n in reloc or ():
             self._last_reloc[n] = now
-        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc, view))
+        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc, view, refine))
         self.track_jobs.add(self.job)
         self.job.start()
 
     def _step(
-        self, ctx: JobContext, reloc: set[str] | None, view: Callable[[], Any] | None = None
+        self,
+        ctx: JobContext,
+        reloc: set[str] | None,
+        view: Callable[[], Any] | None = None,
+        refine: bool = False,
     ) -> dict[str, Any]:
         import time
 
@@ -181,7 +193,8 @@ class TrackingService:
                     raise RuntimeError(f"camera {other.camera} gives no depth; search needs it")
                 ex = self.exclude(other) if self.exclude is not None else None
                 seen = self.tracker.observe(other, other.depth, t=obs.t, exclude=ex)
-                out["relocalized"] = self.tracker.relocalize(seen, sorted(reloc))
+                search = self.tracker.refine if refine else self.tracker.relocalize
+                out["relocalized"] = search(seen, sorted(reloc))
                 out["relocalized_in"] = other.camera
             elif reloc:
                 out["relocalized"] = self.tracker.relocalize(obs, sorted(reloc))

@@ -122,6 +122,11 @@ class TrackerConfig:
     chronic_every: int = 5  # ... is searched every this many frames ...
     chronic_deg: tuple[float, ...] = (90.0, 135.0, 180.0)  # ... over these turns too
     upright_deg: float = 15.0  # ... for an object standing within this of its scanned tilt
+    # an object at rest (moved less than rest_motion, m, in a frame) and tilted less than
+    # upright_snap_deg from its scan stands as scanned (see Tracker._settled)
+    keep_upright: bool = True
+    upright_snap_deg: float = 25.0
+    rest_motion: float = 0.01
     # a place refuted by touch (a grasp there closed on nothing) is not searched again
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
@@ -274,12 +279,14 @@ class Tracker:
         # check (a radius well inside its footprint, and its height range)
         rng = np.random.default_rng(self.cfg.seed)
         self._local_top, self._local_bottom, self._local_points, self._core = [], [], [], []
+        self._local_centre: list[np.ndarray] = []
         for o, T in zip(objects, self.T0, strict=True):
             loc = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
             z = loc[:, 2]
             self._local_top.append(float(np.percentile(z, 98)))
             self._local_bottom.append(float(np.percentile(z, 2)))
             self._local_points.append(loc[rng.choice(len(loc), min(len(loc), 400), replace=False)])
+            self._local_centre.append(loc.mean(0))
             self._core.append(
                 (
                     0.3 * float(min(o.size[0], o.size[1])),
@@ -670,6 +677,10 @@ class Tracker:
             else:
                 guess.append(tr.T_world_obj)
         poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
+        if c.keep_upright:
+            for g in moving:
+                if self.tracks[g].name not in hints:
+                    poses[g] = self._settled(g, poses[g], self.tracks[g].T_world_obj)
         evidence = self._assess(obs, poses)
         if c.hold_still:
             free = [
@@ -736,6 +747,26 @@ class Tracker:
             if evidence[g]["confidence"] < held[g]["confidence"] - self.cfg.hold_margin:
                 poses[g], evidence[g] = last[g], held[g]
                 self.holds += 1
+
+    def _settled(self, g: int, T: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """An object at rest (moved under ``rest_motion`` since the last frame) and
+        tilted less than ``upright_snap_deg`` from how it was scanned stands as scanned:
+        its tilt is put back, about its centre, keeping its yaw. Things at rest stand on
+        their base; a small tilt is the optimiser's (seen: a trained shoe tracked 14
+        degrees tilted and 1 cm sunk for 15 s, and every grasp planned on it, eleven,
+        closed on air). One moving (a person carrying it tilted) is left as fitted."""
+        c = self.cfg
+        if np.linalg.norm(T[:3, 3] - last[:3, 3]) >= c.rest_motion:
+            return T
+        R0 = self.T0[g][:3, :3]
+        if float(T[:3, 2] @ R0[:, 2]) < math.cos(math.radians(c.upright_snap_deg)):
+            return T
+        R = rot_z(yaw_of(T) - yaw_of(self.T0[g])) @ R0
+        centre = self._local_centre[g]
+        out = np.eye(4)
+        out[:3, :3] = R
+        out[:3, 3] = T[:3, :3] @ centre + T[:3, 3] - R @ centre
+        return out
 
     def _upright(self, g: int, T: np.ndarray) -> bool:
         """Does object g stand as it was scanned (its up axis within ``upright_deg``)? A
@@ -1054,6 +1085,29 @@ class Tracker:
                     tr.recoveries += 1
             result[tr.name] = found
         return result
+
+    def refine(self, obs: Observation, names: list[str]) -> dict[str, bool]:
+        """Refine the named objects' current poses in ``obs`` (no search elsewhere): a
+        close look from another camera before acting. True where the refined pose is
+        confident enough to be taken (the search's acceptance rule); it then replaces
+        the estimate."""
+        c = self.cfg
+        gs = [g for g, tr in enumerate(self.tracks) if tr.name in names]
+        poses = [t.T_world_obj for t in self.tracks]
+        refined, _ = self._optimise(obs, poses, gs, c.relocalize_iterations)
+        evidence = self._assess(obs, refined)
+        out = {}
+        for g in gs:
+            tr, ev = self.tracks[g], evidence[g]
+            accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
+            out[tr.name] = ok = ev["visible"] >= c.min_visible and ev["confidence"] >= accept
+            if ok:
+                tr.T_world_obj = tr.T_prev = refined[g]
+                tr.confidence, tr.evidence, tr.t = ev["confidence"], ev, obs.t
+                if tr.state == LOST:
+                    tr.recoveries += 1
+                tr.state, tr.low_frames = TRACKING, 0
+        return out
 
     def _best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
         """The cheap score's best xy shift of hypothesis T (``relocalize_shift``): the
