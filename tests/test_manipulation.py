@@ -285,9 +285,11 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     assert grasp["ok"] and grasp["true_object_right"], grasp
 
 
-def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write, tmp_path):
-    """The person moves the iron while the arm reaches for it: both grasp candidates close
-    on air, grasp tells the tracker the iron is not there, and the pick subtree's retries
+@pytest.mark.parametrize("look", [True, False])
+def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, write, tmp_path):
+    """The person moves the iron while the arm reaches for it: the wrist look before the
+    first candidate does not find it where planned (or, without it, two candidates close
+    on air), grasp tells the tracker the iron is not there, and the pick subtree's retries
     grasp it where it is now."""
     path = write(
         "air.yaml",
@@ -308,12 +310,12 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write,
                     - subtree:
                         file: pick
                         name: pick
-                        args: {object: clothes_iron, candidates: 2, attempts: 3}
+                        args: {object: clothes_iron, candidates: 2, attempts: 3, look: LOOK}
                     - sequence:
                         children:
                           - wait: {duration: 1.0}
                           - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
-        """,
+        """.replace("LOOK", str(look).lower()),
     )
     from support_teleport import register  # noqa: F401  (a test-only behaviour)
 
@@ -322,7 +324,11 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(write,
     assert result.exit_code == 0, result.message
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     refuted = [e for e in events if e["event"] == "tracking_refuted"]
-    assert refuted and refuted[0]["empty_closes"] == 2
+    assert refuted
+    if look:  # the wrist look says the iron is not where planned, before any close
+        assert refuted[0]["why"] == "the wrist camera did not see it there", refuted
+    else:  # two candidates closed on air
+        assert refuted[0]["empty_closes"] == 2, refuted
     oks = [g["ok"] for g in metrics["grasps"]]
     # the first plan was made before the move; a retry holds it (the tracker's yaw on the
     # iron can drift while the arm reaches, so one more retry is allowed)

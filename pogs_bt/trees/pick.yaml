@@ -4,11 +4,14 @@ description: >
   (recover_tracking: search, then rescan), then grasp it. When the grasp's candidates
   close on nothing, grasp tells the tracker the object is not where it is tracked
   (it is marked lost and that place is not searched again for a while), and the whole
-  is tried again: the retry searches instead of grasping the same air twice.
+  is tried again: the retry searches instead of grasping the same air twice. The grasp
+  first looks with the wrist camera from above; not seeing the object there says the
+  same before any close.
 params:
   object: {description: "Object name, e.g. the query result's name."}
   attempts: {default: 2, description: "Track-then-grasp attempts."}
   candidates: {default: 6, description: "Grasp candidates per attempt."}
+  look: {default: true, description: "Look with the wrist camera before the first candidate."}
 tree:
   retry:
     name: pick_attempts
@@ -18,4 +21,4 @@ tree:
         name: tracked_then_grasp
         children:
           - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
-          - grasp: {name: grasp, object: "${object}", candidates: "${candidates}"}
+          - grasp: {name: grasp, object: "${object}", candidates: "${candidates}", look: "${look}"}
