@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.mission import load
 from pogs_bt.perception.grasping.antipodal import (
     GripperGeometry,
@@ -283,6 +284,12 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     assert "wrist" in svc.reloc_cameras.values()
     (grasp,) = metrics["grasps"]
     assert grasp["ok"] and grasp["true_object_right"], grasp
+    # where the iron sits in the hand, as the robot believes, against the simulator's
+    held = run.runtime.services["held"]
+    T_tcp = run.world.tcp_pose()
+    true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
+    believed = T_tcp @ held["T_tcp_obj"]
+    assert np.linalg.norm(believed[:3, 3] - true[:3, 3]) < 0.015
 
 
 @pytest.mark.parametrize("look", [True, False])

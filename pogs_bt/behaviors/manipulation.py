@@ -450,7 +450,7 @@ class Grasp(JobBehaviour):
                     if not gripper.object_detected():
                         self._empty_closes += 1
                         return f"gripper closed to {gripper.width() * 1000:.0f} mm: nothing held"
-                    self._record_held(name, T)
+                    self._record_held(name, corrected())
                     return None
 
                 def seen() -> str | None:
@@ -565,7 +565,10 @@ class Grasp(JobBehaviour):
         return lambda: _WristSearch("look", svc, [name], frame, p.look_camera, done)
 
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
-        T_obj = object_pose(self.rt, name)
+        """Where the object sits in the hand: the grasp as planned on it, moved with the
+        wrist look's correction; without a look, from its pose as tracked now."""
+        looked = self._looked and not np.allclose(self._correction, np.eye(4))
+        T_obj = self._correction @ self._planned_on if looked else object_pose(self.rt, name)
         forget_placements(self.rt, name)
         T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
         self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
