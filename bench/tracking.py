@@ -163,6 +163,7 @@ def run_ours(model, rec: Recording, args) -> tuple[list[dict], list[float], int,
         width=args.width,
         yaw_search=args.yaw_search,
         hold_still=args.hold_still,
+        keep_upright=args.keep_upright,
     )
     tracker = Tracker(model, cfg)
     names = {t.name for t in tracker.tracks}
@@ -244,6 +245,12 @@ def main() -> None:
         dest="hold_still",
         action="store_false",
         help="take every frame's fit, also where it explains a still object no better",
+    )
+    ap.add_argument(
+        "--no-upright",
+        dest="keep_upright",
+        action="store_false",
+        help="leave a still object's small tilt as fitted (no upright snap)",
     )
     args = ap.parse_args()
     rows = []

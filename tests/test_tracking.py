@@ -536,3 +536,24 @@ def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
     fallen = yawed.copy()
     fallen[:3, :3] = exp_so3(np.array([math.radians(60), 0.0, 0.0])) @ yawed[:3, :3]
     assert np.allclose(tracker._settled(g, fallen, fallen), fallen)  # on its side: as fitted
+
+
+def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
+    """Once the shoe is in the hand again (hinted), its old place in the rack is no
+    longer its own: a search must not put it back there on the rest memory (seen: a
+    look-alike on the rack's slats accepted 50 cm from the shoe)."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="shoe_rack"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    names = [t.name for t in tracker.tracks]
+    g, h = names.index("shoe"), names.index("shoe_rack")
+    rack = tracker.T0[h]
+    in_rack = tracker.T0[g].copy()
+    in_rack[:2, 3] = rack[:2, 3]
+    tracker.rests_on("shoe", "shoe_rack", in_rack)
+    assert not tracker._overlap(g, in_rack, h, rack)
+    shoe = tracker.tracks[g]
+    tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})  # in the hand
+    assert tracker._overlap(g, in_rack, h, rack)

@@ -9,7 +9,7 @@ description: >
   same before any close.
 params:
   object: {description: "Object name, e.g. the query result's name."}
-  attempts: {default: 2, description: "Track-then-grasp attempts."}
+  attempts: {default: 3, description: "Track-then-grasp attempts."}
   candidates: {default: 6, description: "Grasp candidates per attempt."}
   look: {default: true, description: "Look with the wrist camera before the first candidate."}
 tree:

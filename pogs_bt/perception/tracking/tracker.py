@@ -667,6 +667,9 @@ class Tracker:
                 # last motion was the arm's (lowering it), not one to continue.
                 tr.T_prev = tr.T_world_obj
         self._hinted = set(hints)
+        for g, tr in enumerate(self.tracks):
+            if tr.name in hints:  # picked up: no longer resting where it was put
+                self._resting.pop(g, None)
         moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         guess = []
         for tr in self.tracks:
