@@ -373,7 +373,7 @@ class Grasp(JobBehaviour):
                 # grasps there are, each into a neighbour: the estimate is inside or under
                 # another object (a jigsaw 'found' under the shelf top, 66 cm from where
                 # it was). Not where an object can be grasped from; likely not where it is.
-                self._refute(p.object, "every grasp there runs into a neighbour")
+                self._refute(p.object, "every grasp there runs into a neighbour", place=True)
                 raise JobFailed(
                     f"every grasp on {p.object} as tracked runs into another object: "
                     "its estimate is refuted, a retry searches"
@@ -612,13 +612,15 @@ class Grasp(JobBehaviour):
             self._refute(name, "the wrist camera did not see it there")
         return Status.FAILURE
 
-    def _refute(self, name: str, why: str) -> None:
+    def _refute(self, name: str, why: str, place: bool = False) -> None:
         """Tell the tracker the object is not at the pose the grasps were planned on (the
-        pose: it may be there, turned)."""
+        pose: it may be there, turned), or, with ``place``, not at that place at any yaw
+        (inside or under a neighbour: turned, it is still there; seen, the jigsaw's
+        search found the same spot under the shelf at three yaws in a row)."""
         svc = self.rt.services.get("tracking")
         if svc is None:
             return
-        svc.refute(name, self._planned_on)
+        svc.refute(name, self._planned_on[:3, 3].copy() if place else self._planned_on)
         self.emit("tracking_refuted", object=name, why=why, empty_closes=self._empty_closes)
 
 
