@@ -555,5 +555,8 @@ def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
     tracker.rests_on("shoe", "shoe_rack", in_rack)
     assert not tracker._overlap(g, in_rack, h, rack)
     shoe = tracker.tracks[g]
+    # the put-down's own hint comes in the same step as the news: it still rests there
+    tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})
+    assert not tracker._overlap(g, in_rack, h, rack)
     tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})  # in the hand
     assert tracker._overlap(g, in_rack, h, rack)

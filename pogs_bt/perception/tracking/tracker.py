@@ -271,6 +271,7 @@ class Tracker:
         self._refuted: dict[str, list[tuple[float, np.ndarray, float | None]]] = {}  # (t, xyz, yaw)
         # object -> (the object it was put on or in, where each was then: xy): see rests_on
         self._resting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        self._rest_news: set[int] = set()  # declared since the last step
         # each object's highest point above its frame origin (for placing hypotheses)
         m_all = p["means"].detach().cpu().numpy()
         # each object's Gaussians in its own frame, made once: its highest and lowest point
@@ -668,8 +669,11 @@ class Tracker:
                 tr.T_prev = tr.T_world_obj
         self._hinted = set(hints)
         for g, tr in enumerate(self.tracks):
-            if tr.name in hints:  # picked up: no longer resting where it was put
+            # picked up: no longer resting where it was put (the hint that comes with the
+            # put-down itself, in the same step as the news, does not count)
+            if tr.name in hints and g not in self._rest_news:
                 self._resting.pop(g, None)
+        self._rest_news.clear()
         moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         guess = []
         for tr in self.tracks:
@@ -875,6 +879,7 @@ class Tracker:
         g, h = self.tracks.index(self.track(name)), self.tracks.index(self.track(other))
         T_g = self.tracks[g].T_world_obj if T_world_obj is None else np.asarray(T_world_obj)
         self._resting[g] = (h, T_g[:2, 3].copy(), self.tracks[h].T_world_obj[:2, 3].copy())
+        self._rest_news.add(g)
 
     def _rests(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         entry = self._resting.get(g)
