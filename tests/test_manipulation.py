@@ -341,3 +341,16 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
     # iron can drift while the arm reaches, so one more retry is allowed)
     assert oks[0] is False and oks[-1] is True and len(oks) <= 3, oks
     assert run.world.held is not None and run.world.held.label == "clothes iron"
+
+
+def test_an_estimate_inside_a_neighbour_is_told_from_one_beside_it():
+    """Refuting an estimate because all its grasps hit a neighbour is right when it is
+    inside or under that neighbour, wrong when the object merely stands beside it."""
+    from pogs_bt.behaviors.manipulation import _interpenetrates
+
+    pts, _ = _box(size=(0.04, 0.10, 0.06))
+    shelf, _ = _box(size=(0.30, 0.24, 0.12), n=6000)
+    assert _interpenetrates(pts, shelf)  # inside the shelf's volume of points
+    beside = shelf + np.array([0.0, 0.0 + 0.05 + 0.12 + 0.02, 0.0])  # 2 cm clear of it
+    assert not _interpenetrates(pts, beside)
+    assert not _interpenetrates(pts, np.zeros((0, 3)))

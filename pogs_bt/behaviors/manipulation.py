@@ -250,6 +250,21 @@ def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.nd
     return out
 
 
+def _interpenetrates(
+    points: np.ndarray, others: np.ndarray, within: float = 0.01, fraction: float = 0.1
+) -> bool:
+    """Do ``fraction`` of an object's Gaussian means lie within ``within`` of another
+    object's? Then its estimate is inside or under that object (a jigsaw 'found' under
+    the shelf top: 19%), not merely beside it (a shoe next to its rack, whose grasps
+    are blocked there for real, must not be refuted for it)."""
+    if len(others) == 0 or len(points) == 0:
+        return False
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(others).query(points, distance_upper_bound=within)
+    return float(np.isfinite(d).mean()) >= fraction
+
+
 def _duplicate(g: Any, grasps: list[Any], radius: float = 0.01) -> bool:
     """A grasp at the place of one in ``grasps`` closing along the same line."""
     T = g.T_world_tcp
@@ -367,7 +382,7 @@ class Grasp(JobBehaviour):
             )
             grasps += [g for g in found if not _duplicate(g, grasps)]
         if not grasps:
-            if len(obstacles) and sample_grasps(
+            if _interpenetrates(pts, obstacles) and sample_grasps(
                 pts, normals, np.zeros((0, 3)), model.table_z, GripperGeometry(stroke=stroke)
             ):
                 # grasps there are, each into a neighbour: the estimate is inside or under
