@@ -558,11 +558,9 @@ class Grasp(JobBehaviour):
         camera = cameras[p.look_camera]
 
         def frame() -> Any:
-            import dataclasses
+            from pogs_bt.behaviors.tracking import arm_camera_frame
 
-            f = camera.read()
-            T = robot.kin.fk_camera(robot.state().q)  # posed by kinematics
-            return dataclasses.replace(f, T_world_camera=T)
+            return arm_camera_frame(camera, robot)
 
         def done(found: bool) -> None:
             if not found:

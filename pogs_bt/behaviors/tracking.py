@@ -327,11 +327,7 @@ class LookAroundJob(SteppedJob):
         self.found: dict[str, int] = {}  # name -> view index it was found in
 
     def _wrist_frame(self) -> Any:
-        import dataclasses
-
-        frame = self.rt.service("cameras")[self.s["camera"]].read()
-        T = self.robot.kin.fk_camera(self.robot.state().q)  # posed by kinematics
-        return dataclasses.replace(frame, T_world_camera=T)
+        return arm_camera_frame(self.rt.service("cameras")[self.s["camera"]], self.robot)
 
     def step(self, now: float) -> bool:
         from pogs_bt.perception.scan_plan import plan_scan
@@ -406,6 +402,15 @@ class LookAroundJob(SteppedJob):
         if self.sub is not None and not self.sub.state.done:
             self.sub.cancel()
         super().cancel()
+
+
+def arm_camera_frame(camera: Any, robot: Any) -> Any:
+    """A frame of the camera the arm carries, posed by the arm's kinematics (what a real
+    wrist camera's driver cannot know by itself; the scan does the same)."""
+    import dataclasses
+
+    frame = camera.read()
+    return dataclasses.replace(frame, T_world_camera=robot.kin.fk_camera(robot.state().q))
 
 
 def service_of_rt(rt: Any) -> Any:
