@@ -209,41 +209,6 @@ class _Check(SteppedJob):
         return True
 
 
-class _WristSearch(SteppedJob):
-    """Ask the tracking service to refine objects' poses in another camera's frame and
-    wait for that result; ``done(found)`` is called with it (all refined or not)."""
-
-    def __init__(
-        self,
-        name: str,
-        svc: Any,
-        names: list[str],
-        frame: Callable[[], Any],
-        camera: str,
-        done: Callable[[bool], None],
-    ) -> None:
-        super().__init__(name)
-        self.svc, self.names, self.frame, self.camera, self.done = svc, names, frame, camera, done
-        self.seen: int | None = None
-
-    def step(self, now: float) -> bool:
-        if self.svc.stopped:
-            self.done(False)
-            return True
-        if self.seen is None:
-            if self.svc._reloc_request is not None:  # one search at a time
-                return False
-            self.seen = len(self.svc.reloc_results)
-            self.svc.request_relocalize(self.names, view=self.frame, refine_only=True)
-            return False
-        for i in range(self.seen, len(self.svc.reloc_results)):
-            if self.svc.reloc_cameras.get(i) == self.camera:
-                r = self.svc.reloc_results[i]
-                self.done(all(r.get(n, False) for n in self.names))
-                return True
-        return False
-
-
 def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.ndarray:
     out = T.copy()
     out[:3, 3] += np.array([0.0, 0.0, dz_world]) + T[:3, 2] * dz_tool
@@ -562,8 +527,8 @@ class Grasp(JobBehaviour):
 
             return arm_camera_frame(camera, robot)
 
-        def done(found: bool) -> None:
-            if not found:
+        def done(result: dict[str, bool]) -> None:
+            if not result.get(name, False):
                 self._look_missed = True
                 self.emit("grasp_look", object=name, found=False)
                 return
@@ -575,7 +540,9 @@ class Grasp(JobBehaviour):
                 self._correction = D
             self.emit("grasp_look", object=name, found=True, moved_m=round(moved, 4), used=ok)
 
-        return lambda: _WristSearch("look", svc, [name], frame, p.look_camera, done)
+        from pogs_bt.behaviors.tracking import ViewSearch
+
+        return lambda: ViewSearch(svc, [name], frame, p.look_camera, refine=True, on_result=done)
 
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         """Where the object sits in the hand: the grasp as planned on it, moved with the

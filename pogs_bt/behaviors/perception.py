@@ -16,6 +16,16 @@ from pogs_bt.perception.fusion import FusionSettings
 from pogs_bt.plugins import behavior
 
 
+def workspace_centre(world: Any) -> tuple[float, float, float]:
+    """Where views look by default: the table's centre 5 cm up (a fixed point where the
+    world has no table)."""
+    bounds = getattr(world, "table_bounds", None)
+    if bounds is None:
+        return (-0.55, 0.0, 0.05)
+    z = getattr(world, "table_z", 0.0)
+    return ((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, z + 0.05)
+
+
 @behavior
 class Scan(JobBehaviour):
     type_name = "scan"
@@ -55,17 +65,8 @@ class Scan(JobBehaviour):
     def make_job(self) -> Job:
         p = self.params()
         world = self.rt.world
-        centre = p.centre
+        centre = p.centre if p.centre is not None else workspace_centre(world)
         bounds = getattr(world, "table_bounds", None)
-        if centre is None:
-            if bounds is None:
-                centre = (-0.55, 0.0, 0.05)
-            else:
-                centre = (
-                    (bounds[0] + bounds[2]) / 2,
-                    (bounds[1] + bounds[3]) / 2,
-                    getattr(world, "table_z", 0.0) + 0.05,
-                )
         fusion = FusionSettings()
         if bounds is not None:
             z = getattr(world, "table_z", 0.0)

@@ -302,6 +302,48 @@ class Relocalize(PogsBehaviour):
         return Status.RUNNING
 
 
+class ViewSearch(SteppedJob):
+    """Ask the tracking service to search for (or, with ``refine``, refine) objects in
+    another camera's frame and wait for that result; ``result`` is {name: found}, and
+    ``on_result`` is called with it. A stopped service gives an empty result."""
+
+    def __init__(
+        self,
+        svc: Any,
+        names: list[str],
+        frame: Any,
+        camera: str,
+        refine: bool = False,
+        on_result: Any = None,
+    ) -> None:
+        super().__init__(f"search in {camera}")
+        self.svc, self.names, self.frame, self.camera = svc, list(names), frame, camera
+        self.refine, self.on_result = refine, on_result
+        self.seen: int | None = None
+
+    def _finish(self, result: dict[str, bool]) -> bool:
+        self.result = result
+        if self.on_result is not None:
+            self.on_result(result)
+        return True
+
+    def step(self, now: float) -> bool:
+        svc = self.svc
+        if svc.stopped:
+            return self._finish({})
+        if self.seen is None:
+            if svc._reloc_request is not None:  # one search at a time
+                return False
+            self.seen = len(svc.reloc_results)
+            svc.request_relocalize(self.names, view=self.frame, refine_only=self.refine)
+            return False
+        for i in range(self.seen, len(svc.reloc_results)):
+            if svc.reloc_cameras.get(i) == self.camera:
+                r = svc.reloc_results[i]
+                return self._finish({n: bool(r.get(n, False)) for n in self.names})
+        return False
+
+
 class LookAroundJob(SteppedJob):
     """Take the wrist camera to a few views over the table and search each for the
     objects, until all are found or the views run out.
@@ -323,7 +365,6 @@ class LookAroundJob(SteppedJob):
         self.index, self.stage = 0, "move"
         self.sub: Job | None = None
         self.settle_until = 0.0
-        self.seen = 0
         self.found: dict[str, int] = {}  # name -> view index it was found in
 
     def _wrist_frame(self) -> Any:
@@ -368,23 +409,18 @@ class LookAroundJob(SteppedJob):
         if self.stage == "settle":
             if now < self.settle_until:
                 return False
-            if self.svc._reloc_request is not None:  # one search at a time
-                return False
-            self.seen = len(self.svc.reloc_results)
-            self.svc.request_relocalize(self.names, view=self._wrist_frame)
+            self.sub = ViewSearch(self.svc, self.names, self._wrist_frame, self.s["camera"])
+            self.sub.start()
             self.stage = "search"
             self.message = f"searching view {self.index + 1}/{len(self.views)}"
         if self.stage == "search":
-            new = [
-                (i, r)
-                for i, r in enumerate(self.svc.reloc_results[self.seen :], self.seen)
-                if self.svc.reloc_cameras.get(i) == self.s["camera"]
-            ]
-            if not new:
+            assert self.sub is not None
+            if self.sub.poll_at(now) is not JobState.SUCCEEDED:
                 return False
-            for n, ok in new[0][1].items():
-                if n != "t" and ok and n in self.names:
+            for n, ok in self.sub.result.items():
+                if ok:
                     self.found[n] = self.index
+            self.sub = None
             self.names = [n for n in self.names if n not in self.found]
             self.index += 1
             self.progress = self.index / len(self.views)
@@ -439,15 +475,9 @@ class LookAround(JobBehaviour):
         names = p.objects or [t.name for t in svc.tracker.tracks if t.state == "lost"]
         if not names:
             raise JobFailed("look around: nothing is lost")
-        world = self.rt.world
-        bounds = getattr(world, "table_bounds", None)
-        z = getattr(world, "table_z", 0.0)
-        centre = (
-            ((bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, z + 0.05)
-            if bounds is not None
-            else (-0.55, 0.0, z + 0.05)
-        )
-        settings = {**p.model_dump(), "centre": centre}
+        from pogs_bt.behaviors.perception import workspace_centre
+
+        settings = {**p.model_dump(), "centre": workspace_centre(self.rt.world)}
         return LookAroundJob(self.rt, names, settings)
 
     def on_success(self, result: Any) -> Status:
