@@ -354,3 +354,47 @@ def test_an_estimate_inside_a_neighbour_is_told_from_one_beside_it():
     beside = shelf + np.array([0.0, 0.0 + 0.05 + 0.12 + 0.02, 0.0])  # 2 cm clear of it
     assert not _interpenetrates(pts, beside)
     assert not _interpenetrates(pts, np.zeros((0, 3)))
+
+
+def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_what_it_saw(
+    write, tmp_path
+):
+    """The iron's estimate is put 10 cm and 60 degrees off (uncertain): the wrist look
+    searches its view instead of refining the wrong pose (refined from 11 cm / 50 deg, a
+    shoe was taken 9.7 cm off; searched, 1.1 cm), finds the iron far from where the grasps
+    were planned, ends the grasp before any close, and the pick's retry grasps the iron."""
+    path = write(
+        "look_search.yaml",
+        """
+        mission: look_search
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 200}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
+              - wait: {duration: 1.0}
+              - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.07, -0.07], dyaw: 1.05}
+              - subtree:
+                  file: pick
+                  name: pick
+                  args: {object: clothes_iron, candidates: 2, attempts: 2}
+        """,
+    )
+    from support_teleport import register_misplace  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    looks = [e for e in events if e["event"] == "grasp_look"]
+    assert looks[0]["searched"] and looks[0]["found"], looks
+    assert looks[0]["moved_m"] > 0.05 and not looks[0]["used"], looks
+    grasps = metrics["grasps"]
+    assert not grasps[0]["ok"] and "a retry plans on that" in grasps[0]["why"], grasps
+    assert "closed" not in grasps[0]["why"]  # ended before any close
+    assert grasps[-1]["ok"] and grasps[-1]["true_object_right"], grasps
+    assert not [e for e in events if e["event"] == "tracking_refuted"]

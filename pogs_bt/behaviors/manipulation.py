@@ -26,6 +26,7 @@ from pogs_bt.blackboard import declare_key
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
 from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import PlanningError
+from pogs_bt.perception.tracking.se3 import pose_error
 from pogs_bt.plugins import behavior
 
 declare_key("/held", dict, "What the gripper holds: name and T_tcp_obj (from tracking).")
@@ -120,6 +121,8 @@ class StepsJob(SteppedJob):
 
     ``attempts`` yields step lists, one per candidate; a failed step abandons the
     candidate, runs its ``recover`` steps (open and back out) and starts the next.
+    ``abandon``, asked before each next candidate, gives a reason to try none of them
+    (the plan they share is wrong: the object was seen elsewhere), or None.
     """
 
     def __init__(
@@ -128,9 +131,11 @@ class StepsJob(SteppedJob):
         attempts: list[Callable[[], list[Step]]],
         track: Any,
         recover: Callable[[], list[Step]] | None = None,
+        abandon: Callable[[], str | None] | None = None,
     ) -> None:
         super().__init__(name)
         self.attempts, self.track, self.recover = attempts, track, recover
+        self.abandon = abandon
         self.attempt = -1
         self.steps: list[Step] = []
         self.sub: Job | None = None
@@ -146,6 +151,9 @@ class StepsJob(SteppedJob):
             self.steps = self.recover()
             return
         self.recovering = False
+        reason = self.abandon() if self.abandon is not None else None
+        if reason:
+            raise JobFailed(f"{self.name}: {reason}")
         self.attempt += 1
         if self.attempt >= len(self.attempts):
             tried = "; ".join(self.failures[-3:])
@@ -293,8 +301,22 @@ class Grasp(JobBehaviour):
         max_correction: float = Field(
             0.05,
             gt=0,
-            description="A wrist look moving the object more than this (m) is "
-            "not trusted: the grasp goes as planned.",
+            description="A wrist look that finds the object farther than this (m) from "
+            "where the grasps were planned ends the grasp: a retry plans on the new pose.",
+        )
+        max_turn_deg: float = Field(
+            20.0,
+            gt=0,
+            description="The same for a look that finds the object turned more than this.",
+        )
+        look_search_below: float = Field(
+            0.8,
+            ge=0,
+            le=1,
+            description="An object not 'tracking', or at a confidence under this fraction "
+            "of its reference: the look searches the wrist view (its estimate competing) "
+            "instead of refining the estimate (a shoe 11 cm and 50 deg off: refined 9.7 cm "
+            "off and taken; searched, 1.1 cm).",
         )
 
     def make_job(self) -> Job:
@@ -307,6 +329,7 @@ class Grasp(JobBehaviour):
         p = self.params()
         self._empty_closes = 0  # candidates that closed on nothing (see on_failure)
         self._look_missed = False  # the pre-grasp look did not find it where tracked
+        self._replan: str | None = None  # the look found it away from the grasps' plan
         self._planned_on = np.eye(4)
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
@@ -434,7 +457,9 @@ class Grasp(JobBehaviour):
                     return None
 
                 def seen() -> str | None:
-                    return "the wrist camera did not see it there" if self._look_missed else None
+                    if self._look_missed:
+                        return "the wrist camera did not see it there"
+                    return self._replan
 
                 return [
                     ("open", lambda: gripper.open()),
@@ -484,31 +509,28 @@ class Grasp(JobBehaviour):
                 ),
             ]
 
-        return StepsJob(f"grasp {name}", [attempt(g, T) for g, T in chosen], self.rt.jobs, recover)
+        return StepsJob(
+            f"grasp {name}",
+            [attempt(g, T) for g, T in chosen],
+            self.rt.jobs,
+            recover,
+            abandon=lambda: self._replan,
+        )
 
     def _look_q(self, p: Any, centre: np.ndarray) -> np.ndarray | None:
-        """Joints that put the wrist camera ``look_distance`` from the object's centre,
-        looking down at it from a little towards the robot (any roll that is reachable
-        and safe), or None: then the grasp goes without a look."""
-        from pogs_bt.motion.kinematics import invert
-        from pogs_bt.perception.cameras import look_at
-        from pogs_bt.perception.scan_plan import static_problem
+        """Joints for the pre-grasp look (see :func:`look_down_joints`), or None: then the
+        grasp goes without a look."""
+        from pogs_bt.perception.scan_plan import look_down_joints
 
         robot = self.rt.service("robot")
-        kin, q0 = robot.kin, robot.state().q
-        towards = -centre[:2] / (np.linalg.norm(centre[:2]) + 1e-9)  # the base is at 0
-        h = p.look_distance * np.cos(np.radians(20))
-        eye = np.array([*(centre[:2] + towards * p.look_distance * np.sin(np.radians(20))), 0])
-        eye[2] = centre[2] + h
-        T_camera_tcp = invert(kin.T_flange_camera) @ kin.T_flange_tcp
-        for roll in (0.0, 90.0, -90.0, 180.0):
-            T_tcp = look_at(eye, centre, np.radians(roll)) @ T_camera_tcp
-            for q in kin.ik(T_tcp, q0):
-                if not static_problem(
-                    kin, q, robot.planner.limits, robot.planner.finger_half_width
-                ):
-                    return q
-        return None
+        return look_down_joints(
+            robot.kin,
+            robot.state().q,
+            robot.planner.limits,
+            robot.planner.finger_half_width,
+            centre,
+            p.look_distance,
+        )
 
     def _look_job(self, p: Any) -> Callable[[], Job] | None:
         """The pre-grasp look: a tracking search for the object in the wrist frame, its
@@ -535,14 +557,39 @@ class Grasp(JobBehaviour):
             seen = svc.tracker.track(name).T_world_obj.copy()
             D = seen @ np.linalg.inv(self._planned_on)
             moved = float(np.linalg.norm(seen[:3, 3] - self._planned_on[:3, 3]))
-            ok = moved <= p.max_correction
+            turned = float(np.degrees(pose_error(seen, self._planned_on)[1]))
+            ok = moved <= p.max_correction and turned <= p.max_turn_deg
             if ok:
                 self._correction = D
-            self.emit("grasp_look", object=name, found=True, moved_m=round(moved, 4), used=ok)
+            else:
+                self._replan = (
+                    f"the wrist camera saw {name} {100 * moved:.1f} cm and {turned:.0f} deg "
+                    "from where the grasps were planned: a retry plans on that"
+                )
+            self.emit(
+                "grasp_look",
+                object=name,
+                found=True,
+                searched=searched[0],
+                moved_m=round(moved, 4),
+                turned_deg=round(turned, 1),
+                used=ok,
+            )
 
         from pogs_bt.behaviors.tracking import ViewSearch
 
-        return lambda: ViewSearch(svc, [name], frame, p.look_camera, refine=True, on_result=done)
+        searched = [False]
+
+        def look() -> Job:
+            tr = svc.tracker.track(name)
+            searched[0] = tr.state != "tracking" or (
+                tr.confidence < p.look_search_below * tr.reference
+            )
+            return ViewSearch(
+                svc, [name], frame, p.look_camera, refine=not searched[0], on_result=done
+            )
+
+        return look
 
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         """Where the object sits in the hand: the grasp as planned on it, moved with the

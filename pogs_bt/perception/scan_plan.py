@@ -74,6 +74,34 @@ def static_problem(
     return ""
 
 
+def look_down_joints(
+    kin: URKinematics,
+    q0: np.ndarray,
+    limits: SafetyLimits,
+    half_width: float,
+    centre: np.ndarray,
+    distance: float,
+    tilt_deg: float = 20.0,
+) -> np.ndarray | None:
+    """Joints that put the camera ``distance`` from ``centre``, looking down at it from
+    ``tilt_deg`` towards the robot's base (at the origin), with any roll about the optical
+    axis that is reachable and safe; None where no roll is. A close look before a grasp:
+    from above, the object's top and sides are seen, and tilted towards the base the arm
+    stays out of its own view."""
+    centre = np.asarray(centre, float)
+    towards = -centre[:2] / (np.linalg.norm(centre[:2]) + 1e-9)
+    tilt = math.radians(tilt_deg)
+    eye = np.array([*(centre[:2] + towards * distance * math.sin(tilt)), 0.0])
+    eye[2] = centre[2] + distance * math.cos(tilt)
+    T_camera_tcp = invert(kin.T_flange_camera) @ kin.T_flange_tcp
+    for roll in (0.0, 90.0, -90.0, 180.0):
+        T_tcp = look_at(eye, centre, math.radians(roll)) @ T_camera_tcp
+        for q in kin.ik(T_tcp, q0):
+            if not static_problem(kin, q, limits, half_width):
+                return q
+    return None
+
+
 def _cost(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)))
 

@@ -28,3 +28,36 @@ class TeleportForTest(PogsBehaviour):
 
 
 register = "teleport_for_test" in REGISTRY.types or behavior(TeleportForTest)
+
+
+class MisplaceEstimateForTest(PogsBehaviour):
+    type_name = "misplace_estimate_for_test"
+    summary = "Tests only: move the tracker's estimate of an object (not the object)."
+
+    class Params(NodeParams):
+        object: str = Field(description="Tracked object name.")
+        dxy: list[float] = Field(description="Shift of the estimate, m.")
+        dyaw: float = Field(0.0, description="Turn of the estimate about its centre, rad.")
+
+    def update(self) -> Status:
+        import numpy as np
+
+        from pogs_bt.perception.tracking.se3 import rot_z
+
+        p = self.params()
+        svc = self.rt.services["tracking"]
+        if svc.job is not None and not svc.job.state.done:
+            return Status.RUNNING  # a step in flight would write over the change
+        with svc._lock:
+            tr = svc.tracker.track(p.object)
+            T = tr.T_world_obj.copy()
+            T[:3, :3] = rot_z(p.dyaw) @ T[:3, :3]
+            T[:2, 3] += np.asarray(p.dxy, float)
+            tr.T_world_obj = tr.T_prev = T
+            tr.state, tr.confidence = "uncertain", 0.3
+        return Status.SUCCESS
+
+
+register_misplace = "misplace_estimate_for_test" in REGISTRY.types or behavior(
+    MisplaceEstimateForTest
+)
