@@ -127,8 +127,10 @@ def main() -> None:
         robot.q = q
 
     modes = ["search", "refine"] if a.mode == "both" else [a.mode]
-    print(f"{a.run} t={a.t}: {a.object} {recs[a.object]['state']} "
-          f"(confidence {recs[a.object]['confidence']:.2f}), camera {a.camera}")
+    print(
+        f"{a.run} t={a.t}: {a.object} {recs[a.object]['state']} "
+        f"(confidence {recs[a.object]['confidence']:.2f}), camera {a.camera}"
+    )
     print(describe("recorded", T_rec, T_true))
     for mode in modes:
         tracker = Tracker(model, TrackerConfig(iterations=a.iterations, width=a.width))
@@ -147,9 +149,11 @@ def main() -> None:
         found = run(obs, [a.object])[a.object]
         tr = tracker.track(a.object)
         took = time.perf_counter() - t0
-        print(describe(mode, tr.T_world_obj, T_true, tr.confidence)
-              + f"  {'taken' if found else 'not taken'}, {took:.1f} s"
-              + f"  (confidence at the truth {at_truth:.2f})")
+        print(
+            describe(mode, tr.T_world_obj, T_true, tr.confidence)
+            + f"  {'taken' if found else 'not taken'}, {took:.1f} s"
+            + f"  (confidence at the truth {at_truth:.2f})"
+        )
 
 
 if __name__ == "__main__":
