@@ -232,6 +232,8 @@ class FakeRTDE:
         self.kicks = 0
         self.reconnects = 0
         self.protective_after: int | None = None
+        self.contact_after: int | None = None  # samples streamed before the TCP touches
+        self.zeroed = 0
 
     # control
     def isConnected(self):
@@ -268,6 +270,14 @@ class FakeRTDE:
     def servoStop(self, a=10.0):
         self.calls.append("servoStop")
         self.qd[:] = 0
+
+    def zeroFtSensor(self):
+        self.zeroed += 1
+        self.calls.append("zeroFtSensor")
+
+    def getActualTCPForce(self):
+        touching = self.contact_after is not None and len(self.servo_targets) >= self.contact_after
+        return [0.0, 0.0, 25.0 if touching else 0.5, 0.0, 0.0, 0.0]
 
     def stopJ(self, a=2.0, asynchronous=False):
         self.calls.append("stopJ")
@@ -337,6 +347,29 @@ def test_ur_cancel_decelerates_then_stops_servoing():
     assert "servoStop" in fake.calls
     steps = np.diff(np.array(fake.servo_targets), axis=0) / robot.dt
     assert np.abs(steps).max() <= max(SETTINGS.safety.max_joint_velocity) * 1.01
+
+
+def test_ur_guarded_move_stops_at_contact_and_succeeds():
+    """A move with stop_at_force zeroes the force sensor, ends early once the TCP force
+    passes the threshold (decelerating within limits), and reports the contact."""
+    fake = FakeRTDE(HOME)
+    fake.contact_after = 100
+    robot = ur_robot(fake)
+    traj = robot.planner.joint_move(HOME, HOME + 0.5)
+    job = robot.execute(traj, "lower", stop_at_force=10.0)
+    job.start()
+    assert job.join(10) and job.state is JobState.SUCCEEDED, job.message
+    assert job.result == {"contact": True}
+    assert fake.zeroed == 1
+    full = int(traj.duration * 500)
+    assert len(fake.servo_targets) < full / 2  # stopped well before the end
+    steps = np.diff(np.array(fake.servo_targets), axis=0) / robot.dt
+    assert np.abs(steps).max() <= max(SETTINGS.safety.max_joint_velocity) * 1.01
+    fake2 = FakeRTDE(HOME)  # no contact: the whole move, and it says so
+    job = ur_robot(fake2).execute(traj, "lower", stop_at_force=10.0)
+    job.start()
+    assert job.join(10) and job.result == {"contact": False}
+    assert np.allclose(fake2.q, HOME + 0.5, atol=1e-6)
 
 
 def test_ur_protective_stop_fails_the_motion_and_stops():

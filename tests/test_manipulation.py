@@ -398,3 +398,45 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
     assert "closed" not in grasps[0]["why"]  # ended before any close
     assert grasps[-1]["ok"] and grasps[-1]["true_object_right"], grasps
     assert not [e for e in events if e["event"] == "tracking_refuted"]
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_a_guarded_place_stops_at_contact_when_the_hand_believes_the_object_too_high(
+    guarded, write, tmp_path
+):
+    """The robot believes the held iron 2.5 cm higher in its hand than it is. Lowered to
+    the believed height, the iron goes 2.5 cm into the table (the simulator records it;
+    a real arm would hit the table); the guarded touch-down stops at contact instead."""
+    path = write(
+        "guarded.yaml",
+        """
+        mission: guarded
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - grasp: {object: clothes_iron, look: false}
+              - bias_held_for_test: {dz: 0.025}
+              - place: {onto: table, guarded: GUARDED}
+        """.replace("GUARDED", str(guarded).lower()),
+    )
+    from support_teleport import register_bias  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code == 0, result.message
+    sim = metrics["simulator"]
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    (placed,) = [e for e in events if e["event"] == "placed"]
+    if guarded:
+        assert sim["held_object_in_table"] == 0, sim
+        assert placed["contact_dz_m"] == pytest.approx(0.025, abs=0.006), placed
+    else:
+        assert sim["held_object_in_table"] == 1 and sim["max_depth_cm"] > 1.4, sim  # 2.5 - drop
+        assert "contact_dz_m" not in placed
+    iron = run.world.object("clothes iron")
+    assert abs(iron.T_world_obj[2, 3] - run.world.table_z) < 0.05  # on the table, at rest

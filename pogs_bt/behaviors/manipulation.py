@@ -457,9 +457,7 @@ class Grasp(JobBehaviour):
                     return None
 
                 def seen() -> str | None:
-                    if self._look_missed:
-                        return "the wrist camera did not see it there"
-                    return self._replan
+                    return self._abandon()
 
                 return [
                     ("open", lambda: gripper.open()),
@@ -514,8 +512,15 @@ class Grasp(JobBehaviour):
             [attempt(g, T) for g, T in chosen],
             self.rt.jobs,
             recover,
-            abandon=lambda: self._replan,
+            abandon=self._abandon,
         )
+
+    def _abandon(self) -> str | None:
+        """Why no candidate planned on this pose is worth trying after the look, or None:
+        the look did not see the object there, or saw it elsewhere."""
+        if self._look_missed:
+            return "the wrist camera did not see it there"
+        return self._replan
 
     def _look_q(self, p: Any, centre: np.ndarray) -> np.ndarray | None:
         """Joints for the pre-grasp look (see :func:`look_down_joints`), or None: then the
@@ -609,6 +614,7 @@ class Grasp(JobBehaviour):
         if truly is not None:  # simulation: what the fingers really hold, kept apart
             rec["true_object_held"] = truly["held"]
             rec["true_object_right"] = truly["held"] == truly["wanted"]
+            rec.update(self._true_hold_error())
         self.rt.metrics.setdefault("grasps", []).append(rec)
         self.emit("grasped", **rec)
         return Status.SUCCESS
@@ -625,6 +631,28 @@ class Grasp(JobBehaviour):
         wanted = truth.get(self.params().object, {}).get("label")
         held = getattr(world.held, "label", None)
         return {"held": held, "wanted": wanted}
+
+    def _true_hold_error(self) -> dict[str, float]:
+        """In simulation: how far the robot's belief of the object in its hand is from the
+        truth (cm), and how much higher it believes it (a place lowers the object by what
+        it believes: believed 2 cm too high, it is pushed 2 cm into the table)."""
+        from pogs_bt.behaviors.tracking import sim_truth_fn
+
+        held = self.rt.services.get("held")
+        truth = sim_truth_fn(self.rt.services["scene_model"], self.rt.world)
+        if held is None or truth is None:
+            return {}
+        true = truth().get(held["name"])
+        if true is None:
+            return {}
+        believed = self.rt.service("robot").kin.fk(self.rt.service("robot").state().q)
+        believed = believed @ held["T_tcp_obj"]
+        return {
+            "true_hold_error_cm": round(
+                100 * float(np.linalg.norm(believed[:3, 3] - true[:3, 3])), 2
+            ),
+            "true_hold_high_cm": round(100 * float(believed[2, 3] - true[2, 3]), 2),
+        }
 
     def on_failure(self, message: str) -> Status:
         name = self.params().object
@@ -674,7 +702,24 @@ class Place(JobBehaviour):
             None, description="On the table: where (default: the object's scan position)."
         )
         approach: float = Field(0.10, gt=0, le=0.3, description="Height of the pre-place, m.")
-        drop: float = Field(0.008, ge=0, le=0.05, description="Release this high above, m.")
+        drop: float = Field(
+            0.008, ge=0, le=0.05, description="Unguarded: release this high above, m."
+        )
+        guarded: bool = Field(
+            True,
+            description="Touch down with a guarded move: slowly from 'guard_above' over the "
+            "believed contact to 'guard_below' under it, stopping at 'contact_force'. The "
+            "object's height in the hand is known to a centimetre or two (an iron believed "
+            "2.2 cm too high went 2.2 cm into the table); contact says where the surface is.",
+        )
+        guard_above: float = Field(
+            0.04, ge=0, le=0.1, description="Slow and guarded from this high, m."
+        )
+        guard_below: float = Field(0.03, ge=0, le=0.1, description="At most this far under, m.")
+        contact_force: float = Field(10.0, gt=0, le=100, description="Contact at this, N.")
+        guard_speed_scale: float = Field(
+            0.1, gt=0, le=1, description="Speed scale of the guarded part (a slow touch)."
+        )
         align: bool = Field(
             True, description="Align the held object's major axis with the target's."
         )
@@ -726,35 +771,89 @@ class Place(JobBehaviour):
             T_goal = np.eye(4)
             c, s = math.cos(yaw + turn), math.sin(yaw + turn)
             T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-            T_goal[:3, 3] = [xy[0], xy[1], support - bottom + p.drop]
+            T_goal[:3, 3] = [xy[0], xy[1], support - bottom + (0.0 if p.guarded else p.drop)]
             T_tcp = T_goal @ np.linalg.inv(T_tcp_obj)
             pre = _offset(T_tcp, dz_world=p.approach)
+            deepest = _offset(T_tcp, dz_world=-p.guard_below) if p.guarded else T_tcp
             try:
                 robot.kin.ik_nearest(pre, q_now)
-                robot.kin.ik_nearest(T_tcp, q_now)
+                robot.kin.ik_nearest(deepest, q_now)
             except Exception:
                 continue
             self._goals.append(T_goal)
-            attempts.append(self._steps(robot, gripper, planner, pre, T_tcp, len(self._goals) - 1))
+            attempts.append(
+                self._steps(robot, gripper, planner, p, pre, T_tcp, len(self._goals) - 1)
+            )
         if not attempts:
             raise JobFailed(f"no reachable way to put {name} on {p.onto}")
         self._goal = self._goals[0]
         return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs)
 
     def _steps(
-        self, robot: Any, gripper: Any, planner: Any, pre: np.ndarray, T_tcp: np.ndarray, k: int
+        self,
+        robot: Any,
+        gripper: Any,
+        planner: Any,
+        p: Any,
+        pre: np.ndarray,
+        T_tcp: np.ndarray,
+        k: int,
     ) -> Callable[[], list[Step]]:
+        slow = planner.scaled(p.guard_speed_scale * planner.speed_scale)
+        lowering: list[Step]
+        if p.guarded:
+            touch: dict[str, Any] = {}
+
+            def touch_down() -> Job:
+                job = robot.execute(
+                    slow.linear_move(robot.state().q, _offset(T_tcp, dz_world=-p.guard_below)),
+                    "touch down",
+                    stop_at_force=p.contact_force,
+                )
+                touch["job"] = job
+                return job
+
+            def touched() -> str | None:
+                result = getattr(touch.get("job"), "result", None) or {}
+                if result.get("contact"):
+                    self._touched_at = robot.kin.fk(robot.state().q)[2, 3] - T_tcp[2, 3]
+                    return None
+                return (
+                    f"no contact down to {100 * p.guard_below:.0f} cm under the believed "
+                    "surface: the object is not where the hand believes it, not released"
+                )
+
+            lowering = [
+                (
+                    "lower",
+                    lambda: robot.execute(
+                        planner.linear_move(
+                            robot.state().q, _offset(T_tcp, dz_world=p.guard_above)
+                        ),
+                        "lower",
+                        stop_at_force=p.contact_force,  # belief worse than guard_above
+                    ),
+                ),
+                ("touch down", touch_down),
+                ("contact", lambda: _Check("contact", touched)),
+            ]
+        else:
+            lowering = [
+                (
+                    "lower",
+                    lambda: robot.execute(planner.linear_move(robot.state().q, T_tcp), "lower"),
+                )
+            ]
+
         def steps() -> list[Step]:
             self._goal = self._goals[k]
+            self._touched_at = None
             return [
                 (
                     "to pre-place",
                     lambda: robot.execute(planner.pose_move(robot.state().q, pre), "pre-place"),
                 ),
-                (
-                    "lower",
-                    lambda: robot.execute(planner.linear_move(robot.state().q, T_tcp), "lower"),
-                ),
+                *lowering,
                 ("release", lambda: gripper.open()),
                 (
                     "retreat",
@@ -779,8 +878,14 @@ class Place(JobBehaviour):
             svc.rests_on(self._name, self._on, self._goal.copy())
         self.rt.services["placed"] = placed
         blackboard.write("/placed", placed)
+        touched = getattr(self, "_touched_at", None)
+        extra = {} if touched is None else {"contact_dz_m": round(float(touched), 4)}
         self.emit(
-            "placed", object=self._name, on=self._on, goal=self._goal[:3, 3].round(4).tolist()
+            "placed",
+            object=self._name,
+            on=self._on,
+            goal=self._goal[:3, 3].round(4).tolist(),
+            **extra,
         )
         return Status.SUCCESS
 

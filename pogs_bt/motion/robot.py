@@ -9,6 +9,7 @@ simulator's :class:`SimRobot` integrates on the simulated clock; the real one
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,8 +39,16 @@ class Robot(ABC):
     def state(self) -> RobotState: ...
 
     @abstractmethod
-    def execute(self, traj: JointTrajectory, name: str = "move") -> Job:
-        """A job that runs the (already safety-checked) trajectory; cancel = stop."""
+    def execute(
+        self, traj: JointTrajectory, name: str = "move", stop_at_force: float | None = None
+    ) -> Job:
+        """A job that runs the (already safety-checked) trajectory; cancel = stop.
+
+        ``stop_at_force`` (N) makes it a guarded move: once the force measured at the
+        TCP exceeds it, the arm decelerates to rest within its limits and the job
+        succeeds early (its ``result["contact"]`` says so). For setting an object down
+        on a surface whose height is known to a centimetre or two: lowering to the
+        believed height pushes an object believed 2 cm too high 2 cm into the table."""
 
     @abstractmethod
     def stop(self) -> None:
@@ -60,15 +69,18 @@ class Robot(ABC):
 class TrajectoryJob(SteppedJob):
     """Completes when the robot has finished the trajectory it was given."""
 
-    def __init__(self, robot: SimRobot, traj: JointTrajectory, name: str) -> None:
+    def __init__(
+        self, robot: SimRobot, traj: JointTrajectory, name: str, stop_at_force: float | None
+    ) -> None:
         super().__init__(name)
         self.robot = robot
         self.traj = traj
         self.token = -1
+        self.stop_at_force = stop_at_force
 
     def start(self) -> None:
         super().start()
-        self.token = self.robot._begin(self.traj)
+        self.token = self.robot._begin(self.traj, self.stop_at_force)
         self.message = f"{self.traj.kind} move, {self.traj.duration:.2f} s"
 
     def step(self, now: float) -> bool:
@@ -80,7 +92,10 @@ class TrajectoryJob(SteppedJob):
         elapsed = now - self.robot._traj_start
         if self.traj.duration > 0:
             self.progress = min(1.0, elapsed / self.traj.duration)
-        return self.robot._traj is None
+        if self.robot._traj is not None:
+            return False
+        self.result = {"contact": self.robot._contact_token == self.token}
+        return True
 
     def cancel(self) -> None:
         if not self.state.done and self.robot._active_token == self.token:
@@ -104,6 +119,12 @@ class SimRobot(Robot):
         self._servo_target: np.ndarray | None = None
         self._servo_accum = 0.0
         self.injected_faults: list[str] = []
+        # the force at the TCP (N), what a wrist force sensor or the UR's own estimate
+        # reads; the simulated world sets it (contact of a held object with what is under
+        # it). None: no sensor, and guarded moves run to their end.
+        self.force_sensor: Callable[[], float] | None = None
+        self._guard: float | None = None
+        self._contact_token = -1
         clock.add_stepper(self._step)
 
     # --- Robot --------------------------------------------------------------------------
@@ -116,14 +137,16 @@ class SimRobot(Robot):
             self._traj is not None or self._servo is not None,
         )
 
-    def execute(self, traj: JointTrajectory, name: str = "move") -> TrajectoryJob:
+    def execute(
+        self, traj: JointTrajectory, name: str = "move", stop_at_force: float | None = None
+    ) -> TrajectoryJob:
         if np.max(np.abs(traj.q[0] - self.q)) > 1e-3:
             raise JobFailed(
                 f"{name}: trajectory starts {np.max(np.abs(traj.q[0] - self.q)):.3f} rad "
                 "away from the current joints; plan from the current state"
             )
         self.planner.check(traj)
-        return TrajectoryJob(self, traj, name)
+        return TrajectoryJob(self, traj, name, stop_at_force)
 
     def stop(self) -> None:
         self._servo = None
@@ -148,10 +171,11 @@ class SimRobot(Robot):
         return list(self.injected_faults)
 
     # --- integration --------------------------------------------------------------------
-    def _begin(self, traj: JointTrajectory) -> int:
+    def _begin(self, traj: JointTrajectory, stop_at_force: float | None = None) -> int:
         self._servo = None
         self._traj = traj
         self._traj_start = self.clock.now()
+        self._guard = stop_at_force
         self._active_token += 1
         return self._active_token
 
@@ -162,6 +186,15 @@ class SimRobot(Robot):
             if elapsed >= self._traj.duration:
                 self.q, self.qd = self._traj.q[-1].copy(), np.zeros(6)
                 self._traj = None
+            elif (
+                self._guard is not None
+                and self.force_sensor is not None
+                and self.force_sensor() > self._guard
+            ):
+                # contact: the same job decelerates to rest (not superseded)
+                self._guard, self._contact_token = None, self._active_token
+                self._traj = self.planner.stop_from(self.q, self.qd)
+                self._traj_start = t1
         elif self._servo is not None and self._servo_target is not None:
             self._servo_accum += t1 - t0
             while self._servo_accum >= self._servo.dt - 1e-12:

@@ -151,14 +151,29 @@ class URRobot(Robot):
         return found
 
     # --- motion -----------------------------------------------------------------------------
-    def _stream(self, ctx: JobContext | None, samples: np.ndarray, name: str) -> None:
+    def tcp_force(self) -> float:
+        """Magnitude of the force at the TCP (N), as the controller estimates it."""
+        return float(np.linalg.norm(np.asarray(self.rtde_r.getActualTCPForce(), float)[:3]))
+
+    def _stream(
+        self,
+        ctx: JobContext | None,
+        samples: np.ndarray,
+        name: str,
+        stop_at_force: float | None = None,
+    ) -> dict[str, bool]:
         c = self.rtde_c
         c.setWatchdog(self.watchdog_hz)
+        if stop_at_force is not None:
+            c.zeroFtSensor()  # the held object's weight is not a contact
         n = len(samples)
         for i, q in enumerate(samples):
             if ctx is not None and ctx.cancelled:
                 self._decelerate_and_stop()
-                return
+                return {"contact": False}
+            if stop_at_force is not None and self.tcp_force() > stop_at_force:
+                self._decelerate_and_stop()
+                return {"contact": True}
             t_start = c.initPeriod()
             c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
             c.kickWatchdog()
@@ -171,6 +186,7 @@ class URRobot(Robot):
                     ctx.report((i + 1) / n, f"{name} {i + 1}/{n}")
             c.waitPeriod(t_start)
         c.servoStop()
+        return {"contact": False}
 
     def _decelerate_and_stop(self) -> None:
         """Stream a within-limits deceleration from the current state, then end servo mode."""
@@ -194,7 +210,9 @@ class URRobot(Robot):
         finally:
             self.rtde_c.stopJ(2.0)
 
-    def execute(self, traj: JointTrajectory, name: str = "move") -> _StreamJob:
+    def execute(
+        self, traj: JointTrajectory, name: str = "move", stop_at_force: float | None = None
+    ) -> _StreamJob:
         self.planner.check(traj)
         self.ensure_connected()
         faults = self.faults()
@@ -205,7 +223,7 @@ class URRobot(Robot):
         if gap > 0.01:
             raise JobFailed(f"{name}: trajectory starts {gap:.3f} rad from the arm's joints")
         resampled = self._resample(traj)
-        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled, name))
+        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled, name, stop_at_force))
         with self._lock:
             self._streaming = job
         return job

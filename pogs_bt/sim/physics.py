@@ -85,19 +85,18 @@ def grasp_contact(
     return GraspContact(obj, width, ang_a, ang_b)
 
 
-def settle(
-    obj: SimObject, others: list[SimObject], table_z: float, samples: int = 400
-) -> np.ndarray:
-    """The resting pose of ``obj`` dropped from where it is: upright, same yaw and x, y."""
-    T = obj.T_world_obj
-    upright = yaw_pose(T[0, 3], T[1, 3], T[2, 3], yaw_of(T))
-    verts = obj.mesh.transformed(upright)
+def support_below(
+    obj: SimObject, T: np.ndarray, others: list[SimObject], table_z: float, samples: int = 400
+) -> float:
+    """Height of the highest surface under ``obj``'s footprint at pose ``T`` (the table,
+    a shelf top, a box's floor), found by rays cast down from just above its bottom."""
+    verts = obj.mesh.transformed(T)
     bottom = verts[verts[:, 2] <= verts[:, 2].min() + 0.02]
     if len(bottom) > samples:
         bottom = bottom[np.linspace(0, len(bottom) - 1, samples).astype(int)]
     # interior probes: the bottom points pulled towards the footprint centre (the bottom of a
     # box has only its corners; star-shaped footprints stay inside themselves)
-    centre = upright[:2, 3]
+    centre = T[:2, 3]
     probe_xy = np.concatenate(
         [centre + (bottom[:, :2] - centre) * f for f in (1.0, 0.66, 0.33)] + [centre[None, :]]
     )
@@ -112,6 +111,15 @@ def settle(
         t = ans["t_hit"]
         below = np.isfinite(t)
         support = np.where(below, np.maximum(table_z, origins[:, 2] - t), table_z)
-    drop = z_bottom - float(support.max())
-    upright[2, 3] -= drop
+    return float(support.max())
+
+
+def settle(
+    obj: SimObject, others: list[SimObject], table_z: float, samples: int = 400
+) -> np.ndarray:
+    """The resting pose of ``obj`` dropped from where it is: upright, same yaw and x, y."""
+    T = obj.T_world_obj
+    upright = yaw_pose(T[0, 3], T[1, 3], T[2, 3], yaw_of(T))
+    z_bottom = float(obj.mesh.transformed(upright)[:, 2].min())
+    upright[2, 3] -= z_bottom - support_below(obj, upright, others, table_z, samples)
     return upright

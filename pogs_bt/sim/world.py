@@ -171,6 +171,8 @@ class SimWorld:
         self.held_in_table: list[dict] = []
         self._place_objects()
         self.gripper.contact_width = self._contact_width
+        self.robot.force_sensor = self._tcp_force
+        self._support: tuple[int, str, float] | None = None  # (motion, object, height)
         self.gripper.on_close = self._on_close
         self.gripper.on_open = self._on_open
         clock.add_stepper(self.human.step)
@@ -227,6 +229,25 @@ class SimWorld:
         self._pending = contact
         return contact.width if contact is not None else None
 
+    # a held object pressed onto a surface: linear springs, this stiff (N/m); a guarded
+    # move at 10 N stops it 2.5 mm in, under the 5 mm the table record counts
+    contact_stiffness = 4000.0
+
+    def _tcp_force(self) -> float:
+        """What a wrist force sensor reads (N): a held object's bottom pressed below the
+        highest surface under it. The surface is found once per motion (it does not move
+        while the arm lowers onto it)."""
+        if self.held is None:
+            return 0.0
+        T = self.tcp_pose() @ self.T_tcp_held
+        z_bottom = float(self.held.mesh.transformed(T)[:, 2].min())
+        key = (self.robot._active_token, self.held.label)
+        if self._support is None or self._support[:2] != key:
+            others = [o for o in self.objects if o is not self.held]
+            support = physics.support_below(self.held, T, others, self.table_z)
+            self._support = (*key, support)
+        return self.contact_stiffness * max(0.0, self._support[2] - z_bottom)
+
     def _on_close(self, width: float) -> None:
         contact = self._pending
         if contact is None:
@@ -263,6 +284,15 @@ class SimWorld:
             "held_object_in_table": len(eps),
             "max_depth_cm": round(100 * max((e["depth_m"] for e in eps), default=0.0), 2),
             "seconds": round(sum(e["until"] - e["t"] for e in eps), 2),
+            "episodes": [  # when, to line up with the run's events
+                {
+                    "t": round(e["t"], 2),
+                    "until": round(e["until"], 2),
+                    "object": e["object"],
+                    "depth_cm": round(100 * e["depth_m"], 2),
+                }
+                for e in eps[:50]
+            ],
         }
 
     def set_held_offset(self, T_tcp_obj: np.ndarray) -> None:

@@ -61,3 +61,24 @@ class MisplaceEstimateForTest(PogsBehaviour):
 register_misplace = "misplace_estimate_for_test" in REGISTRY.types or behavior(
     MisplaceEstimateForTest
 )
+
+
+class BiasHeldForTest(PogsBehaviour):
+    type_name = "bias_held_for_test"
+    summary = "Tests only: the robot believes the held object this much higher in its hand."
+
+    class Params(NodeParams):
+        dz: float = Field(description="Believed higher by this, m (world up).")
+
+    def update(self) -> Status:
+        import numpy as np
+
+        held = self.rt.services["held"]
+        T_world_tcp = self.rt.service("robot").kin.fk(self.rt.service("robot").state().q)
+        T_world_obj = T_world_tcp @ held["T_tcp_obj"]
+        T_world_obj[2, 3] += self.params().dz
+        held["T_tcp_obj"] = np.linalg.inv(T_world_tcp) @ T_world_obj
+        return Status.SUCCESS
+
+
+register_bias = "bias_held_for_test" in REGISTRY.types or behavior(BiasHeldForTest)
