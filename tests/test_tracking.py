@@ -433,6 +433,12 @@ def test_a_refuted_pose_leaves_the_place_open_at_other_yaws(setup):
     assert not tracker._is_refuted(tr, nudged, tracker.cfg.refuted_for_s + 1.0)
     tracker.refute("clothes_iron", T[:3, 3], 2.0)  # a place: every yaw there
     assert tracker._is_refuted(tr, turned, 3.0)
+    # a pose seen close up (the wrist look) is refuted narrowly: 2 cm beside it stays open
+    narrow = Tracker(model)
+    narrow.refute("clothes_iron", T, 0.0, radius=0.012, yaw_deg=3.0)
+    tr2 = narrow.track("clothes_iron")
+    assert narrow._is_refuted(tr2, T, 1.0)
+    assert not narrow._is_refuted(tr2, nudged, 1.0)
 
 
 def test_a_hypothesis_off_its_objects_centre_is_scored_at_its_best_shift(setup):

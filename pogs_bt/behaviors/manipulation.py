@@ -309,6 +309,14 @@ class Grasp(JobBehaviour):
             gt=0,
             description="The same for a look that finds the object turned more than this.",
         )
+        max_empty_closes: int = Field(
+            2,
+            ge=1,
+            description="Closes on air after which the candidates left (planned on the "
+            "same pose) are not tried: the pose is off, and a grasp that then happens to "
+            "hold is held where the robot does not believe (a shoe held on the 5th "
+            "candidate was placed 4.4 cm off). The pick's retry searches.",
+        )
         look_search_below: float = Field(
             0.8,
             ge=0,
@@ -516,10 +524,12 @@ class Grasp(JobBehaviour):
         )
 
     def _abandon(self) -> str | None:
-        """Why no candidate planned on this pose is worth trying after the look, or None:
-        the look did not see the object there, or saw it elsewhere."""
+        """Why no candidate planned on this pose is worth trying now, or None: the look
+        did not see the object there, or saw it elsewhere, or grasps closed on air."""
         if self._look_missed:
             return "the wrist camera did not see it there"
+        if self._empty_closes >= self.params().max_empty_closes:
+            return f"{self._empty_closes} candidates closed on air: the pose is off"
         return self._replan
 
     def _look_q(self, p: Any, centre: np.ndarray) -> np.ndarray | None:
@@ -659,23 +669,43 @@ class Grasp(JobBehaviour):
         self.rt.metrics.setdefault("grasps", []).append(
             {"object": name, "ok": False, "why": message}
         )
-        if self._empty_closes >= 2:
-            # two grasps closed on air where the object was tracked: it is not there. The
+        if self._empty_closes >= self.params().max_empty_closes:
+            # grasps closed on air where the object was tracked: it is not there. The
             # tracker is told, so a retry searches instead of grasping the same air again.
-            self._refute(name, f"{self._empty_closes} grasps closed on air")
+            # A pose the wrist camera corrected close up is refuted narrowly: the object is
+            # likely a centimetre or two and a few degrees off it, and banning 6 cm / 8 deg
+            # around it (what suits a far estimate) kept a shoe 2.7 cm / 6.8 deg away from
+            # being found again.
+            looked = self._looked and not np.allclose(self._correction, np.eye(4))
+            self._refute(
+                name,
+                f"{self._empty_closes} grasps closed on air",
+                window=(0.012, 3.0) if looked else None,
+            )
         elif self._look_missed:
             self._refute(name, "the wrist camera did not see it there")
         return Status.FAILURE
 
-    def _refute(self, name: str, why: str, place: bool = False) -> None:
-        """Tell the tracker the object is not at the pose the grasps were planned on (the
-        pose: it may be there, turned), or, with ``place``, not at that place at any yaw
-        (inside or under a neighbour: turned, it is still there; seen, the jigsaw's
-        search found the same spot under the shelf at three yaws in a row)."""
+    def _refute(
+        self,
+        name: str,
+        why: str,
+        place: bool = False,
+        window: tuple[float, float] | None = None,
+    ) -> None:
+        """Tell the tracker the object is not at the pose the grasps were aimed at (as
+        planned, moved by the look's correction; the pose: it may be there, turned), or,
+        with ``place``, not at that place at any yaw (inside or under a neighbour: turned,
+        it is still there; seen, the jigsaw's search found the same spot under the shelf
+        at three yaws in a row). ``window``: (radius m, yaw deg) refuted around it, else
+        the tracker's defaults."""
         svc = self.rt.services.get("tracking")
         if svc is None:
             return
-        svc.refute(name, self._planned_on[:3, 3].copy() if place else self._planned_on)
+        looked = self._looked and not np.allclose(self._correction, np.eye(4))
+        pose = self._correction @ self._planned_on if looked else self._planned_on
+        radius, yaw_deg = window if window is not None else (None, None)
+        svc.refute(name, pose[:3, 3].copy() if place else pose, radius, yaw_deg)
         self.emit("tracking_refuted", object=name, why=why, empty_closes=self._empty_closes)
 
 

@@ -67,7 +67,7 @@ class TrackingService:
     _lock: threading.Lock = field(default_factory=threading.Lock)
     reloc_results: list[dict] = field(default_factory=list)
     reloc_cameras: dict[int, str] = field(default_factory=dict)  # result index -> camera
-    _refutes: list[tuple[str, Any]] = field(default_factory=list)
+    _refutes: list[tuple[str, Any, float | None, float | None]] = field(default_factory=list)
     _rests: list[tuple[str, str, Any]] = field(default_factory=list)
     # simulation only, for metrics: the true pose of each tracked object (our frames)
     truth: Callable[[], dict[str, Any]] | None = None
@@ -96,11 +96,13 @@ class TrackingService:
             self._reloc_view = view
             self._reloc_refine = refine_only
 
-    def refute(self, name: str, where: Any) -> None:
+    def refute(
+        self, name: str, where: Any, radius: float | None = None, yaw_deg: float | None = None
+    ) -> None:
         """The object is not at ``where`` (touch says so): see :meth:`Tracker.refute`.
         Applied before the next step, on the tracking thread."""
         with self._lock:
-            self._refutes.append((name, where))
+            self._refutes.append((name, where, radius, yaw_deg))
 
     def rests_on(self, name: str, other: str, T_world_obj: Any = None) -> None:
         """The robot put ``name`` on or in ``other``: see :meth:`Tracker.rests_on`.
@@ -116,7 +118,7 @@ class TrackingService:
         """A refutation not yet applied: the tracked pose is not to be trusted until the
         next step has taken it in (the tree must not grasp at the same air again)."""
         with self._lock:
-            return any(n == name for n, _ in self._refutes)
+            return any(r[0] == name for r in self._refutes)
 
     def stop(self) -> None:
         self.stopped = True
@@ -182,8 +184,8 @@ class TrackingService:
                 rests, self._rests = self._rests, []
             for name, other, T in rests:
                 self.tracker.rests_on(name, other, T)
-            for name, where in refutes:
-                self.tracker.refute(name, where, obs.t)
+            for name, where, radius, yaw_deg in refutes:
+                self.tracker.refute(name, where, obs.t, radius, yaw_deg)
                 if self.tracker.track(name).state == LOST:
                     reloc = (reloc or set()) | {name}
             self.tracker.step(obs, self.hint() if self.hint is not None else None)

@@ -268,7 +268,8 @@ class Tracker:
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
-        self._refuted: dict[str, list[tuple[float, np.ndarray, float | None]]] = {}  # (t, xyz, yaw)
+        # name -> (t, xyz, yaw or None, (radius m, yaw window deg)) of each refutation
+        self._refuted: dict[str, list[tuple[float, np.ndarray, float | None, tuple]]] = {}
         # object -> (the object it was put on or in, where each was then: xy): see rests_on
         self._resting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._rest_news: set[int] = set()  # declared since the last step
@@ -1229,7 +1230,14 @@ class Tracker:
                 return True
         return False
 
-    def refute(self, name: str, where: np.ndarray, t: float) -> None:
+    def refute(
+        self,
+        name: str,
+        where: np.ndarray,
+        t: float,
+        radius: float | None = None,
+        yaw_deg: float | None = None,
+    ) -> None:
         """Touch says the object is not at ``where`` (a grasp planned on it there closed
         on nothing): a search does not put it back within ``refuted_radius`` of that place
         for ``refuted_for_s``, and if it is still tracked there it is lost. Without this a
@@ -1242,7 +1250,12 @@ class Tracker:
             xyz, yaw = where[:3, 3].copy(), yaw_of(where)
         else:
             xyz, yaw = where[:3].copy(), None
-        self._refuted.setdefault(name, []).append((t, xyz, yaw))
+        c = self.cfg
+        window = (
+            c.refuted_radius if radius is None else radius,
+            c.refuted_yaw_deg if yaw_deg is None else yaw_deg,
+        )
+        self._refuted.setdefault(name, []).append((t, xyz, yaw, window))
         if tr.state != LOST and self._is_refuted(tr, tr.T_world_obj, t):
             tr.state, tr.low_frames, tr.steady = LOST, 0, 0
             tr.losses += 1
@@ -1253,13 +1266,13 @@ class Tracker:
         off the truth closes on air beside a thin handle while the object is there, and
         banning the whole place sent the search to a look-alike (jigsaw, seen)."""
         c = self.cfg
-        for when, xyz, yaw in self._refuted.get(tr.name, ()):
+        for when, xyz, yaw, (radius, yaw_deg) in self._refuted.get(tr.name, ()):
             if t - when > c.refuted_for_s:
                 continue
-            if float(np.linalg.norm(T[:2, 3] - xyz[:2])) >= c.refuted_radius:
+            if float(np.linalg.norm(T[:2, 3] - xyz[:2])) >= radius:
                 continue
             if yaw is None or abs(math.remainder(yaw_of(T) - yaw, 2 * math.pi)) < math.radians(
-                c.refuted_yaw_deg
+                yaw_deg
             ):
                 return True
         return False
