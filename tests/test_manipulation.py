@@ -442,3 +442,24 @@ def test_a_guarded_place_stops_at_contact_when_the_hand_believes_the_object_too_
         assert "contact_dz_m" not in placed
     iron = run.world.object("clothes iron")
     assert abs(iron.T_world_obj[2, 3] - run.world.table_z) < 0.05  # on the table, at rest
+
+
+def test_a_put_back_spot_taken_by_another_object_moves_to_the_nearest_clear_one():
+    """The scan spot has another object on it now: the nearest spot clear of it by the
+    clearance is chosen, inside the table; a free spot is kept as it is; a table with no
+    room says so."""
+    from pogs_bt.behaviors.manipulation import free_spot
+
+    footprint, _ = _box(size=(0.20, 0.08, 0.06))  # an iron-sized footprint, 20 x 8 cm
+    bounds = (np.array([-0.5, -0.5]), np.array([0.5, 0.5]))
+    xy = np.array([0.0, 0.0])
+    assert np.allclose(free_spot(footprint, np.zeros((0, 3)), xy, 0.0, bounds), xy)
+    other, _ = _box(size=(0.12, 0.12, 0.05))  # a jigsaw on the spot
+    spot = free_spot(footprint, other, xy, 0.0, bounds)
+    assert spot is not None and np.linalg.norm(spot - xy) > 0.05
+    turned = footprint[:, :2] + spot
+    gap = np.min(np.linalg.norm(turned[:, None, :] - other[None, :, :2], axis=2))
+    assert gap > 0.02
+    assert np.linalg.norm(spot - xy) <= 0.20  # the nearest ring that clears, not far away
+    tight = (np.array([-0.12, -0.06]), np.array([0.12, 0.06]))  # only the taken spot fits
+    assert free_spot(footprint, other, xy, 0.0, tight) is None

@@ -721,6 +721,43 @@ def support_height(points: np.ndarray, xy: np.ndarray, radius: float = 0.03) -> 
     return float(np.percentile(col[:, 2], 95))
 
 
+def free_spot(
+    footprint: np.ndarray,
+    others: np.ndarray,
+    xy: np.ndarray,
+    yaw: float,
+    bounds: tuple[np.ndarray, np.ndarray],
+    clearance: float = 0.02,
+    step: float = 0.04,
+    rings: int = 6,
+) -> np.ndarray | None:
+    """The table spot nearest ``xy`` where the object's footprint (its points' xy in its
+    own frame, turned by ``yaw``) keeps ``clearance`` from every other object's points and
+    stays within ``bounds``; None where rings of ``step`` out to ``rings`` steps hold none.
+    A person may have left something on the scan spot: put there, the iron landed on the
+    jigsaw 8 cm up (a guarded touch-down stopped on it; unguarded, it went into it)."""
+    from scipy.spatial import cKDTree
+
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    turned = footprint[:, :2] @ np.array([[c, s_], [-s_, c]])
+    tree = cKDTree(others[:, :2]) if len(others) else None
+    lo, hi = bounds
+    spots = [np.asarray(xy, float)]
+    for k in range(1, rings + 1):
+        n = 8 * k
+        spots += [
+            xy + k * step * np.array([math.cos(a), math.sin(a)])
+            for a in np.linspace(0, 2 * math.pi, n, endpoint=False)
+        ]
+    for spot in spots:
+        placed = turned + spot
+        if (placed < lo).any() or (placed > hi).any():
+            continue
+        if tree is None or tree.query(placed, distance_upper_bound=clearance)[0].min() > clearance:
+            return spot
+    return None
+
+
 @behavior
 class Place(JobBehaviour):
     type_name = "place"
@@ -754,6 +791,31 @@ class Place(JobBehaviour):
             True, description="Align the held object's major axis with the target's."
         )
         speed_scale: float | None = Field(None, gt=0, le=1, description="Arm speed scale.")
+        free_spot: bool = Field(
+            True,
+            description="On the table: where another object stands at the spot, the "
+            "nearest spot clear of it (see free_spot).",
+        )
+
+    def _free_table_spot(
+        self, model: Any, name: str, local: np.ndarray, xy: np.ndarray, yaw: float
+    ) -> np.ndarray:
+        """``xy``, or the nearest spot clear of the other objects as tracked now, inside
+        the scanned table (its opaque Gaussians' 5th-95th percentile)."""
+        means = model.splat.params["means"].detach().cpu().numpy()
+        opaque = model.splat.params["opacities"].detach().cpu().numpy().reshape(-1) > 0
+        solid = means[opaque][:, :2]
+        bounds = (np.percentile(solid, 5, axis=0), np.percentile(solid, 95, axis=0))
+        others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
+        others = others[others[:, 2] > model.table_z + 0.005]
+        spot = free_spot(local, others, xy, yaw, bounds)
+        if spot is None:
+            raise JobFailed(f"no clear spot on the table for {name} near {np.round(xy, 3)}")
+        if np.linalg.norm(spot - xy) > 1e-9:
+            self.emit(
+                "spot_taken", object=name, wanted=xy.round(3).tolist(), chose=spot.round(3).tolist()
+            )
+        return spot
 
     def make_job(self) -> Job:
         p = self.params()
@@ -775,6 +837,8 @@ class Place(JobBehaviour):
             xy = np.asarray(p.xy if p.xy is not None else obj.T_world_obj[:2, 3], float)
             support = model.table_z
             yaw = math.atan2(obj.T_world_obj[1, 0], obj.T_world_obj[0, 0])
+            if p.free_spot:
+                xy = self._free_table_spot(model, name, local, xy, yaw)
         else:
             try:
                 T_target = object_pose(self.rt, p.onto)
