@@ -153,3 +153,26 @@ tree:
     assert any(e["event"] == "job_cancelled" and e["node"] == "spin" for e in events)
     metrics = json.loads((tmp_path / "run/metrics.json").read_text())
     assert metrics["outcome"] == "cancelled"
+
+
+def test_the_resolved_mission_record_has_parameters_substituted(write):
+    """``mission.resolved.yaml`` is the mission as it ran: ${params} and --set applied in
+    the sections and the tree (a replay reads the world's scene from it)."""
+    import yaml
+
+    path = write(
+        "m.yaml",
+        "mission: rec\nparams: {d: 0.1, msg: hello, world: empty}\n"
+        "world: {backend: '${world}'}\n"
+        "tree:\n  sequence:\n    name: main\n"
+        "    children: [{wait: {duration: '${d}'}}, {log: {message: '${msg}'}}]\n",
+    )
+    out = path.parent / "run"
+    result, _ = run_mission(path, out=out, overrides=["msg=bye"])
+    assert result.exit_code == 0
+    doc = yaml.safe_load((out / "mission.resolved.yaml").read_text())
+    assert doc["params"] == {"d": 0.1, "msg": "bye", "world": "empty"}
+    assert "${" not in yaml.safe_dump(doc)
+    assert doc["world"]["backend"] == "empty"
+    children = doc["tree"]["sequence"]["children"]
+    assert children[1]["log"]["message"] == "bye"

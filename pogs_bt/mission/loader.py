@@ -130,12 +130,15 @@ def load(
         _apply_override(text, doc, params, bb_values, ctx, known_sections)
 
     settings: dict[str, Any] = {}
+    substituted: dict[str, Any] = {}  # sections as they run, for the run's record
     for name, section in known_sections.items():
         value = doc.get(name, PosDict())
         if not isinstance(value, dict):
             ctx.problem(f"section '{name}' must be a mapping", doc.value_loc(name))
             continue
         value = _substitute(value, params, ctx, doc.value_loc(name) if name in doc else file_loc)
+        if name in doc:
+            substituted[name] = value
         model = _validate_model(section.model, value, value, ctx, "", prefix=name)
         if model is not None:
             settings[name] = model
@@ -149,6 +152,7 @@ def load(
     root = None
     if "tree" in doc:
         tree_raw = _substitute(doc["tree"], params, ctx, doc.value_loc("tree"))
+        substituted["tree"] = tree_raw
         root = _parse_node(tree_raw, doc.value_loc("tree"), "", ROOT_SCOPE, ctx)
     _check_reads(ctx)
     if ctx.problems:
@@ -156,6 +160,7 @@ def load(
     assert root is not None
 
     resolved = _plain(doc)
+    resolved.update({k: _plain(v) for k, v in substituted.items()})
     resolved["params"] = _plain(params)
     resolved["blackboard"] = _plain(bb_values)
     return Mission(
