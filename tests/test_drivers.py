@@ -359,7 +359,8 @@ def test_ur_guarded_move_stops_at_contact_and_succeeds():
     job = robot.execute(traj, "lower", stop_at_force=10.0)
     job.start()
     assert job.join(10) and job.state is JobState.SUCCEEDED, job.message
-    assert job.result == {"contact": True}
+    assert job.result["contact"] is True
+    assert len(job.result["q_contact"]) == 6
     assert fake.zeroed == 1
     full = int(traj.duration * 500)
     assert len(fake.servo_targets) < full / 2  # stopped well before the end

@@ -463,3 +463,39 @@ def test_a_put_back_spot_taken_by_another_object_moves_to_the_nearest_clear_one(
     assert np.linalg.norm(spot - xy) <= 0.20  # the nearest ring that clears, not far away
     tight = (np.array([-0.12, -0.06]), np.array([0.12, 0.06]))  # only the taken spot fits
     assert free_spot(footprint, other, xy, 0.0, tight) is None
+
+
+@pytest.mark.parametrize(
+    ("dz", "said"), [(0.06, "touched something"), (-0.05, "no contact down to 3 cm")]
+)
+def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, write, tmp_path):
+    """The hand believes the iron 6 cm higher than it is: contact comes 6 cm above where
+    the surface should be (as if something stood under it); believed 5 cm lower: no
+    contact down to 3 cm under the surface. Either way the place fails and keeps it."""
+    path = write(
+        "early.yaml",
+        """
+        mission: early
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - grasp: {object: clothes_iron, look: false}
+              - bias_held_for_test: {dz: DZ}
+              - place: {onto: table}
+        """.replace("DZ", str(dz)),
+    )
+    from support_teleport import register_bias  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code != 0
+    (why,) = set(metrics["place_failures"])
+    assert said in why and "not released" in why, why
+    assert run.world.held is not None and run.world.held.label == "clothes iron"
+    if dz < 0:  # (believed 6 cm too high, the fast part of the lowering meets the table)
+        assert metrics["simulator"]["held_object_in_table"] == 0

@@ -784,6 +784,14 @@ class Place(JobBehaviour):
         )
         guard_below: float = Field(0.03, ge=0, le=0.1, description="At most this far under, m.")
         contact_force: float = Field(10.0, gt=0, le=100, description="Contact at this, N.")
+        max_early_contact: float = Field(
+            0.04,
+            gt=0,
+            le=0.2,
+            description="Contact this much higher than the believed surface is something "
+            "else under the object (a shoe put back touched the jigsaw 9 cm up): not "
+            "released there.",
+        )
         guard_speed_scale: float = Field(
             0.1, gt=0, le=1, description="Speed scale of the guarded part (a slow touch)."
         )
@@ -898,19 +906,27 @@ class Place(JobBehaviour):
         if p.guarded:
             touch: dict[str, Any] = {}
 
-            def touch_down() -> Job:
-                job = robot.execute(
-                    slow.linear_move(robot.state().q, _offset(T_tcp, dz_world=-p.guard_below)),
-                    "touch down",
-                    stop_at_force=p.contact_force,
-                )
-                touch["job"] = job
-                return job
+            def guarded(key: str, make: Callable[[], Any], name: str) -> Callable[[], Job]:
+                def start() -> Job:
+                    job = robot.execute(make(), name, stop_at_force=p.contact_force)
+                    touch[key] = job
+                    return job
+
+                return start
 
             def touched() -> str | None:
-                result = getattr(touch.get("job"), "result", None) or {}
-                if result.get("contact"):
-                    self._touched_at = robot.kin.fk(robot.state().q)[2, 3] - T_tcp[2, 3]
+                results = [getattr(touch.get(k), "result", None) or {} for k in ("lower", "down")]
+                hit = next((r for r in results if r.get("contact")), None)
+                if hit is not None:
+                    # from where the contact began: a fast lower stops a little further on
+                    q = hit.get("q_contact", robot.state().q)
+                    early = float(robot.kin.fk(q)[2, 3] - T_tcp[2, 3])
+                    if early > p.max_early_contact:
+                        return (
+                            f"touched something {100 * early:.1f} cm above the surface "
+                            "under the goal: not released there"
+                        )
+                    self._touched_at = early
                     return None
                 return (
                     f"no contact down to {100 * p.guard_below:.0f} cm under the believed "
@@ -919,16 +935,25 @@ class Place(JobBehaviour):
 
             lowering = [
                 (
-                    "lower",
-                    lambda: robot.execute(
-                        planner.linear_move(
+                    "lower",  # guarded too: for a belief worse than guard_above
+                    guarded(
+                        "lower",
+                        lambda: planner.linear_move(
                             robot.state().q, _offset(T_tcp, dz_world=p.guard_above)
                         ),
                         "lower",
-                        stop_at_force=p.contact_force,  # belief worse than guard_above
                     ),
                 ),
-                ("touch down", touch_down),
+                (
+                    "touch down",
+                    guarded(
+                        "down",
+                        lambda: slow.linear_move(
+                            robot.state().q, _offset(T_tcp, dz_world=-p.guard_below)
+                        ),
+                        "touch down",
+                    ),
+                ),
                 ("contact", lambda: _Check("contact", touched)),
             ]
         else:

@@ -46,7 +46,8 @@ class Robot(ABC):
 
         ``stop_at_force`` (N) makes it a guarded move: once the force measured at the
         TCP exceeds it, the arm decelerates to rest within its limits and the job
-        succeeds early (its ``result["contact"]`` says so). For setting an object down
+        succeeds early (its ``result["contact"]`` says so, ``result["q_contact"]`` is
+        where the contact began). For setting an object down
         on a surface whose height is known to a centimetre or two: lowering to the
         believed height pushes an object believed 2 cm too high 2 cm into the table."""
 
@@ -94,7 +95,10 @@ class TrajectoryJob(SteppedJob):
             self.progress = min(1.0, elapsed / self.traj.duration)
         if self.robot._traj is not None:
             return False
-        self.result = {"contact": self.robot._contact_token == self.token}
+        touched = self.robot._contact_token == self.token
+        self.result = {"contact": touched}
+        if touched:  # where the contact began (the arm stops a little further on)
+            self.result["q_contact"] = self.robot._contact_q.copy()
         return True
 
     def cancel(self) -> None:
@@ -125,6 +129,7 @@ class SimRobot(Robot):
         self.force_sensor: Callable[[], float] | None = None
         self._guard: float | None = None
         self._contact_token = -1
+        self._contact_q = np.zeros(6)
         clock.add_stepper(self._step)
 
     # --- Robot --------------------------------------------------------------------------
@@ -193,6 +198,7 @@ class SimRobot(Robot):
             ):
                 # contact: the same job decelerates to rest (not superseded)
                 self._guard, self._contact_token = None, self._active_token
+                self._contact_q = self.q.copy()
                 self._traj = self.planner.stop_from(self.q, self.qd)
                 self._traj_start = t1
         elif self._servo is not None and self._servo_target is not None:

@@ -172,8 +172,9 @@ class URRobot(Robot):
                 self._decelerate_and_stop()
                 return {"contact": False}
             if stop_at_force is not None and self.tcp_force() > stop_at_force:
+                q_contact = np.asarray(self.rtde_r.getActualQ(), float)
                 self._decelerate_and_stop()
-                return {"contact": True}
+                return {"contact": True, "q_contact": q_contact}
             t_start = c.initPeriod()
             c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
             c.kickWatchdog()
