@@ -499,3 +499,50 @@ def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, wr
     assert run.world.held is not None and run.world.held.label == "clothes iron"
     if dz < 0:  # (believed 6 cm too high, the fast part of the lowering meets the table)
         assert metrics["simulator"]["held_object_in_table"] == 0
+
+
+@pytest.mark.parametrize("misplaced", [False, True])
+def test_no_grasp_where_tracked_looks_before_giving_up(misplaced, write, tmp_path):
+    """No grasp on the object as tracked (a sampler made too strict here): the wrist
+    camera looks first. Tracked where it is, the grasp fails honestly and nothing is
+    refuted; tracked 25 cm off (a look-alike), the look does not see it there and the
+    estimate is refuted, so the tree's retry searches instead of failing the same way."""
+    misplace = (
+        "- misplace_estimate_for_test: {object: clothes_iron, dxy: [0.0, 0.25]}"
+        if misplaced
+        else "- wait: {duration: 0.1}"
+    )
+    path = write(
+        "nograsp.yaml",
+        """
+        mission: nograsp
+        world: {backend: sim, scene: iron_shelf}
+        executive: {rate_hz: 20, max_duration_s: 120}
+        tree:
+          sequence:
+            children:
+              - gripper: {action: open}
+              - move_joints: {pose: home}
+              - oracle_model: {}
+              - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
+              - wait: {duration: 1.0}
+              MISPLACE
+              - grasp: {object: clothes_iron, cone_deg: 0.01, wider_cone_deg: 0.01, sections: false}
+        """.replace("MISPLACE", misplace),
+    )
+    from support_teleport import register_misplace  # noqa: F401  (a test-only behaviour)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    assert result.exit_code != 0
+    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
+    (look,) = [e for e in events if e["event"] == "grasp_look"]
+    refuted = [e for e in events if e["event"] == "tracking_refuted"]
+    (grasp,) = metrics["grasps"]
+    if misplaced:
+        assert not look["found"], look
+        assert refuted and refuted[0]["why"] == "the wrist camera did not see it there"
+    else:
+        assert look["found"] and look["used"], look
+        assert "no antipodal grasp found" in grasp["why"] and not refuted, grasp
+    assert run.world.gripper.width() > 0.05  # never closed

@@ -366,6 +366,11 @@ class Grasp(JobBehaviour):
                 keep=p.candidates * 2,
             )
 
+        look = self._look_job(p) if p.look else None
+        look_q = self._look_q(p, centre) if look is not None else None
+        self._correction = np.eye(4)  # from the look, for every candidate after it
+        self._looked = False
+
         grasps = sample(p.cone_deg)
         if len(grasps) < p.candidates and p.wider_cone_deg > p.cone_deg:
             wider = [g for g in sample(p.wider_cone_deg) if not _duplicate(g, grasps)]
@@ -389,7 +394,9 @@ class Grasp(JobBehaviour):
                     f"every grasp on {p.object} as tracked runs into another object: "
                     "its estimate is refuted, a retry searches"
                 )
-            raise JobFailed(f"no antipodal grasp found on {p.object}")
+            return self._look_before_giving_up(
+                p, look, look_q, planner, f"no antipodal grasp found on {p.object}"
+            )
         kin = robot.kin
 
         def reachable(T: np.ndarray) -> np.ndarray | None:
@@ -423,14 +430,11 @@ class Grasp(JobBehaviour):
             if len(chosen) >= p.candidates:
                 break
         if not chosen:
-            raise JobFailed(f"none of {len(grasps)} grasps on {p.object} is reachable")
+            return self._look_before_giving_up(
+                p, look, look_q, planner, f"none of {len(grasps)} grasps on {p.object} is reachable"
+            )
         self._chosen = chosen
         name = p.object
-
-        look = self._look_job(p) if p.look else None
-        look_q = self._look_q(p, centre) if look is not None else None
-        self._correction = np.eye(4)  # from the look, for every candidate after it
-        self._looked = False
 
         def attempt(g: Any, T_planned: np.ndarray) -> Callable[[], list[Step]]:
             def steps() -> list[Step]:
@@ -522,6 +526,37 @@ class Grasp(JobBehaviour):
             recover,
             abandon=self._abandon,
         )
+
+    def _look_before_giving_up(
+        self,
+        p: Any,
+        look: Callable[[], Job] | None,
+        look_q: np.ndarray | None,
+        planner: Any,
+        why: str,
+    ) -> Job:
+        """No grasp on the object as tracked: often the estimate, not the object (a
+        look-alike 61 cm from a shoe gave "no antipodal grasp" three times, 50 ms apart,
+        and the retries had nothing new to try). The wrist camera looks first: not seen
+        there, the pose is refuted and the retry searches; seen elsewhere, the retry plans
+        on that; seen there, the object is where it is and cannot be grasped so."""
+        if look is None or look_q is None:
+            self._refute(p.object, why)
+            raise JobFailed(f"{why}: its estimate is refuted, a retry searches")
+        robot = self.rt.service("robot")
+        self._looked = True
+
+        def steps() -> list[Step]:
+            return [
+                (
+                    "to look",
+                    lambda: robot.execute(planner.joint_move(robot.state().q, look_q), "look"),
+                ),
+                ("look", look),
+                ("seen", lambda: _Check("seen", lambda: self._abandon() or why)),
+            ]
+
+        return StepsJob(f"look at {p.object}", [steps], self.rt.jobs, abandon=self._abandon)
 
     def _abandon(self) -> str | None:
         """Why no candidate planned on this pose is worth trying now, or None: the look
