@@ -37,6 +37,33 @@ def _box(size=(0.04, 0.10, 0.06), n=3000, seed=0):
     return p, np.concatenate(nrm)
 
 
+def _iron_run(write, tmp_path, steps: str, max_s: float = 120.0):
+    """Run a mission on the iron scene: gripper open, arm home, the oracle model, then
+    ``steps`` (tree nodes, one YAML list item a line). Returns (run, result, metrics,
+    events)."""
+    nodes = "".join(f"\n              {line.strip()}" for line in steps.strip().splitlines())
+    path = write(
+        "iron.yaml",
+        f"""
+        mission: iron
+        world: {{backend: sim, scene: iron_shelf}}
+        executive: {{rate_hz: 20, max_duration_s: {max_s}}}
+        tree:
+          sequence:
+            children:
+              - gripper: {{action: open}}
+              - move_joints: {{pose: home}}
+              - oracle_model: {{}}{nodes}
+        """,
+    )
+    import support_teleport  # noqa: F401  (test-only behaviours)
+
+    run = prepare(load(path), tmp_path / "run")
+    result, metrics = execute(run)
+    lines = (tmp_path / "run/events.jsonl").read_text().splitlines()
+    return run, result, metrics, [json.loads(x) for x in lines]
+
+
 def test_antipodal_grasps_close_across_the_narrow_side_from_above():
     pts, nrm = _box()
     grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, GripperGeometry())
@@ -365,33 +392,18 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
     searches its view instead of refining the wrong pose (refined from 11 cm / 50 deg, a
     shoe was taken 9.7 cm off; searched, 1.1 cm), finds the iron far from where the grasps
     were planned, ends the grasp before any close, and the pick's retry grasps the iron."""
-    path = write(
-        "look_search.yaml",
+    _run, result, metrics, events = _iron_run(
+        write,
+        tmp_path,
         """
-        mission: look_search
-        world: {backend: sim, scene: iron_shelf}
-        executive: {rate_hz: 20, max_duration_s: 200}
-        tree:
-          sequence:
-            children:
-              - gripper: {action: open}
-              - move_joints: {pose: home}
-              - oracle_model: {}
-              - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
-              - wait: {duration: 1.0}
-              - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.07, -0.07], dyaw: 1.05}
-              - subtree:
-                  file: pick
-                  name: pick
-                  args: {object: clothes_iron, candidates: 2, attempts: 2}
+        - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
+        - wait: {duration: 1.0}
+        - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.07, -0.07], dyaw: 1.05}
+        - subtree: {file: pick, args: {object: clothes_iron, candidates: 2, attempts: 2}}
         """,
+        max_s=200,
     )
-    from support_teleport import register_misplace  # noqa: F401  (a test-only behaviour)
-
-    run = prepare(load(path), tmp_path / "run")
-    result, metrics = execute(run)
     assert result.exit_code == 0, result.message
-    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     looks = [e for e in events if e["event"] == "grasp_look"]
     assert looks[0]["searched"] and looks[0]["found"], looks
     assert looks[0]["moved_m"] > 0.05 and not looks[0]["used"], looks
@@ -409,30 +421,17 @@ def test_a_guarded_place_stops_at_contact_when_the_hand_believes_the_object_too_
     """The robot believes the held iron 2.5 cm higher in its hand than it is. Lowered to
     the believed height, the iron goes 2.5 cm into the table (the simulator records it;
     a real arm would hit the table); the guarded touch-down stops at contact instead."""
-    path = write(
-        "guarded.yaml",
-        """
-        mission: guarded
-        world: {backend: sim, scene: iron_shelf}
-        executive: {rate_hz: 20, max_duration_s: 120}
-        tree:
-          sequence:
-            children:
-              - gripper: {action: open}
-              - move_joints: {pose: home}
-              - oracle_model: {}
-              - grasp: {object: clothes_iron, look: false}
-              - bias_held_for_test: {dz: 0.025}
-              - place: {onto: table, guarded: GUARDED}
-        """.replace("GUARDED", str(guarded).lower()),
+    run, result, metrics, events = _iron_run(
+        write,
+        tmp_path,
+        f"""
+        - grasp: {{object: clothes_iron, look: false}}
+        - bias_held_for_test: {{dz: 0.025}}
+        - place: {{onto: table, guarded: {str(guarded).lower()}}}
+        """,
     )
-    from support_teleport import register_bias  # noqa: F401  (a test-only behaviour)
-
-    run = prepare(load(path), tmp_path / "run")
-    result, metrics = execute(run)
     assert result.exit_code == 0, result.message
     sim = metrics["simulator"]
-    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     (placed,) = [e for e in events if e["event"] == "placed"]
     if guarded:
         assert sim["held_object_in_table"] == 0, sim
@@ -472,27 +471,15 @@ def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, wr
     """The hand believes the iron 6 cm higher than it is: contact comes 6 cm above where
     the surface should be (as if something stood under it); believed 5 cm lower: no
     contact down to 3 cm under the surface. Either way the place fails and keeps it."""
-    path = write(
-        "early.yaml",
-        """
-        mission: early
-        world: {backend: sim, scene: iron_shelf}
-        executive: {rate_hz: 20, max_duration_s: 120}
-        tree:
-          sequence:
-            children:
-              - gripper: {action: open}
-              - move_joints: {pose: home}
-              - oracle_model: {}
-              - grasp: {object: clothes_iron, look: false}
-              - bias_held_for_test: {dz: DZ}
-              - place: {onto: table}
-        """.replace("DZ", str(dz)),
+    run, result, metrics, _events = _iron_run(
+        write,
+        tmp_path,
+        f"""
+        - grasp: {{object: clothes_iron, look: false}}
+        - bias_held_for_test: {{dz: {dz}}}
+        - place: {{onto: table}}
+        """,
     )
-    from support_teleport import register_bias  # noqa: F401  (a test-only behaviour)
-
-    run = prepare(load(path), tmp_path / "run")
-    result, metrics = execute(run)
     assert result.exit_code != 0
     (why,) = set(metrics["place_failures"])
     assert said in why and "not released" in why, why
@@ -512,30 +499,17 @@ def test_no_grasp_where_tracked_looks_before_giving_up(misplaced, write, tmp_pat
         if misplaced
         else "- wait: {duration: 0.1}"
     )
-    path = write(
-        "nograsp.yaml",
-        """
-        mission: nograsp
-        world: {backend: sim, scene: iron_shelf}
-        executive: {rate_hz: 20, max_duration_s: 120}
-        tree:
-          sequence:
-            children:
-              - gripper: {action: open}
-              - move_joints: {pose: home}
-              - oracle_model: {}
-              - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
-              - wait: {duration: 1.0}
-              MISPLACE
-              - grasp: {object: clothes_iron, cone_deg: 0.01, wider_cone_deg: 0.01, sections: false}
-        """.replace("MISPLACE", misplace),
+    run, result, metrics, events = _iron_run(
+        write,
+        tmp_path,
+        f"""
+        - track: {{rate_hz: 2, iterations: 4, auto_relocalize: false}}
+        - wait: {{duration: 1.0}}
+        {misplace}
+        - grasp: {{object: clothes_iron, cone_deg: 0.01, wider_cone_deg: 0.01, sections: false}}
+        """,
     )
-    from support_teleport import register_misplace  # noqa: F401  (a test-only behaviour)
-
-    run = prepare(load(path), tmp_path / "run")
-    result, metrics = execute(run)
     assert result.exit_code != 0
-    events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     (look,) = [e for e in events if e["event"] == "grasp_look"]
     refuted = [e for e in events if e["event"] == "tracking_refuted"]
     (grasp,) = metrics["grasps"]
