@@ -322,7 +322,7 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
 @pytest.mark.parametrize("look", [True, False])
 def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, write, tmp_path):
     """The person moves the iron while the arm reaches for it: the wrist look before the
-    first candidate does not find it where planned (or, without it, two candidates close
+    first candidate does not find it where planned (or, without it, four candidates close
     on air and the two left are not tried), grasp tells the tracker the iron is not
     there, and the pick subtree's retries grasp it where it is now."""
     path = write(
@@ -344,7 +344,7 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
                     - subtree:
                         file: pick
                         name: pick
-                        args: {object: clothes_iron, candidates: 4, attempts: 3, look: LOOK}
+                        args: {object: clothes_iron, candidates: 6, attempts: 3, look: LOOK}
                     - sequence:
                         children:
                           - wait: {duration: 1.0}
@@ -361,10 +361,10 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
     assert refuted
     if look:  # the wrist look says the iron is not where planned, before any close
         assert refuted[0]["why"] == "the wrist camera did not see it there", refuted
-    else:  # two candidates closed on air, and the other two (same pose) were not tried
-        assert refuted[0]["empty_closes"] == 2, refuted
+    else:  # four candidates closed on air, and the other two (same pose) were not tried
+        assert refuted[0]["empty_closes"] == 4, refuted
         why = metrics["grasps"][0]["why"]
-        assert why.endswith("2 candidates closed on air: the pose is off"), why
+        assert why.endswith("4 candidates closed on air: the pose is off"), why
     oks = [g["ok"] for g in metrics["grasps"]]
     # the first plan was made before the move; a retry holds it (the tracker's yaw on the
     # iron can drift while the arm reaches, so one more retry is allowed)

@@ -310,12 +310,14 @@ class Grasp(JobBehaviour):
             description="The same for a look that finds the object turned more than this.",
         )
         max_empty_closes: int = Field(
-            2,
+            4,
             ge=1,
             description="Closes on air after which the candidates left (planned on the "
             "same pose) are not tried: the pose is off, and a grasp that then happens to "
             "hold is held where the robot does not believe (a shoe held on the 5th "
-            "candidate was placed 4.4 cm off). The pick's retry searches.",
+            "candidate was placed 4.4 cm off). The pick's retry searches. Not fewer: a "
+            "shoe's tight grasps miss once or twice with the pose right (held on the 3rd, "
+            "0.3-1.4 cm from the belief; at 2, resets ran out of retries).",
         )
         look_search_below: float = Field(
             0.8,

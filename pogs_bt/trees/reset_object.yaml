@@ -6,7 +6,7 @@ description: >
   making sure the object is tracked (a grasp on air marks it lost: see pick).
 params:
   object: {description: "Object name."}
-  attempts: {default: 2, description: "Grasp-and-place attempts."}
+  attempts: {default: 3, description: "Grasp-and-place attempts (as pick's)."}
 tree:
   retry:
     name: reset_attempts
