@@ -47,8 +47,13 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
     return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)
 
 
-def run(model, backend: str, frames: int, width: int, iterations: int) -> dict:
-    tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend=backend))
+def run(
+    model, backend: str, frames: int, width: int, iterations: int, compile: bool = False
+) -> dict:
+    tracker = Tracker(
+        model,
+        TrackerConfig(iterations=iterations, width=width, backend=backend, compile=compile),
+    )
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
     times, errs = [], []
@@ -67,9 +72,9 @@ def run(model, backend: str, frames: int, width: int, iterations: int) -> dict:
         errs += [
             pose_error(tr.T_world_obj, T)[0] for tr, T in zip(tracker.tracks, true, strict=True)
         ]
-    steady = times[3:] if len(times) > 5 else times
+    steady = times[3:] if len(times) > 5 else times  # (compiling happens in the first)
     return {
-        "backend": backend,
+        "backend": backend + (" + compile" if compile else ""),
         "objects": tracker.G,
         "gaussians": len(tracker.idx),
         "step_ms": 1000 * float(np.median(steady)),
@@ -141,6 +146,11 @@ def main() -> None:
     ap.add_argument(
         "--phases", action="store_true", help="time each phase of a step and profile it"
     )
+    ap.add_argument(
+        "--compile",
+        action="store_true",
+        help="also gsplat with the tensor math around it compiled (TrackerConfig.compile)",
+    )
     args = ap.parse_args()
     model = SceneModel.load(args.model, args.device)
     if args.phases:
@@ -149,15 +159,24 @@ def main() -> None:
         return
     backends = ["torch"] + (["gsplat"] if args.device == "cuda" else [])
     rows = [run(model, b, args.frames, args.width, args.iterations) for b in backends]
+    if args.compile and args.device == "cuda":
+        try:
+            rows.append(
+                run(model, "gsplat", args.frames, args.width, args.iterations, compile=True)
+            )
+        except Exception as exc:  # e.g. no triton for inductor on this machine
+            print(f"compiled run failed: {type(exc).__name__}: {str(exc)[:400]}")
     name = torch.cuda.get_device_name() if args.device == "cuda" else "cpu"
     print(f"device {name}; {args.frames} frames, width {args.width}, {args.iterations} iterations")
     for r in rows:
         print(
-            f"{r['backend']:>7}: {r['objects']} objects, {r['gaussians']} Gaussians, "
+            f"{r['backend']:>16}: {r['objects']} objects, {r['gaussians']} Gaussians, "
             f"{r['step_ms']:.1f} ms/frame = {r['hz']:.1f} Hz, mean error {r['trans_err_mm']:.1f} mm"
         )
-    if len(rows) == 2:
+    if len(rows) >= 2:
         print(f"gsplat / torch speed: {rows[0]['step_ms'] / rows[1]['step_ms']:.1f}x")
+    if len(rows) == 3:
+        print(f"compiled / eager gsplat speed: {rows[1]['step_ms'] / rows[2]['step_ms']:.2f}x")
 
 
 if __name__ == "__main__":

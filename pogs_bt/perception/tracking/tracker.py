@@ -76,6 +76,10 @@ class TrackerConfig:
     max_gaussians: int = 600  # per object, the most opaque
     layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
     backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
+    # torch.compile the tensor math around the rasteriser (CUDA only; opt-in): on a GPU a
+    # tracking step is bound by kernel launches (H200, profiled: 10.8k launches, CPU
+    # 589 ms against 42 ms of GPU work), and fusing the elementwise ops cuts them
+    compile: bool = False
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     # an object not held keeps its last pose where the frame's fit explains it worse by
     # more than this (confidence): what is not pushed does not move, and the optimiser's
@@ -311,6 +315,13 @@ class Tracker:
         self.backend = (
             choose_backend(self.device) if self.cfg.backend == "auto" else self.cfg.backend
         )
+        self._gaussians_at = self._gaussians_eager
+        self._composite = self._composite_eager
+        self._loss_terms = self._loss_eager
+        if self.cfg.compile and self.device.type == "cuda":
+            self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False)
+            self._composite = torch.compile(self._composite_eager, dynamic=False)
+            self._loss_terms = torch.compile(self._loss_eager, dynamic=False)
 
     # --- observation --------------------------------------------------------------------
     def observe(
@@ -420,18 +431,7 @@ class Tracker:
         one matmul with the one-hot object membership instead of an indexed gather.
         """
         st = poses if isinstance(poses, _PoseTensors) else self._pose_tensors(poses)
-        G, N = self.G, len(self.idx)
-        q_g = (st.compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
-        qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
-        R_g = (qq @ self._rotation_table).reshape(G, 3, 3)
-        t_g = (
-            st.p_pose
-            + (st.R_pose @ v[..., None])[..., 0]
-            - (R_g @ self._scan_origin[..., None])[..., 0]
-        )
-        R_n = (self.onehot @ R_g.reshape(G, 9)).reshape(N, 3, 3)
-        means = (R_n @ self.means0[..., None])[..., 0] + self.onehot @ t_g
-        quats = (self._times_scan_quat @ (self.onehot @ q_g)[..., None])[..., 0]
+        means, quats = self._gaussians_at(st.compose, st.R_pose, st.p_pose, w, v)
         cam = obs.camera
         out = rasterize(
             means,
@@ -446,35 +446,91 @@ class Tracker:
             backend=self.backend,
             layer=self.cfg.layer,
         )
-        acc = out.features[0]
-        alpha = out.alpha[0, ..., 0]
-        weights = acc[..., -self.G :]
         bg_f, bg_dacc, bg_a = self._background_of(obs)
-        through = 1.0 - alpha
-        d_acc = out.depth[0, ..., 0] * alpha + through * bg_dacc
-        a_all = alpha + through * bg_a
-        depth = d_acc / a_all.clamp(min=1e-6)
-        res = {"alpha": alpha, "weights": weights, "depth": depth, "alpha_all": a_all}
-        if self.feats is not None:
-            f_obj = acc[..., : -self.G]
-            res["features"] = f_obj + through[..., None] * bg_f if bg_f is not None else f_obj
+        alpha, depth, a_all, features = self._composite(
+            out.features[0], out.alpha[0, ..., 0], out.depth[0, ..., 0], bg_f, bg_dacc, bg_a
+        )
+        res = {
+            "alpha": alpha,
+            "weights": out.features[0][..., -self.G :],
+            "depth": depth,
+            "alpha_all": a_all,
+        }
+        if features is not None:
+            res["features"] = features
             res["bg_features"] = bg_f
         return res
 
+    def _gaussians_eager(
+        self,
+        compose: torch.Tensor,
+        R_pose: torch.Tensor,
+        p_pose: torch.Tensor,
+        w: torch.Tensor,
+        v: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every object Gaussian's mean and rotation at ``pose · exp(w, v)``: pure tensor
+        math between the pose updates and the rasteriser (compiled where asked)."""
+        G, N = self.G, len(self.idx)
+        q_g = (compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
+        qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
+        R_g = (qq @ self._rotation_table).reshape(G, 3, 3)
+        t_g = (
+            p_pose + (R_pose @ v[..., None])[..., 0] - (R_g @ self._scan_origin[..., None])[..., 0]
+        )
+        R_n = (self.onehot @ R_g.reshape(G, 9)).reshape(N, 3, 3)
+        means = (R_n @ self.means0[..., None])[..., 0] + self.onehot @ t_g
+        quats = (self._times_scan_quat @ (self.onehot @ q_g)[..., None])[..., 0]
+        return means, quats
+
+    def _composite_eager(
+        self,
+        acc: torch.Tensor,
+        alpha: torch.Tensor,
+        depth_obj: torch.Tensor,
+        bg_f: torch.Tensor | None,
+        bg_dacc: torch.Tensor,
+        bg_a: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """The objects' render over the static background: (alpha, depth, alpha of all,
+        features or None)."""
+        through = 1.0 - alpha
+        d_acc = depth_obj * alpha + through * bg_dacc
+        a_all = alpha + through * bg_a
+        depth = d_acc / a_all.clamp(min=1e-6)
+        features = None
+        if self.feats is not None:
+            f_obj = acc[..., : -self.G]
+            features = f_obj + through[..., None] * bg_f if bg_f is not None else f_obj
+        return alpha, depth, a_all, features
+
     def _loss(self, obs: Observation, r: dict[str, torch.Tensor]) -> torch.Tensor:
         """Masked sums, no branching on tensor values: nothing here waits for the GPU."""
+        return self._loss_terms(
+            r.get("features"), obs.features, r["depth"], obs.depth, r["alpha_all"], obs.valid
+        )
+
+    def _loss_eager(
+        self,
+        features: torch.Tensor | None,
+        obs_features: torch.Tensor | None,
+        depth: torch.Tensor,
+        obs_depth: torch.Tensor,
+        alpha_all: torch.Tensor,
+        obs_valid: torch.Tensor | None,
+    ) -> torch.Tensor:
         c = self.cfg
-        loss = torch.zeros((), device=self.device)
+        loss = torch.zeros((), device=depth.device)
         # pixels nothing renders (the table under where an object stood at scan time was
         # never seen) carry no evidence: left out, else they pull objects back there
-        known = r["alpha_all"] > 0.5
-        if obs.valid is not None:
-            known = known & obs.valid
-        if "features" in r:
-            res = (r["features"] - obs.features).norm(dim=-1)
+        known = alpha_all > 0.5
+        if obs_valid is not None:
+            known = known & obs_valid
+        if features is not None:
+            res = (features - obs_features).norm(dim=-1)
             loss = loss + c.feature_weight * (res * known).sum() / known.numel()
-        valid = (obs.depth > 0) & known
-        e2 = (r["depth"] - obs.depth) ** 2
+        valid = (obs_depth > 0) & known
+        e2 = (depth - obs_depth) ** 2
         gm = e2 / (e2 + c.depth_scale**2)
         loss = loss + c.depth_weight * (gm * valid).sum() / (valid.numel() * 0.05)
         return loss
