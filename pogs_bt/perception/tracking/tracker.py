@@ -1243,19 +1243,31 @@ class Tracker:
             return  # the refinement slid back to where a grasp found nothing
         if not (free or self._supported(g, refined[g])):
             return  # floating: not where an object at rest can be
-        if any(self._overlap(g, refined[g], h, poses[h]) for h in others if h not in blocking):
-            return  # slid onto another tracked object
-        ev = self._assess(obs, refined)[g]
-        incumbent = max((self.tracks[h].confidence for h in blocking), default=-1.0)
-        if blocking and ev["confidence"] < incumbent + c.relocalize_margin:
-            return
+        # refined onto another tracked object's estimate: the same contest as blocking
+        clash = [
+            h for h in others if h not in blocking and self._overlap(g, refined[g], h, poses[h])
+        ]
+        contenders = blocking + clash
+        ev = self._assess(
+            obs, [self._out_of_view(P) if h in clash else P for h, P in enumerate(refined)]
+        )[g]
+        if contenders:
+            # each contender judged in this frame without this object: its track's
+            # confidence comes from the tracking camera, and an estimate that had slid
+            # onto the iron's place (0.77 there) explained a wrist view of it at 0.33-0.48
+            # while the iron's model scored 0.80 (it used to be refused outright)
+            alone = [self._out_of_view(P) if h == g else P for h, P in enumerate(poses)]
+            ev_alone = self._assess(obs, alone)
+            incumbent = max(ev_alone[h]["confidence"] for h in contenders)
+            if ev["confidence"] < incumbent + c.relocalize_margin:
+                return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
         rank = ev["confidence"] - c.relocalize_distance_cost * away
         better = rank > best["rank"] + c.relocalize_tie
         tie = abs(rank - best["rank"]) <= c.relocalize_tie
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
-            best["displaced"] = [h for h in blocking if self._overlap(g, refined[g], h, poses[h])]
+            best["displaced"] = [h for h in contenders if self._overlap(g, refined[g], h, poses[h])]
 
     @staticmethod
     def _out_of_view(T: np.ndarray) -> np.ndarray:
