@@ -10,7 +10,7 @@ description: >
 params:
   scene: iron_shelf
   views: 24
-  steps: 300
+  steps: 400          # iron_shelf held-out PSNR: 25.7-26.5 dB at 300, 26.2 at 400 (noisy masks)
   query: the clothes iron
   miss_rate: 0.0     # simulated detector errors: masks missed,
   edge_px: 0         # edges eroded (-) or dilated (+),
