@@ -560,6 +560,10 @@ class Grasp(JobBehaviour):
 
         return StepsJob(f"look at {p.object}", [steps], self.rt.jobs, abandon=self._abandon)
 
+    def _look_corrected(self) -> bool:
+        """Did the wrist look move the grasps (its correction taken)?"""
+        return self._looked and not np.allclose(self._correction, np.eye(4))
+
     def _abandon(self) -> str | None:
         """Why no candidate planned on this pose is worth trying now, or None: the look
         did not see the object there, or saw it elsewhere, or grasps closed on air."""
@@ -646,8 +650,11 @@ class Grasp(JobBehaviour):
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         """Where the object sits in the hand: the grasp as planned on it, moved with the
         wrist look's correction; without a look, from its pose as tracked now."""
-        looked = self._looked and not np.allclose(self._correction, np.eye(4))
-        T_obj = self._correction @ self._planned_on if looked else object_pose(self.rt, name)
+        T_obj = (
+            self._correction @ self._planned_on
+            if self._look_corrected()
+            else object_pose(self.rt, name)
+        )
         forget_placements(self.rt, name)
         T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
         self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
@@ -713,11 +720,10 @@ class Grasp(JobBehaviour):
             # likely a centimetre or two and a few degrees off it, and banning 6 cm / 8 deg
             # around it (what suits a far estimate) kept a shoe 2.7 cm / 6.8 deg away from
             # being found again.
-            looked = self._looked and not np.allclose(self._correction, np.eye(4))
             self._refute(
                 name,
                 f"{self._empty_closes} grasps closed on air",
-                window=(0.012, 3.0) if looked else None,
+                window=(0.012, 3.0) if self._look_corrected() else None,
             )
         elif self._look_missed:
             self._refute(name, "the wrist camera did not see it there")
@@ -739,8 +745,7 @@ class Grasp(JobBehaviour):
         svc = self.rt.services.get("tracking")
         if svc is None:
             return
-        looked = self._looked and not np.allclose(self._correction, np.eye(4))
-        pose = self._correction @ self._planned_on if looked else self._planned_on
+        pose = self._correction @ self._planned_on  # the identity without a used look
         radius, yaw_deg = window if window is not None else (None, None)
         svc.refute(name, pose[:3, 3].copy() if place else pose, radius, yaw_deg)
         self.emit("tracking_refuted", object=name, why=why, empty_closes=self._empty_closes)
