@@ -102,12 +102,22 @@ def main() -> None:
     ap.add_argument("--scene", help="default: the run's mission's world.scene")
     ap.add_argument("--width", type=int, default=TrackerConfig.width)
     ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument(
+        "--truth-at",
+        type=float,
+        help="take the truth from this time instead (default T): the frame a search saw "
+        "is the one after the estimates it started from",
+    )
     a = ap.parse_args()
 
     model = SceneModel.load(a.model)
     recs = records_at(a.run, a.t)
     if a.object not in recs:
         raise SystemExit(f"no object {a.object!r} in the run: {sorted(recs)}")
+    if a.truth_at is not None:
+        later = records_at(a.run, a.truth_at)
+        for name, r in recs.items():
+            r["T_true"] = later[name]["T_true"]
     world = world_at(model, a.scene or scene_of(a.run), recs)
     T_true = np.asarray(recs[a.object]["T_true"])
     T_rec = np.asarray(recs[a.object]["T_world_obj"])
@@ -154,6 +164,14 @@ def main() -> None:
             + f"  {'taken' if found else 'not taken'}, {took:.1f} s"
             + f"  (confidence at the truth {at_truth:.2f})"
         )
+        for other in tracker.tracks:
+            if other.name != a.object:
+                print(
+                    describe(
+                        other.name[:8], other.T_world_obj, np.asarray(recs[other.name]["T_true"])
+                    )
+                    + f"  {other.state}"
+                )
 
 
 if __name__ == "__main__":

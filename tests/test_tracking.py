@@ -566,3 +566,41 @@ def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
     assert not tracker._overlap(g, in_rack, h, rack)
     tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})  # in the hand
     assert tracker._overlap(g, in_rack, h, rack)
+
+
+def test_a_contested_estimate_is_defended_at_its_best(setup):
+    """Iron run i4: a person turned the iron, its estimate kept the place but not the turn
+    (130 degrees off); the lost jigsaw's search refined a jigsaw onto the iron's points and
+    displaced it. A contest is against the object turned and refined at its place."""
+    clock, world, model = setup
+    tracker = Tracker(model)
+    truth = sim_truth_fn(model, world)
+    tracker.start(_frame(clock, world, tracker))
+    obs = _frame(clock, world, tracker)
+    names = [t.name for t in tracker.tracks]
+    g_iron, g_jig = names.index("clothes_iron"), names.index("jigsaw")
+    iron, jigsaw = tracker.tracks[g_iron], tracker.tracks[g_jig]
+    T_iron = truth()["clothes_iron"]
+    turn = np.eye(4)
+    turn[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(130)]))
+    turn[:3, 3] = T_iron[:3, 3] - turn[:3, :3] @ T_iron[:3, 3]
+    iron.T_world_obj = iron.T_prev = turn @ T_iron
+    jigsaw.state = LOST
+    poses = [t.T_world_obj for t in tracker.tracks]
+    as_estimated = tracker._assess(obs, poses)[g_iron]["confidence"]
+    poses[g_iron] = T_iron
+    at_truth = tracker._assess(obs, poses)[g_iron]["confidence"]
+    assert tracker._defend(obs, g_jig, g_iron, {}) >= max(at_truth - 0.03, as_estimated + 0.15)
+
+    def contest(T_hyp):
+        best = {"conf": -1.0, "rank": -math.inf, "T": None, "ev": None, "displaced": []}
+        tracker._consider(obs, g_jig, T_hyp, [g_iron], False, best)
+        return best
+
+    hyp = jigsaw.T_world_obj.copy()
+    hyp[:2, 3] = T_iron[:2, 3]
+    hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
+    assert contest(hyp)["T"] is None  # the iron keeps its place
+    # against the estimate as it stood, the jigsaw would have won it (what i4 did)
+    tracker._defend = lambda obs, g, h, best: as_estimated
+    assert contest(hyp)["displaced"] == [g_iron]

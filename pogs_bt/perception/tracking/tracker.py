@@ -105,6 +105,7 @@ class TrackerConfig:
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
+    defend_refine: int = 2  # turns of a contested estimate refined in its defence
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -1256,9 +1257,7 @@ class Tracker:
             # confidence comes from the tracking camera, and an estimate that had slid
             # onto the iron's place (0.77 there) explained a wrist view of it at 0.33-0.48
             # while the iron's model scored 0.80 (it used to be refused outright)
-            alone = [self._out_of_view(P) if h == g else P for h, P in enumerate(poses)]
-            ev_alone = self._assess(obs, alone)
-            incumbent = max(ev_alone[h]["confidence"] for h in contenders)
+            incumbent = max(self._defend(obs, g, h, best) for h in contenders)
             if ev["confidence"] < incumbent + c.relocalize_margin:
                 return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
@@ -1268,6 +1267,46 @@ class Tracker:
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
             best["displaced"] = [h for h in contenders if self._overlap(g, refined[g], h, poses[h])]
+
+    def _defend(self, obs: Observation, g: int, h: int, best: dict[str, Any]) -> float:
+        """How well object h explains this frame at its place, with g out of view: its
+        estimate as it is, refined, and turned about its centre (the ``defend_refine``
+        best-scoring turns of ``relocalize_yaws``), refined; the best confidence.
+
+        A contest must be won against the object at its best, not against its estimate
+        of the moment. Seen (iron run i4): a person had turned the iron 90 degrees and
+        its estimate followed the place but not the turn (131 degrees off, 0.54); the
+        jigsaw's search refined a jigsaw onto the iron's points at 0.73 and displaced
+        it; the lost iron was then found on the jigsaw, and grasped there. The iron
+        turned right explains that frame at about its reference. Kept in ``best`` per
+        contender: every hypothesis of one search sees the same frame and estimates.
+        """
+        defended = best.setdefault("defended", {})
+        if h in defended:
+            return defended[h]
+        c = self.cfg
+        poses = [
+            self._out_of_view(t.T_world_obj) if k == g else t.T_world_obj
+            for k, t in enumerate(self.tracks)
+        ]
+        T_h = poses[h]
+        centre = T_h[:3, 3]
+        turns = []
+        for k in range(1, c.relocalize_yaws):
+            turn = np.eye(4)
+            turn[:3, :3] = rot_z(2 * math.pi * k / c.relocalize_yaws)
+            turn[:3, 3] = centre - turn[:3, :3] @ centre
+            T = turn @ T_h
+            turns.append((self._score(obs, h, T), T))
+        turns.sort(key=lambda s: -s[0])
+        confidence = self._assess(obs, poses)[h]["confidence"]
+        for T in [T_h] + [T for _, T in turns[: c.defend_refine]]:
+            trial = list(poses)
+            trial[h] = T
+            refined, _ = self._optimise(obs, trial, [h], c.relocalize_iterations)
+            confidence = max(confidence, self._assess(obs, refined)[h]["confidence"])
+        defended[h] = confidence
+        return confidence
 
     @staticmethod
     def _out_of_view(T: np.ndarray) -> np.ndarray:
