@@ -4,6 +4,7 @@
 #   bash bench/gpu_session.sh check            # install wheels, build gsplat, gpu tests, feature bench
 #   bash bench/gpu_session.sh train DATASET    # training benchmark, both backends
 #   bash bench/gpu_session.sh track MODEL      # tracker throughput, gsplat vs torch
+#   bash bench/gpu_session.sh speed MODEL      # build, gpu tests, eager vs compiled tracker
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
@@ -34,6 +35,22 @@ elif [ "$STAGE" = track ]; then
         | tail -4 | tee -a "$OUT/tracking_gpu.txt"
     done
   done
+elif [ "$STAGE" = speed ]; then
+  {
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+    python -c "import torch, triton; print('torch', torch.__version__, 'triton', triton.__version__)"
+    t0=$(date +%s)
+    python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
+    echo "gsplat build: $(( $(date +%s) - t0 )) s"
+  } 2>&1 | tee "$OUT/setup.txt"
+  timeout 90 python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 \
+    | grep -E "max/mean|passed|failed|Error|assert" | tee "$OUT/gpu_tests.txt"
+  timeout 260 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+    --compile 2>&1 | grep -vE "^\s*$" | tail -12 | tee "$OUT/speed_8.txt"
+  timeout 150 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 4 \
+    --compile --skip-torch 2>&1 | tail -8 | tee "$OUT/speed_4.txt"
+  timeout 100 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
+    --phases --phases-compile reduce-overhead 2>&1 | tail -45 | tee "$OUT/phases.txt"
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
   python bench/train.py --dataset "$DATASET" --presets full --backends gsplat 2>&1 | tail -6 | tee "$OUT/train_full.txt"

@@ -48,11 +48,24 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
 
 
 def run(
-    model, backend: str, frames: int, width: int, iterations: int, compile: bool = False
+    model,
+    backend: str,
+    frames: int,
+    width: int,
+    iterations: int,
+    compile: str | None = None,
 ) -> dict:
+    """``compile``: None (eager) or a torch.compile mode for the stages around the
+    rasteriser (TrackerConfig.compile_mode)."""
     tracker = Tracker(
         model,
-        TrackerConfig(iterations=iterations, width=width, backend=backend, compile=compile),
+        TrackerConfig(
+            iterations=iterations,
+            width=width,
+            backend=backend,
+            compile=compile is not None,
+            compile_mode=compile or "default",
+        ),
     )
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
@@ -74,7 +87,7 @@ def run(
         ]
     steady = times[3:] if len(times) > 5 else times  # (compiling happens in the first)
     return {
-        "backend": backend + (" + compile" if compile else ""),
+        "backend": backend + (f" + compile {compile}" if compile else ""),
         "objects": tracker.G,
         "gaussians": len(tracker.idx),
         "step_ms": 1000 * float(np.median(steady)),
@@ -83,11 +96,23 @@ def run(
     }
 
 
-def phase_breakdown(model, backend: str, frames: int, width: int, iterations: int) -> None:
+def phase_breakdown(
+    model, backend: str, frames: int, width: int, iterations: int, compile: str | None = None
+) -> None:
     """Where a step's time goes: each phase timed with the GPU drained before and after
     (slower in all than an untimed step, but it shows the fixed cost beside the
-    per-iteration one), then the top operators by self CPU time from torch.profiler."""
-    tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend=backend))
+    per-iteration one), then the top operators by self CPU time from torch.profiler and
+    the number of kernel launches."""
+    tracker = Tracker(
+        model,
+        TrackerConfig(
+            iterations=iterations,
+            width=width,
+            backend=backend,
+            compile=compile is not None,
+            compile_mode=compile or "default",
+        ),
+    )
     sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
     spent: dict[str, list[float]] = {}
     for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_pose_tensors"):
@@ -118,7 +143,8 @@ def phase_breakdown(model, backend: str, frames: int, width: int, iterations: in
         tracker.step(obs)
         sync()
         totals.append(time.perf_counter() - t0)
-    print(f"phases ({backend}, {iterations} iterations, width {width}), median ms per step:")
+    label = backend + (f" + compile {compile}" if compile else "")
+    print(f"phases ({label}, {iterations} iterations, width {width}), median ms per step:")
     print(f"  step total {1000 * np.median(totals):.2f}")
     for name, ts in spent.items():
         per_step = len(ts) / max(len(totals), 1)
@@ -133,7 +159,15 @@ def phase_breakdown(model, backend: str, frames: int, width: int, iterations: in
         for _ in range(5):
             tracker.step(obs)
         sync()
-    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=25))
+    averages = prof.key_averages()
+    print(averages.table(sort_by="self_cpu_time_total", row_limit=25))
+    launches = sum(
+        e.count
+        for e in averages
+        if e.key in ("cudaLaunchKernel", "cuLaunchKernel", "cudaGraphLaunch")
+        or "LaunchKernel" in e.key
+    )
+    print(f"kernel launches (incl. graph launches) in 5 steps: {launches}")
 
 
 def main() -> None:
@@ -149,23 +183,37 @@ def main() -> None:
     ap.add_argument(
         "--compile",
         action="store_true",
-        help="also gsplat with the tensor math around it compiled (TrackerConfig.compile)",
+        help="also gsplat with the tensor math around it compiled (TrackerConfig.compile), "
+        "in torch.compile's default and reduce-overhead (CUDA graph) modes",
+    )
+    ap.add_argument(
+        "--skip-torch", action="store_true", help="leave out the torch-rasteriser baseline"
+    )
+    ap.add_argument(
+        "--phases-compile",
+        metavar="MODE",
+        help="with --phases: profile the compiled tracker in this torch.compile mode",
     )
     args = ap.parse_args()
     model = SceneModel.load(args.model, args.device)
     if args.phases:
         backend = "gsplat" if args.device == "cuda" else "torch"
-        phase_breakdown(model, backend, args.frames, args.width, args.iterations)
+        phase_breakdown(
+            model, backend, args.frames, args.width, args.iterations, args.phases_compile
+        )
         return
-    backends = ["torch"] + (["gsplat"] if args.device == "cuda" else [])
+    backends = ([] if args.skip_torch else ["torch"]) + (
+        ["gsplat"] if args.device == "cuda" else []
+    )
     rows = [run(model, b, args.frames, args.width, args.iterations) for b in backends]
     if args.compile and args.device == "cuda":
-        try:
-            rows.append(
-                run(model, "gsplat", args.frames, args.width, args.iterations, compile=True)
-            )
-        except Exception as exc:  # e.g. no triton for inductor on this machine
-            print(f"compiled run failed: {type(exc).__name__}: {str(exc)[:400]}")
+        for mode in ("default", "reduce-overhead"):
+            try:
+                rows.append(
+                    run(model, "gsplat", args.frames, args.width, args.iterations, compile=mode)
+                )
+            except Exception as exc:  # e.g. no triton for inductor on this machine
+                print(f"compiled run ({mode}) failed: {type(exc).__name__}: {str(exc)[:400]}")
     name = torch.cuda.get_device_name() if args.device == "cuda" else "cpu"
     print(f"device {name}; {args.frames} frames, width {args.width}, {args.iterations} iterations")
     for r in rows:
@@ -173,10 +221,13 @@ def main() -> None:
             f"{r['backend']:>16}: {r['objects']} objects, {r['gaussians']} Gaussians, "
             f"{r['step_ms']:.1f} ms/frame = {r['hz']:.1f} Hz, mean error {r['trans_err_mm']:.1f} mm"
         )
-    if len(rows) >= 2:
-        print(f"gsplat / torch speed: {rows[0]['step_ms'] / rows[1]['step_ms']:.1f}x")
-    if len(rows) == 3:
-        print(f"compiled / eager gsplat speed: {rows[1]['step_ms'] / rows[2]['step_ms']:.2f}x")
+    by = {r["backend"]: r for r in rows}
+    eager = by.get("gsplat")
+    if eager and "torch" in by:
+        print(f"gsplat / torch speed: {by['torch']['step_ms'] / eager['step_ms']:.1f}x")
+    for r in rows:
+        if eager and r["backend"].startswith("gsplat + "):
+            print(f"{r['backend']} / eager gsplat speed: {eager['step_ms'] / r['step_ms']:.2f}x")
 
 
 if __name__ == "__main__":

@@ -198,8 +198,13 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
         r = rasterize(m, quats, scales, op, V, K, 320, 240, features=f, backend=backend)
         (r.features.square().sum() + r.depth.sum()).backward()
         outs[backend] = (r.features.detach(), r.alpha.detach(), m.grad, f.grad)
+        outs[backend + " depth"] = (r.depth.detach(), r.depth_acc.detach())
     ft, at, gmt, gft = outs["torch"]
     fg, ag, gmg, gfg = outs["gsplat"]
+    # both backends' last channel is the accumulated depth (gsplat's RGB+D)
+    (dt, dat), (dg, dag) = outs["torch depth"], outs["gsplat depth"]
+    assert (dat - dag).abs().mean() < 1e-3 and (dt * at - dat).abs().max() < 1e-4
+    assert (dt - dg)[ag[..., 0] > 0.5].abs().mean() < 1e-3
     # Stated tolerances. Images: the two differ only where transmittance is about to
     # fall under 1e-4 (gsplat stops before that Gaussian, we let it attenuate without
     # contributing) and in float32 summation order.
@@ -218,6 +223,22 @@ def test_gsplat_and_torch_backends_agree_on_images_and_gradients():
     assert cos(gft.flatten(), gfg.flatten(), dim=0) > 0.999
     assert cos(gmt.flatten(), gmg.flatten(), dim=0) > 0.99
     assert (gft - gfg).norm() / gfg.norm() < 2e-2  # relative L2 error of the feature gradients
+
+
+def test_accumulated_depth_is_expected_depth_times_alpha_and_can_come_alone():
+    torch.manual_seed(0)
+    n = 300
+    means = torch.randn(n, 3) * 0.2 + torch.tensor([0, 0, 2.0])
+    quats, scales = torch.randn(n, 4), torch.rand(n, 3) * 0.03 + 0.01
+    op = torch.rand(n) * 0.8 + 0.1
+    V = torch.eye(4)[None]
+    K = torch.tensor([[[100.0, 0, 31.5], [0, 100, 23.5], [0, 0, 1]]])
+    full = rasterize(means, quats, scales, op, V, K, 64, 48)
+    acc_only = rasterize(means, quats, scales, op, V, K, 64, 48, expected_depth=False)
+    assert acc_only.depth is None
+    assert torch.allclose(acc_only.depth_acc, full.depth_acc)
+    assert torch.allclose(full.depth * full.alpha, full.depth_acc, atol=1e-5)
+    assert full.depth_acc.max() > 1.0  # depth is ~2 m where a Gaussian covers a pixel
 
 
 def test_mask_renders_only_the_chosen_gaussians():

@@ -23,9 +23,12 @@ Backend = Literal["torch", "gsplat"]
 class Render:
     rgb: torch.Tensor | None  # (C, H, W, 3)
     features: torch.Tensor | None  # (C, H, W, F)
-    depth: torch.Tensor  # (C, H, W, 1): expected depth, 0 where alpha is 0
+    depth: torch.Tensor | None  # (C, H, W, 1): expected depth, 0 where alpha is 0
     alpha: torch.Tensor  # (C, H, W, 1)
     info: dict[str, Any]
+    # (C, H, W, 1): sum of blend weight x depth, what compositing over a background needs
+    # (the tracker); ``depth`` is this over alpha
+    depth_acc: torch.Tensor | None = None
 
 
 def gsplat_available() -> bool:
@@ -94,6 +97,7 @@ def rasterize(
     near: float = 0.01,
     far: float = 1e10,
     layer: int = 32,
+    expected_depth: bool = True,
 ) -> Render:
     """Render N Gaussians into C cameras.
 
@@ -102,6 +106,8 @@ def rasterize(
     (OpenCV), ``Ks`` (C, 3, 3); ``sh`` (N, K, 3) SH coefficients; ``features`` (N, F).
     ``layer``: torch backend, Gaussians blended per pass of a tile; larger suits few
     Gaussians piled deep in few tiles (the tracker's objects), smaller a whole scene.
+    ``expected_depth=False``: only ``depth_acc`` (no division by alpha): a tracker step
+    renders ten times, and on a GPU each elementwise op is a kernel launch both ways.
     """
     values = _colours(means, sh, sh_degree, viewmats, features)
     n_rgb = 3 if sh is not None else 0
@@ -120,6 +126,7 @@ def rasterize(
             background,
             near,
             far,
+            expected_depth,
         )
     means2d, conics, depths, radii, visible = raster_torch.project(
         means, quats, scales, viewmats, Ks, width, height, near, far
@@ -156,7 +163,7 @@ def rasterize(
         "depths": depths,
         "visible": visible,
     }
-    return _split(image, alpha, n_rgb, background, info)
+    return _split(image, alpha, n_rgb, background, info, expected_depth)
 
 
 def _split(
@@ -165,16 +172,19 @@ def _split(
     n_rgb: int,
     background: torch.Tensor | None,
     info: dict[str, Any],
+    expected_depth: bool = True,
 ) -> Render:
     acc_depth = image[..., -1:]
-    depth = torch.where(
-        alpha > 1e-6, acc_depth / alpha.clamp(min=1e-6), torch.zeros_like(acc_depth)
+    depth = (
+        torch.where(alpha > 1e-6, acc_depth / alpha.clamp(min=1e-6), torch.zeros_like(acc_depth))
+        if expected_depth
+        else None
     )
     rgb = image[..., :n_rgb] if n_rgb else None
     if rgb is not None and background is not None:
         rgb = rgb + (1.0 - alpha) * background
     feats = image[..., n_rgb:-1] if image.shape[-1] - 1 > n_rgb else None
-    return Render(rgb, feats, depth, alpha, info)
+    return Render(rgb, feats, depth, alpha, info, acc_depth)
 
 
 def _rasterize_gsplat(
@@ -191,6 +201,7 @@ def _rasterize_gsplat(
     background,
     near,
     far,
+    expected_depth=True,
 ) -> Render:
     from gsplat import rasterization
 
@@ -211,16 +222,13 @@ def _rasterize_gsplat(
         far_plane=far,
         sh_degree=None,
         packed=False,
-        render_mode="RGB+ED",
+        render_mode="RGB+D",  # accumulated depth, as the torch backend's last channel
     )
-    # gsplat's ED channel is already expected depth; re-express as accumulated to share _split
-    acc = image[..., -1:] * alpha
-    image = torch.cat([image[..., :-1], acc], dim=-1)
     if values.shape[-1] == 1 and n_rgb == 0:
         image = image[..., -1:]
     info = {**info, "n_cameras": C, "width": width, "height": height}
     info.setdefault("gaussian_ids", None)
-    return _split(image, alpha, n_rgb, background, info)
+    return _split(image, alpha, n_rgb, background, info, expected_depth)
 
 
 @torch.no_grad()

@@ -80,6 +80,9 @@ class TrackerConfig:
     # tracking step is bound by kernel launches (H200, profiled: 10.8k launches, CPU
     # 589 ms against 42 ms of GPU work), and fusing the elementwise ops cuts them
     compile: bool = False
+    # torch.compile's mode: "reduce-overhead" also replays each compiled stage as a CUDA
+    # graph (one launch for the stage)
+    compile_mode: str = "default"
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     # an object not held keeps its last pose where the frame's fit explains it worse by
     # more than this (confidence): what is not pushed does not move, and the optimiser's
@@ -320,9 +323,10 @@ class Tracker:
         self._composite = self._composite_eager
         self._loss_terms = self._loss_eager
         if self.cfg.compile and self.device.type == "cuda":
-            self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False)
-            self._composite = torch.compile(self._composite_eager, dynamic=False)
-            self._loss_terms = torch.compile(self._loss_eager, dynamic=False)
+            mode = self.cfg.compile_mode
+            self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False, mode=mode)
+            self._composite = torch.compile(self._composite_eager, dynamic=False, mode=mode)
+            self._loss_terms = torch.compile(self._loss_eager, dynamic=False, mode=mode)
 
     # --- observation --------------------------------------------------------------------
     def observe(
@@ -393,11 +397,7 @@ class Tracker:
                     mask=self.background,
                 )
                 feats = out.features[0] if out.features is not None else None
-                self._bg_cache[key] = (
-                    feats,
-                    out.depth[0, ..., 0] * out.alpha[0, ..., 0],
-                    out.alpha[0, ..., 0],
-                )
+                self._bg_cache[key] = (feats, out.depth_acc[0, ..., 0], out.alpha[0, ..., 0])
         return self._bg_cache[key]
 
     # --- rendering ----------------------------------------------------------------------
@@ -446,10 +446,11 @@ class Tracker:
             features=self._values,
             backend=self.backend,
             layer=self.cfg.layer,
+            expected_depth=False,
         )
         bg_f, bg_dacc, bg_a = self._background_of(obs)
         alpha, depth, a_all, features = self._composite(
-            out.features[0], out.alpha[0, ..., 0], out.depth[0, ..., 0], bg_f, bg_dacc, bg_a
+            out.features[0], out.alpha[0, ..., 0], out.depth_acc[0, ..., 0], bg_f, bg_dacc, bg_a
         )
         res = {
             "alpha": alpha,
@@ -488,15 +489,15 @@ class Tracker:
         self,
         acc: torch.Tensor,
         alpha: torch.Tensor,
-        depth_obj: torch.Tensor,
+        depth_acc: torch.Tensor,
         bg_f: torch.Tensor | None,
         bg_dacc: torch.Tensor,
         bg_a: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The objects' render over the static background: (alpha, depth, alpha of all,
-        features or None)."""
+        features or None). ``depth_acc``: the objects' blend-weighted depth sum."""
         through = 1.0 - alpha
-        d_acc = depth_obj * alpha + through * bg_dacc
+        d_acc = depth_acc + through * bg_dacc
         a_all = alpha + through * bg_a
         depth = d_acc / a_all.clamp(min=1e-6)
         features = None
