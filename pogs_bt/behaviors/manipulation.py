@@ -852,10 +852,7 @@ class Place(JobBehaviour):
     ) -> np.ndarray:
         """``xy``, or the nearest spot clear of the other objects as tracked now, inside
         the scanned table (its opaque Gaussians' 5th-95th percentile)."""
-        means = model.splat.params["means"].detach().cpu().numpy()
-        opaque = model.splat.params["opacities"].detach().cpu().numpy().reshape(-1) > 0
-        solid = means[opaque][:, :2]
-        bounds = (np.percentile(solid, 5, axis=0), np.percentile(solid, 95, axis=0))
+        bounds = model.extent_xy(5.0)
         others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
         others = others[others[:, 2] > model.table_z + 0.005]
         spot = free_spot(local, others, xy, yaw, bounds)

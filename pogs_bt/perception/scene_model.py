@@ -78,6 +78,16 @@ class SceneModel:
     def registry(self) -> dict[str, dict]:
         return {o.name: o.summary() for o in self.objects}
 
+    def extent_xy(self, percent: float) -> tuple[np.ndarray, np.ndarray]:
+        """The scanned workspace in xy: the ``percent``-th and ``100 - percent``-th
+        percentiles of the opaque Gaussians' means (the table, the objects on it; a few
+        floaters and the scan's fringe fall outside). Where a search looks for objects
+        and a put-back may put one."""
+        means = self.splat.params["means"].detach().cpu().numpy()
+        opaque = self.splat.params["opacities"].detach().cpu().numpy().reshape(-1) > 0
+        solid = means[opaque][:, :2]
+        return np.percentile(solid, percent, axis=0), np.percentile(solid, 100 - percent, axis=0)
+
     def observe_features(self, rgb: np.ndarray) -> np.ndarray:
         """A live image's features, reduced with the basis the splat was trained on."""
         fmap = self.encoder().encode(rgb)

@@ -307,11 +307,8 @@ class Tracker:
         self.background = model.splat.group_ids < 0
         # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
         # 5 cm margin): a search looks for objects there, not on the robot or the floor
-        solid = m_all[opac.cpu().numpy() > 0.5]
-        self._workspace = (
-            np.percentile(solid[:, :2], 2, axis=0) - 0.05,
-            np.percentile(solid[:, :2], 98, axis=0) + 0.05,
-        )
+        lo, hi = model.extent_xy(2.0)
+        self._workspace = (lo - 0.05, hi + 0.05)
         self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
         from pogs_bt.perception.splat.rasterize import choose_backend
