@@ -47,17 +47,10 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
     return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)
 
 
-def run(
-    model,
-    backend: str,
-    frames: int,
-    width: int,
-    iterations: int,
-    compile: str | None = None,
-) -> dict:
+def make_tracker(model, backend: str, width: int, iterations: int, compile: str | None) -> Tracker:
     """``compile``: None (eager) or a torch.compile mode for the stages around the
     rasteriser (TrackerConfig.compile_mode)."""
-    tracker = Tracker(
+    return Tracker(
         model,
         TrackerConfig(
             iterations=iterations,
@@ -67,6 +60,18 @@ def run(
             compile_mode=compile or "default",
         ),
     )
+
+
+def run(
+    model,
+    backend: str,
+    frames: int,
+    width: int,
+    iterations: int,
+    compile: str | None = None,
+) -> dict:
+    """The tracker's step time and error on the synthetic motion."""
+    tracker = make_tracker(model, backend, width, iterations, compile)
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
     times, errs = [], []
@@ -103,16 +108,7 @@ def phase_breakdown(
     (slower in all than an untimed step, but it shows the fixed cost beside the
     per-iteration one), then the top operators by self CPU time from torch.profiler and
     the number of kernel launches."""
-    tracker = Tracker(
-        model,
-        TrackerConfig(
-            iterations=iterations,
-            width=width,
-            backend=backend,
-            compile=compile is not None,
-            compile_mode=compile or "default",
-        ),
-    )
+    tracker = make_tracker(model, backend, width, iterations, compile)
     sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
     spent: dict[str, list[float]] = {}
     for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_pose_tensors"):
