@@ -46,6 +46,19 @@ def records_at(run: Path, t: float) -> dict[str, dict]:
     return recs
 
 
+def first_records(run: Path) -> dict[str, dict]:
+    """Each object's first tracking record: its confidence then is the reference the
+    run's tracker set at its start (the replay's own start sees another frame)."""
+    recs: dict[str, dict] = {}
+    with open(run / "tracking.jsonl") as fh:
+        for line in fh:
+            r = json.loads(line)
+            if r["name"] in recs:
+                break  # every object records at each step: the first step is complete
+            recs[r["name"]] = r
+    return recs
+
+
 def scene_of(run: Path) -> str:
     import yaml
 
@@ -137,6 +150,7 @@ def main() -> None:
         robot.q = q
 
     modes = ["search", "refine"] if a.mode == "both" else [a.mode]
+    first = first_records(a.run)
     print(
         f"{a.run} t={a.t}: {a.object} {recs[a.object]['state']} "
         f"(confidence {recs[a.object]['confidence']:.2f}), camera {a.camera}"
@@ -149,6 +163,8 @@ def main() -> None:
             r = recs[tr.name]
             tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
             tr.state, tr.confidence = r["state"], r["confidence"]
+            if first[tr.name]["state"] == "tracking":
+                tr.reference = first[tr.name]["confidence"]
         obs = observe(tracker, world, a.camera, a.t)
         g = [tr.name for tr in tracker.tracks].index(a.object)
         poses = [tr.T_world_obj for tr in tracker.tracks]

@@ -604,3 +604,34 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     # against the estimate as it stood, the jigsaw would have won it (what i4 did)
     tracker._defend = lambda obs, g, h, best: as_estimated
     assert contest(hyp)["displaced"] == [g_iron]
+
+
+def test_a_weak_estimate_keeps_no_other_objects_search_off_its_points(setup):
+    """Shoe run s19: the jigsaw's estimate stayed where a person had put the shoe,
+    explaining the shoe at 0.52-0.58 (reference 0.76) and still `tracking`; the shoe's
+    search left those points out and never tried the shoe there."""
+    clock, world, model = setup
+    tracker = Tracker(model)
+    truth = sim_truth_fn(model, world)
+    tracker.start(_frame(clock, world, tracker))
+    obs = _frame(clock, world, tracker)
+    names = [t.name for t in tracker.tracks]
+    g_iron = names.index("clothes_iron")
+    iron, jigsaw = tracker.track("clothes_iron"), tracker.track("jigsaw")
+    T_iron = truth()["clothes_iron"]
+    on_iron = T_iron.copy()
+    on_iron[2, 3] = jigsaw.T_world_obj[2, 3]
+    jigsaw.T_world_obj = jigsaw.T_prev = on_iron
+    iron.T_world_obj = iron.T_prev = iron.T_world_obj.copy()
+    iron.T_world_obj[:2, 3] += [0.0, 0.35]  # its estimate far off: only a cluster finds it
+    iron.state = LOST
+
+    def near_iron(cands):
+        return any(np.linalg.norm(c[:2] - T_iron[:2, 3]) < 0.05 for c in cands)
+
+    jigsaw.state, jigsaw.reference, jigsaw.confidence = TRACKING, 0.76, 0.74
+    assert tracker._claims(jigsaw)
+    assert not near_iron(tracker._candidates(obs, g_iron))  # explained: not searched
+    jigsaw.confidence = 0.55
+    assert not tracker._claims(jigsaw)
+    assert near_iron(tracker._candidates(obs, g_iron))

@@ -109,6 +109,7 @@ class TrackerConfig:
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
     defend_refine: int = 2  # turns of a contested estimate refined in its defence
+    claim_of_reference: float = 0.8  # an estimate under this of its reference claims no pixels
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -1014,12 +1015,24 @@ class Tracker:
         return c.confident * scale, c.lost_below * scale
 
     # --- re-localisation ---------------------------------------------------------------------
+    def _claims(self, tr: ObjectTrack) -> bool:
+        """Does this estimate explain its pixels well enough to keep other objects'
+        searches off them? Tracking, at ``claim_of_reference`` of its reference or more.
+
+        Seen (shoe run s19): a person put the shoe where the jigsaw had stood; the
+        jigsaw's estimate stayed there, explaining the shoe's points at 0.52-0.58 (its
+        reference 0.76), still `tracking`; the lost shoe's search left those points out
+        as explained and never tried the shoe there, took a wrong place at 0.57, and
+        every pick failed. A weak estimate's points are searched, and a hypothesis there
+        contests the estimate (at its best, :meth:`_defend`)."""
+        return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
+
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
-        """Positions where the object may be: clusters of unexplained points above the
-        table, largest first (at the height that puts the object's top at the cluster's
-        top, so an object on a shelf is found on the shelf, and resting on the table, for
-        a cluster whose top is hidden or belongs to something else), plus its last
-        estimate."""
+        """Positions where the object may be: clusters of points above the table that no
+        confident estimate explains (:meth:`_claims`), largest first (at the height that
+        puts the object's top at the cluster's top, so an object on a shelf is found on
+        the shelf, and resting on the table, for a cluster whose top is hidden or
+        belongs to something else), plus its last estimate."""
         from sklearn.cluster import DBSCAN
 
         zero = torch.zeros(self.G, 3, device=self.device)
@@ -1027,7 +1040,7 @@ class Tracker:
             r = self._render(obs, [t.T_world_obj for t in self.tracks], zero, zero)
         claimed = torch.zeros_like(obs.above_table)
         for k, tr in enumerate(self.tracks):
-            if k != g and tr.state == TRACKING:
+            if k != g and self._claims(tr):
                 claimed |= r["weights"][..., k] > 0.3
         free = (obs.above_table & ~claimed).cpu().numpy()
         pts = obs.points[free]
