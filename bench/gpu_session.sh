@@ -43,12 +43,12 @@ elif [ "$STAGE" = speed ]; then
     python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
     echo "gsplat build: $(( $(date +%s) - t0 )) s"
   } 2>&1 | tee "$OUT/setup.txt"
-  timeout 90 python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 \
-    | grep -E "max/mean|passed|failed|Error|assert" | tee "$OUT/gpu_tests.txt"
   timeout 260 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
     --compile 2>&1 | grep -vE "^\s*$" | tail -12 | tee "$OUT/speed_8.txt"
   timeout 150 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 4 \
     --compile --skip-torch 2>&1 | tail -8 | tee "$OUT/speed_4.txt"
+  timeout 90 python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 \
+    | grep -E "max/mean|passed|failed|Error|assert" | tee "$OUT/gpu_tests.txt"
   timeout 100 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
     --phases --phases-compile reduce-overhead 2>&1 | tail -45 | tee "$OUT/phases.txt"
 elif [ "$STAGE" = train ]; then
