@@ -11,7 +11,7 @@ from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
-from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker
+from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.oracle_model import oracle_model
 from pogs_bt.sim.scene import yaw_pose
 from pogs_bt.sim.world import SimSettings, SimWorld
@@ -590,28 +590,35 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     as_estimated = tracker._assess(obs, poses)[g_iron]["confidence"]
     poses[g_iron] = T_iron
     at_truth = tracker._assess(obs, poses)[g_iron]["confidence"]
-    assert tracker._defend(obs, g_jig, g_iron, {}) >= max(at_truth - 0.03, as_estimated + 0.15)
+    hyp = jigsaw.T_world_obj.copy()
+    hyp[:2, 3] = T_iron[:2, 3]
+    hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
+    defended = tracker._defend(obs, g_jig, g_iron, hyp, {})
+    assert defended >= max(at_truth - 0.03, as_estimated + 0.15)
+    # its estimate 8 cm off as well (run i7): defended at the contested place
+    off = iron.T_world_obj.copy()
+    off[:2, 3] += [0.08, 0.0]
+    iron.T_world_obj = iron.T_prev = off
+    assert tracker._defend(obs, g_jig, g_iron, hyp, {}) >= at_truth - 0.03
+    iron.T_world_obj = iron.T_prev = turn @ T_iron
 
     def contest(T_hyp):
         best = {"conf": -1.0, "rank": -math.inf, "T": None, "ev": None, "displaced": []}
         tracker._consider(obs, g_jig, T_hyp, [g_iron], False, best)
         return best
 
-    hyp = jigsaw.T_world_obj.copy()
-    hyp[:2, 3] = T_iron[:2, 3]
-    hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
     assert contest(hyp)["T"] is None  # the iron keeps its place
     # against the estimate as it stood, the jigsaw would have won it (what i4 did)
-    tracker._defend = lambda obs, g, h, best: as_estimated
+    tracker._defend = lambda obs, g, h, at, best: as_estimated
     assert contest(hyp)["displaced"] == [g_iron]
 
 
-def test_a_weak_estimate_keeps_no_other_objects_search_off_its_points(setup):
+def test_with_claim_of_reference_a_weak_estimate_keeps_no_search_off_its_points(setup):
     """Shoe run s19: the jigsaw's estimate stayed where a person had put the shoe,
     explaining the shoe at 0.52-0.58 (reference 0.76) and still `tracking`; the shoe's
     search left those points out and never tried the shoe there."""
     clock, world, model = setup
-    tracker = Tracker(model)
+    tracker = Tracker(model, TrackerConfig(claim_of_reference=0.8))
     truth = sim_truth_fn(model, world)
     tracker.start(_frame(clock, world, tracker))
     obs = _frame(clock, world, tracker)
@@ -635,3 +642,5 @@ def test_a_weak_estimate_keeps_no_other_objects_search_off_its_points(setup):
     jigsaw.confidence = 0.55
     assert not tracker._claims(jigsaw)
     assert near_iron(tracker._candidates(obs, g_iron))
+    tracker.cfg.claim_of_reference = 0.0  # the default: every tracking estimate claims
+    assert tracker._claims(jigsaw)

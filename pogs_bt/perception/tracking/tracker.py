@@ -108,8 +108,10 @@ class TrackerConfig:
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
-    defend_refine: int = 2  # turns of a contested estimate refined in its defence
-    claim_of_reference: float = 0.8  # an estimate under this of its reference claims no pixels
+    defend_refine: int = 3  # turns of a contested estimate refined in its defence
+    # an estimate under this fraction of its reference claims no pixels from other
+    # objects' searches (see Tracker._claims; off: both ways failed once, s19 and i7)
+    claim_of_reference: float = 0.0
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -1023,8 +1025,12 @@ class Tracker:
         jigsaw's estimate stayed there, explaining the shoe's points at 0.52-0.58 (its
         reference 0.76), still `tracking`; the lost shoe's search left those points out
         as explained and never tried the shoe there, took a wrong place at 0.57, and
-        every pick failed. A weak estimate's points are searched, and a hypothesis there
-        contests the estimate (at its best, :meth:`_defend`)."""
+        every pick failed. With ``claim_of_reference`` 0.8 a weak estimate's points are
+        searched, and that replay finds the shoe (1.5 cm, 0.77); but in iron run i7 the
+        iron's estimate, 7 cm and 112 degrees off at 0.44, then left the iron's points to
+        the jigsaw's search, which took them at 0.66 without a contest (no overlap with
+        the estimate) and the iron's grasp later held the jigsaw. Off by default (every
+        tracking estimate claims) until a rule serves both."""
         return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
 
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
@@ -1268,7 +1274,7 @@ class Tracker:
             # confidence comes from the tracking camera, and an estimate that had slid
             # onto the iron's place (0.77 there) explained a wrist view of it at 0.33-0.48
             # while the iron's model scored 0.80 (it used to be refused outright)
-            incumbent = max(self._defend(obs, g, h, best) for h in contenders)
+            incumbent = max(self._defend(obs, g, h, refined[g], best) for h in contenders)
             if ev["confidence"] < incumbent + c.relocalize_margin:
                 return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
@@ -1279,36 +1285,47 @@ class Tracker:
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
             best["displaced"] = [h for h in contenders if self._overlap(g, refined[g], h, poses[h])]
 
-    def _defend(self, obs: Observation, g: int, h: int, best: dict[str, Any]) -> float:
-        """How well object h explains this frame at its place, with g out of view: its
-        estimate as it is, refined, and turned about its centre (the ``defend_refine``
-        best-scoring turns of ``relocalize_yaws``), refined; the best confidence.
+    def _defend(
+        self, obs: Observation, g: int, h: int, at: np.ndarray, best: dict[str, Any]
+    ) -> float:
+        """How well object h explains this frame, with g out of view, at its best: its
+        estimate as it is and refined, and the ``defend_refine`` best-scoring of its
+        turns (``relocalize_yaws``) about its own centre and about the contested place
+        (g's centre at pose ``at``), refined; the best confidence.
 
         A contest must be won against the object at its best, not against its estimate
         of the moment. Seen (iron run i4): a person had turned the iron 90 degrees and
         its estimate followed the place but not the turn (131 degrees off, 0.54); the
         jigsaw's search refined a jigsaw onto the iron's points at 0.73 and displaced
-        it; the lost iron was then found on the jigsaw, and grasped there. The iron
-        turned right explains that frame at about its reference. Kept in ``best`` per
-        contender: every hypothesis of one search sees the same frame and estimates.
+        it; the lost iron was then found on the jigsaw, and grasped there. In run i7 the
+        iron's estimate was 7 cm and 112 degrees off (0.44): refined from there it
+        reached 0.50, the jigsaw on the iron's points 0.73; the iron at the contested
+        place 0.85. Kept in ``best`` per contender and place: every hypothesis of one
+        search sees the same frame and estimates.
         """
-        defended = best.setdefault("defended", {})
-        if h in defended:
-            return defended[h]
         c = self.cfg
+        centre_g = at[:3, :3] @ self._local_centre[g] + at[:3, 3]
+        key = (h, *np.round(centre_g[:2] / 0.03).astype(int).tolist())
+        defended = best.setdefault("defended", {})
+        if key in defended:
+            return defended[key]
         poses = [
             self._out_of_view(t.T_world_obj) if k == g else t.T_world_obj
             for k, t in enumerate(self.tracks)
         ]
         T_h = poses[h]
-        centre = T_h[:3, 3]
+        centre_h = T_h[:3, :3] @ self._local_centre[h] + T_h[:3, 3]
+        moved = T_h.copy()
+        moved[:2, 3] += centre_g[:2] - centre_h[:2]
         turns = []
-        for k in range(1, c.relocalize_yaws):
-            turn = np.eye(4)
-            turn[:3, :3] = rot_z(2 * math.pi * k / c.relocalize_yaws)
-            turn[:3, 3] = centre - turn[:3, :3] @ centre
-            T = turn @ T_h
-            turns.append((self._score(obs, h, T), T))
+        for base in (T_h, moved):
+            pivot = base[:3, :3] @ self._local_centre[h] + base[:3, 3]
+            for k in range(c.relocalize_yaws):
+                turn = np.eye(4)
+                turn[:3, :3] = rot_z(2 * math.pi * k / c.relocalize_yaws)
+                turn[:3, 3] = pivot - turn[:3, :3] @ pivot
+                T = turn @ base
+                turns.append((self._score(obs, h, T), T))
         turns.sort(key=lambda s: -s[0])
         confidence = self._assess(obs, poses)[h]["confidence"]
         for T in [T_h] + [T for _, T in turns[: c.defend_refine]]:
@@ -1316,7 +1333,7 @@ class Tracker:
             trial[h] = T
             refined, _ = self._optimise(obs, trial, [h], c.relocalize_iterations)
             confidence = max(confidence, self._assess(obs, refined)[h]["confidence"])
-        defended[h] = confidence
+        defended[key] = confidence
         return confidence
 
     @staticmethod
