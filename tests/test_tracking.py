@@ -11,7 +11,7 @@ from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
-from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
+from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker
 from pogs_bt.sim.oracle_model import oracle_model
 from pogs_bt.sim.scene import yaw_pose
 from pogs_bt.sim.world import SimSettings, SimWorld
@@ -613,12 +613,12 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     assert contest(hyp)["displaced"] == [g_iron]
 
 
-def test_with_claim_of_reference_a_weak_estimate_keeps_no_search_off_its_points(setup):
+def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(setup):
     """Shoe run s19: the jigsaw's estimate stayed where a person had put the shoe,
     explaining the shoe at 0.52-0.58 (reference 0.76) and still `tracking`; the shoe's
     search left those points out and never tried the shoe there."""
     clock, world, model = setup
-    tracker = Tracker(model, TrackerConfig(claim_of_reference=0.8))
+    tracker = Tracker(model)
     truth = sim_truth_fn(model, world)
     tracker.start(_frame(clock, world, tracker))
     obs = _frame(clock, world, tracker)
@@ -642,5 +642,16 @@ def test_with_claim_of_reference_a_weak_estimate_keeps_no_search_off_its_points(
     jigsaw.confidence = 0.55
     assert not tracker._claims(jigsaw)
     assert near_iron(tracker._candidates(obs, g_iron))
-    tracker.cfg.claim_of_reference = 0.0  # the default: every tracking estimate claims
+    # a hypothesis near a weak estimate contests it, though their cores do not overlap
+    # (run i7: the iron's estimate 7 cm off its points)
+    g_jig = names.index("jigsaw")
+    beside = on_iron.copy()
+    beside[:2, 3] += [0.07, 0.0]
+    assert not tracker._overlap(g_iron, T_iron, g_jig, beside)
+    jigsaw.T_world_obj = jigsaw.T_prev = beside
+    assert tracker._contested(g_iron, T_iron, g_jig, beside)
+    jigsaw.confidence = 0.74
+    assert not tracker._contested(g_iron, T_iron, g_jig, beside)
+    tracker.cfg.claim_of_reference = 0.0  # off: every tracking estimate claims
+    jigsaw.confidence = 0.1
     assert tracker._claims(jigsaw)

@@ -110,8 +110,8 @@ class TrackerConfig:
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
     defend_refine: int = 3  # turns of a contested estimate refined in its defence
     # an estimate under this fraction of its reference claims no pixels from other
-    # objects' searches (see Tracker._claims; off: both ways failed once, s19 and i7)
-    claim_of_reference: float = 0.0
+    # objects' searches, and a hypothesis near it contests it (see Tracker._claims)
+    claim_of_reference: float = 0.8
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -293,6 +293,7 @@ class Tracker:
         rng = np.random.default_rng(self.cfg.seed)
         self._local_top, self._local_bottom, self._local_points, self._core = [], [], [], []
         self._local_centre: list[np.ndarray] = []
+        self._reach: list[float] = []  # half the longer side of its footprint
         for o, T in zip(objects, self.T0, strict=True):
             loc = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
             z = loc[:, 2]
@@ -300,6 +301,7 @@ class Tracker:
             self._local_bottom.append(float(np.percentile(z, 2)))
             self._local_points.append(loc[rng.choice(len(loc), min(len(loc), 400), replace=False)])
             self._local_centre.append(loc.mean(0))
+            self._reach.append(0.5 * float(max(o.size[0], o.size[1])))
             self._core.append(
                 (
                     0.3 * float(min(o.size[0], o.size[1])),
@@ -929,6 +931,24 @@ class Tracker:
         lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
         return hi - lo > 0.5 * min(za1 - za0, zb1 - zb0)
 
+    def _contested(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        """Does g at T_g dispute h's estimate T_h: one place, or near a weak estimate."""
+        if self._overlap(g, T_g, h, T_h):
+            return True
+        return not self._claims(self.tracks[h]) and self._near(g, T_g, h, T_h)
+
+    def _near(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        """Would their footprints touch (centres closer than half their longer sides),
+        neither resting on or inside the other? A weak estimate's place is uncertain:
+        a hypothesis this near it contests it (see :meth:`_claims`)."""
+        c_g = T_g[:3, :3] @ self._local_centre[g] + T_g[:3, 3]
+        c_h = T_h[:3, :3] @ self._local_centre[h] + T_h[:3, 3]
+        if np.linalg.norm(c_g[:2] - c_h[:2]) >= self._reach[g] + self._reach[h]:
+            return False
+        if self._rests(g, T_g, h, T_h) or self._rests(h, T_h, g, T_g):
+            return False
+        return not (self._inside(g, T_g, h, T_h) or self._inside(h, T_h, g, T_g))
+
     def rests_on(self, name: str, other: str, T_world_obj: np.ndarray | None = None) -> None:
         """The robot put ``name`` on or in ``other`` (at ``T_world_obj``, default: where
         it is tracked): the two are not 'one place' while both stay within
@@ -1029,8 +1049,8 @@ class Tracker:
         searched, and that replay finds the shoe (1.5 cm, 0.77); but in iron run i7 the
         iron's estimate, 7 cm and 112 degrees off at 0.44, then left the iron's points to
         the jigsaw's search, which took them at 0.66 without a contest (no overlap with
-        the estimate) and the iron's grasp later held the jigsaw. Off by default (every
-        tracking estimate claims) until a rule serves both."""
+        the estimate) and the iron's grasp later held the jigsaw: so a hypothesis near a
+        weak estimate (footprints touching, :meth:`_near`) contests it too."""
         return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
 
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
@@ -1263,7 +1283,7 @@ class Tracker:
             return  # floating: not where an object at rest can be
         # refined onto another tracked object's estimate: the same contest as blocking
         clash = [
-            h for h in others if h not in blocking and self._overlap(g, refined[g], h, poses[h])
+            h for h in others if h not in blocking and self._contested(g, refined[g], h, poses[h])
         ]
         contenders = blocking + clash
         ev = self._assess(
@@ -1283,7 +1303,9 @@ class Tracker:
         tie = abs(rank - best["rank"]) <= c.relocalize_tie
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
-            best["displaced"] = [h for h in contenders if self._overlap(g, refined[g], h, poses[h])]
+            best["displaced"] = [
+                h for h in contenders if self._contested(g, refined[g], h, poses[h])
+            ]
 
     def _defend(
         self, obs: Observation, g: int, h: int, at: np.ndarray, best: dict[str, Any]
