@@ -922,11 +922,7 @@ class Tracker:
         20 cm off; an estimate slid onto a neighbour's points floats over no floor.)"""
         (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
         pa, pb = T_g[:3, 3], T_h[:3, 3]
-        if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb:
-            return False
-        if self._rests(g, T_g, h, T_h) or self._rests(h, T_h, g, T_g):
-            return False
-        if self._inside(g, T_g, h, T_h) or self._inside(h, T_h, g, T_g):
+        if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb or self._stacked(g, T_g, h, T_h):
             return False
         lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
         return hi - lo > 0.5 * min(za1 - za0, zb1 - zb0)
@@ -945,9 +941,16 @@ class Tracker:
         c_h = T_h[:3, :3] @ self._local_centre[h] + T_h[:3, 3]
         if np.linalg.norm(c_g[:2] - c_h[:2]) >= self._reach[g] + self._reach[h]:
             return False
-        if self._rests(g, T_g, h, T_h) or self._rests(h, T_h, g, T_g):
-            return False
-        return not (self._inside(g, T_g, h, T_h) or self._inside(h, T_h, g, T_g))
+        return not self._stacked(g, T_g, h, T_h)
+
+    def _stacked(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
+        """One resting on or standing inside the other, either way: not sharing a place."""
+        return (
+            self._rests(g, T_g, h, T_h)
+            or self._rests(h, T_h, g, T_g)
+            or self._inside(g, T_g, h, T_h)
+            or self._inside(h, T_h, g, T_g)
+        )
 
     def rests_on(self, name: str, other: str, T_world_obj: np.ndarray | None = None) -> None:
         """The robot put ``name`` on or in ``other`` (at ``T_world_obj``, default: where
@@ -1303,8 +1306,9 @@ class Tracker:
         tie = abs(rank - best["rank"]) <= c.relocalize_tie
         if better or (tie and best["ev"] is not None and ev["features"] > best["ev"]["features"]):
             best.update(conf=ev["confidence"], rank=rank, T=refined[g], ev=ev)
-            best["displaced"] = [
-                h for h in contenders if self._contested(g, refined[g], h, poses[h])
+            # clash is contested by construction; blocking was judged before the refinement
+            best["displaced"] = clash + [
+                h for h in blocking if self._contested(g, refined[g], h, poses[h])
             ]
 
     def _defend(
@@ -1340,8 +1344,10 @@ class Tracker:
         moved = T_h.copy()
         moved[:2, 3] += centre_g[:2] - centre_h[:2]
         turns = []
-        for base in (T_h, moved):
-            pivot = base[:3, :3] @ self._local_centre[h] + base[:3, 3]
+        for base, pivot in (
+            (T_h, centre_h),
+            (moved, moved[:3, :3] @ self._local_centre[h] + moved[:3, 3]),
+        ):
             for k in range(c.relocalize_yaws):
                 turn = np.eye(4)
                 turn[:3, :3] = rot_z(2 * math.pi * k / c.relocalize_yaws)
