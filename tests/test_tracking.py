@@ -613,11 +613,13 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     assert contest(hyp)["displaced"] == [g_iron]
 
 
-def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(setup):
+def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby():
     """Shoe run s19: the jigsaw's estimate stayed where a person had put the shoe,
     explaining the shoe at 0.52-0.58 (reference 0.76) and still `tracking`; the shoe's
     search left those points out and never tried the shoe there."""
-    clock, world, model = setup
+    clock = SimClock()  # a world of its own: the shared one has objects moved by others
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
     tracker = Tracker(model)
     truth = sim_truth_fn(model, world)
     tracker.start(_frame(clock, world, tracker))
