@@ -5,6 +5,8 @@
 #   bash bench/gpu_session.sh train DATASET    # training benchmark, both backends
 #   bash bench/gpu_session.sh track MODEL      # tracker throughput, gsplat vs torch
 #   bash bench/gpu_session.sh speed MODEL      # build, gpu tests, eager vs compiled tracker
+#   bash bench/gpu_session.sh quick MODEL      # build, eager tracker at 8 and 4 iterations,
+#                                              # then compiled if time is left (short leases)
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
@@ -51,6 +53,19 @@ elif [ "$STAGE" = speed ]; then
     | grep -E "max/mean|passed|failed|Error|assert" | tee "$OUT/gpu_tests.txt"
   timeout 100 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
     --phases --phases-compile reduce-overhead 2>&1 | tail -45 | tee "$OUT/phases.txt"
+elif [ "$STAGE" = quick ]; then
+  {
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+    t0=$(date +%s)
+    python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
+    echo "gsplat build: $(( $(date +%s) - t0 )) s"
+  } 2>&1 | tee "$OUT/setup.txt"
+  for it in 8 4; do
+    timeout 40 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
+      --skip-torch 2>&1 | tail -3 | tee -a "$OUT/quick_eager.txt"
+  done
+  timeout 120 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+    --skip-torch --compile 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/quick_compile.txt"
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
   python bench/train.py --dataset "$DATASET" --presets full --backends gsplat 2>&1 | tail -6 | tee "$OUT/train_full.txt"
