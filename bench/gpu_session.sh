@@ -64,7 +64,7 @@ elif [ "$STAGE" = quick ]; then
     timeout 40 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
       --skip-torch 2>&1 | tail -3 | tee -a "$OUT/quick_eager.txt"
   done
-  timeout 120 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+  timeout 80 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
     --skip-torch --compile 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/quick_compile.txt"
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
