@@ -9,6 +9,7 @@ camera ``--distance`` above the object's tracked centre, as the grasp's look put
 What a failure in a long run was, in a minute: change the tracker, replay the moment.
 
     python bench/replay.py RUN MODEL OBJECT T [--camera static|wrist] [--mode search|refine]
+        [--truth-at T2] [--refuted]
 
 e.g. ``python bench/replay.py runs/s13 runs/s1/model shoe 6.0 --camera wrist``.
 """
@@ -57,6 +58,21 @@ def first_records(run: Path) -> dict[str, dict]:
                 break  # every object records at each step: the first step is complete
             recs[r["name"]] = r
     return recs
+
+
+def refutations_until(run: Path, t: float) -> list[dict]:
+    """The run's ``tracking_refuted`` events at or before ``t``, each with the pose it
+    refuted: recorded with the event, or (runs older than that field) the object's
+    estimate recorded at that moment."""
+    out = []
+    with open(run / "events.jsonl") as fh:
+        for line in fh:
+            e = json.loads(line)
+            if e.get("event") == "tracking_refuted" and e["t"] <= t + 1e-9:
+                if "T_world_obj" not in e:
+                    e["T_world_obj"] = records_at(run, e["t"])[e["object"]]["T_world_obj"]
+                out.append(e)
+    return out
 
 
 def scene_of(run: Path) -> str:
@@ -121,6 +137,12 @@ def main() -> None:
         help="take the truth from this time instead (default T): the frame a search saw "
         "is the one after the estimates it started from",
     )
+    ap.add_argument(
+        "--refuted",
+        action="store_true",
+        help="tell the tracker the run's refutations (grasps on air, looks that did not "
+        "see the object) up to T, as the run's tracker had them",
+    )
     a = ap.parse_args()
 
     model = SceneModel.load(a.model)
@@ -165,6 +187,12 @@ def main() -> None:
             tr.state, tr.confidence = r["state"], r["confidence"]
             if first[tr.name]["state"] == "tracking":
                 tr.reference = first[tr.name]["confidence"]
+        if a.refuted:
+            for e in refutations_until(a.run, a.t):
+                T_ref = np.asarray(e["T_world_obj"])
+                window = e.get("window") or (None, None)
+                where = T_ref[:3, 3] if e.get("place") else T_ref
+                tracker.refute(e["object"], where, e["t"], *window)
         obs = observe(tracker, world, a.camera, a.t)
         g = [tr.name for tr in tracker.tracks].index(a.object)
         poses = [tr.T_world_obj for tr in tracker.tracks]

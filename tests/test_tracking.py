@@ -593,13 +593,13 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     hyp = jigsaw.T_world_obj.copy()
     hyp[:2, 3] = T_iron[:2, 3]
     hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
-    defended = tracker._defend(obs, g_jig, g_iron, hyp, {})
+    defended = tracker._defend(obs, g_jig, g_iron, hyp, {})["confidence"]
     assert defended >= max(at_truth - 0.03, as_estimated + 0.15)
     # its estimate 8 cm off as well (run i7): defended at the contested place
     off = iron.T_world_obj.copy()
     off[:2, 3] += [0.08, 0.0]
     iron.T_world_obj = iron.T_prev = off
-    assert tracker._defend(obs, g_jig, g_iron, hyp, {}) >= at_truth - 0.03
+    assert tracker._defend(obs, g_jig, g_iron, hyp, {})["confidence"] >= at_truth - 0.03
     iron.T_world_obj = iron.T_prev = turn @ T_iron
 
     def contest(T_hyp):
@@ -609,7 +609,10 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
 
     assert contest(hyp)["T"] is None  # the iron keeps its place
     # against the estimate as it stood, the jigsaw would have won it (what i4 did)
-    tracker._defend = lambda obs, g, h, at, best: as_estimated
+    tracker._defend = lambda obs, g, h, at, best: {  # no feature gain: the full margin
+        "confidence": as_estimated,
+        "features": math.inf,
+    }
     assert contest(hyp)["displaced"] == [g_iron]
 
 
@@ -657,3 +660,62 @@ def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(
     tracker.cfg.claim_of_reference = 0.0  # off: every tracking estimate claims
     jigsaw.confidence = 0.1
     assert tracker._claims(jigsaw)
+
+
+def test_a_refuted_object_is_searched_for_under_a_confident_estimate():
+    """Iron run i10: the jigsaw's search had taken the iron's new place (0.70, claiming
+    it), the iron's estimate sat on the jigsaw; three wrist looks did not see the iron
+    there, and each search after them found the jigsaw's place again. Refuted, an
+    object is looked for on claimed points too, for ``refuted_for_s``. (Who then wins
+    the place is the contest's: with the true meshes a jigsaw explains the iron's points
+    as well as the iron does, so here only the candidates are checked; bench/replay.py
+    runs/i10 ... --refuted shows the trained model's iron winning.)"""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model)
+    truth = sim_truth_fn(model, world)
+    tracker.start(_frame(clock, world, tracker))
+    obs = _frame(clock, world, tracker)
+    g = [t.name for t in tracker.tracks].index("clothes_iron")
+    iron, jigsaw = tracker.track("clothes_iron"), tracker.track("jigsaw")
+    T_iron = truth()["clothes_iron"]
+    on_iron = T_iron.copy()
+    on_iron[2, 3] = jigsaw.T_world_obj[2, 3]
+    jigsaw.T_world_obj = jigsaw.T_prev = on_iron
+    jigsaw.state, jigsaw.confidence = TRACKING, jigsaw.reference  # a confident claim
+    wrong = iron.T_world_obj.copy()
+    wrong[:2, 3] += [0.0, 0.35]
+    iron.T_world_obj = iron.T_prev = wrong
+
+    def near_iron(cands):
+        return any(np.linalg.norm(c[:2] - T_iron[:2, 3]) < 0.05 for c in cands)
+
+    assert tracker._claims(jigsaw)
+    assert not near_iron(tracker._candidates(obs, g))  # explained: not searched
+    tracker.refute("clothes_iron", wrong, obs.t)
+    assert iron.state == LOST and tracker._doubted(iron, obs.t)
+    assert near_iron(tracker._candidates(obs, g))
+    later = tracker.cfg.refuted_for_s + 1.0
+    obs.t += later  # the doubt has expired
+    assert not near_iron(tracker._candidates(obs, g))
+    obs.t -= later
+    tracker.cfg.search_claimed_when_refuted = False
+    assert not near_iron(tracker._candidates(obs, g))
+
+
+def test_better_appearance_lowers_the_contest_margin_never_below_zero():
+    """Look-alikes fill each other's depth nearly alike: a challenger that also explains
+    the features better needs less than the full margin (run i10: the iron at 0.78 and
+    features 0.29 against the jigsaw's 0.70 and 0.13), never less than to be ahead."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    tracker = Tracker(oracle_model(world))
+    c = tracker.cfg
+    iron = {"confidence": 0.78, "features": 0.29}
+    jigsaw = {"confidence": 0.70, "features": 0.13}
+    margin = tracker._contest_margin(iron, jigsaw)
+    assert margin == pytest.approx(c.relocalize_margin - c.contest_feature_weight * 0.16)
+    assert iron["confidence"] >= jigsaw["confidence"] + margin
+    assert tracker._contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
+    assert tracker._contest_margin({"features": 5.0}, jigsaw) == 0.0

@@ -748,7 +748,15 @@ class Grasp(JobBehaviour):
         pose = self._correction @ self._planned_on  # the identity without a used look
         radius, yaw_deg = window if window is not None else (None, None)
         svc.refute(name, pose[:3, 3].copy() if place else pose, radius, yaw_deg)
-        self.emit("tracking_refuted", object=name, why=why, empty_closes=self._empty_closes)
+        self.emit(
+            "tracking_refuted",
+            object=name,
+            why=why,
+            empty_closes=self._empty_closes,
+            T_world_obj=np.round(pose, 5).tolist(),  # what bench/replay.py --refuted replays
+            place=place,
+            window=list(window) if window is not None else None,
+        )
 
 
 # --- place ------------------------------------------------------------------------------

@@ -107,11 +107,17 @@ class TrackerConfig:
     accept_relocalized: float = 0.35  # at least this, and ...
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
+    # in a contest, the margin shrinks by this times the hypothesis' feature gain over the
+    # defended estimate's (see Tracker._contest_margin)
+    contest_feature_weight: float = 0.5
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
     defend_refine: int = 3  # turns of a contested estimate refined in its defence
     # an estimate under this fraction of its reference claims no pixels from other
     # objects' searches, and a hypothesis near it contests it (see Tracker._claims)
     claim_of_reference: float = 0.8
+    # an object refuted by touch or a wrist look in the last refuted_for_s is searched for
+    # on every point, claimed or not (see Tracker._candidates)
+    search_claimed_when_refuted: bool = True
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
     # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
@@ -1057,13 +1063,21 @@ class Tracker:
         return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
 
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
-        """Positions where the object may be: clusters of points above the table that no
-        confident estimate explains (:meth:`_claims`), largest first (at the height that
-        puts the object's top at the cluster's top, so an object on a shelf is found on
-        the shelf, and resting on the table, for a cluster whose top is hidden or
-        belongs to something else), plus its last estimate."""
-        from sklearn.cluster import DBSCAN
+        """Positions where the object may be: its last estimate, then clusters of points
+        above the table that no confident estimate explains (:meth:`_claims`), largest
+        first (:meth:`_cluster_places`).
 
+        An object refuted lately (:meth:`_doubted`) is looked for on the claimed points
+        too (clusters of all the points, after the free ones: the shelf's and rack's
+        would crowd the list; not of the claimed points alone: an estimate that covers
+        part of an object splits it in two off-centre clusters): where the free points
+        gave a place that touch or a close look then
+        refuted, the object may be under a look-alike's estimate. Seen (iron run i10): a
+        person moved the iron and then the jigsaw while both were being followed; the
+        jigsaw's search took the iron's new place (0.70, claiming it from then on) and
+        the iron's took the jigsaw's; three wrist looks did not see the iron there, and
+        every search after them found the jigsaw's place again. A hypothesis on claimed
+        points is contested (:meth:`_consider`): the claimer is judged at its best."""
         zero = torch.zeros(self.G, 3, device=self.device)
         with torch.no_grad():
             r = self._render(obs, [t.T_world_obj for t in self.tracks], zero, zero)
@@ -1071,28 +1085,43 @@ class Tracker:
         for k, tr in enumerate(self.tracks):
             if k != g and self._claims(tr):
                 claimed |= r["weights"][..., k] > 0.3
-        free = (obs.above_table & ~claimed).cpu().numpy()
-        pts = obs.points[free]
+        cands = [self.tracks[g].T_world_obj[:3, 3].copy()]
+        cands += self._cluster_places(obs, obs.above_table & ~claimed, g)
+        if self.cfg.search_claimed_when_refuted and self._doubted(self.tracks[g], obs.t):
+            for p in self._cluster_places(obs, obs.above_table, g):
+                if all(np.linalg.norm(p - q) > 0.02 for q in cands):
+                    cands.append(p)
+        return cands
+
+    def _cluster_places(self, obs: Observation, mask: torch.Tensor, g: int) -> list[np.ndarray]:
+        """Places for object g at the ``relocalize_candidates - 1`` largest clusters of
+        the masked points inside the workspace: at the height that puts the object's top
+        at the cluster's top (an object on a shelf is found on the shelf), and resting on
+        the table too, for a cluster whose top is hidden or belongs to something else."""
+        from sklearn.cluster import DBSCAN
+
+        pts = obs.points[mask.cpu().numpy()]
         pts = pts[np.isfinite(pts).all(1)]
         lo, hi = self._workspace
         pts = pts[((pts[:, :2] >= lo) & (pts[:, :2] <= hi)).all(1)]
-        cands = [self.tracks[g].T_world_obj[:3, 3].copy()]
+        if len(pts) < 10:
+            return []
+        rng = np.random.default_rng(self.cfg.seed)
+        if len(pts) > 3000:
+            pts = pts[rng.choice(len(pts), 3000, replace=False)]
+        lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
+        sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
         top = float(self._local_top[g])
-        if len(pts) >= 10:
-            rng = np.random.default_rng(self.cfg.seed)
-            if len(pts) > 3000:
-                pts = pts[rng.choice(len(pts), 3000, replace=False)]
-            lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
-            sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
-            on_table = self.model.table_z - self._local_bottom[g]
-            for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
-                c = pts[lab == k]
-                xy = c[:, :2].mean(0)
-                z_top = float(np.percentile(c[:, 2], 98)) - top
-                cands.append(np.array([*xy, z_top]))
-                if abs(z_top - on_table) > 0.01:  # part of it unseen: also resting on the table
-                    cands.append(np.array([*xy, on_table]))
-        return cands
+        on_table = self.model.table_z - self._local_bottom[g]
+        places = []
+        for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
+            c = pts[lab == k]
+            xy = c[:, :2].mean(0)
+            z_top = float(np.percentile(c[:, 2], 98)) - top
+            places.append(np.array([*xy, z_top]))
+            if abs(z_top - on_table) > 0.01:  # part of it unseen: also resting on the table
+                places.append(np.array([*xy, on_table]))
+        return places
 
     def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
         """Cheap: project the object's Gaussians; reward those landing on observed surface
@@ -1297,8 +1326,11 @@ class Tracker:
             # confidence comes from the tracking camera, and an estimate that had slid
             # onto the iron's place (0.77 there) explained a wrist view of it at 0.33-0.48
             # while the iron's model scored 0.80 (it used to be refused outright)
-            incumbent = max(self._defend(obs, g, h, refined[g], best) for h in contenders)
-            if ev["confidence"] < incumbent + c.relocalize_margin:
+            incumbent = max(
+                (self._defend(obs, g, h, refined[g], best) for h in contenders),
+                key=lambda e: e["confidence"],
+            )
+            if ev["confidence"] < incumbent["confidence"] + self._contest_margin(ev, incumbent):
                 return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
         rank = ev["confidence"] - c.relocalize_distance_cost * away
@@ -1311,13 +1343,28 @@ class Tracker:
                 h for h in blocking if self._contested(g, refined[g], h, poses[h])
             ]
 
+    def _contest_margin(self, challenger: dict[str, float], incumbent: dict[str, float]) -> float:
+        """How much more confident a search hypothesis must be than the estimate it would
+        displace: ``relocalize_margin``, less ``contest_feature_weight`` times how much
+        better the hypothesis explains the pixels' features (never below zero: it must
+        still be the more confident).
+
+        Depth and silhouette alone barely tell look-alikes apart (a jigsaw's model fits
+        an iron's points at 0.70-0.78); appearance does better. Seen (iron run i10): the
+        iron on its own points refined to 0.78 (features 0.29), the jigsaw's estimate
+        there at its best 0.70 (features 0.13): short of the full margin, so the iron
+        was never found again under the jigsaw's estimate."""
+        gain = max(0.0, challenger["features"] - incumbent["features"])
+        return max(0.0, self.cfg.relocalize_margin - self.cfg.contest_feature_weight * gain)
+
     def _defend(
         self, obs: Observation, g: int, h: int, at: np.ndarray, best: dict[str, Any]
-    ) -> float:
+    ) -> dict[str, float]:
         """How well object h explains this frame, with g out of view, at its best: its
         estimate as it is and refined, and the ``defend_refine`` best-scoring of its
         turns (``relocalize_yaws``) about its own centre and about the contested place
-        (g's centre at pose ``at``), refined; the best confidence.
+        (g's centre at pose ``at``), refined; the evidence (:meth:`_assess`) of the most
+        confident.
 
         A contest must be won against the object at its best, not against its estimate
         of the moment. Seen (iron run i4): a person had turned the iron 90 degrees and
@@ -1355,14 +1402,16 @@ class Tracker:
                 T = turn @ base
                 turns.append((self._score(obs, h, T), T))
         turns.sort(key=lambda s: -s[0])
-        confidence = self._assess(obs, poses)[h]["confidence"]
+        top = self._assess(obs, poses)[h]
         for T in [T_h] + [T for _, T in turns[: c.defend_refine]]:
             trial = list(poses)
             trial[h] = T
             refined, _ = self._optimise(obs, trial, [h], c.relocalize_iterations)
-            confidence = max(confidence, self._assess(obs, refined)[h]["confidence"])
-        defended[key] = confidence
-        return confidence
+            ev = self._assess(obs, refined)[h]
+            if ev["confidence"] > top["confidence"]:
+                top = ev
+        defended[key] = top
+        return top
 
     @staticmethod
     def _out_of_view(T: np.ndarray) -> np.ndarray:
@@ -1422,6 +1471,12 @@ class Tracker:
         if tr.state != LOST and self._is_refuted(tr, tr.T_world_obj, t):
             tr.state, tr.low_frames, tr.steady = LOST, 0, 0
             tr.losses += 1
+
+    def _doubted(self, tr: ObjectTrack, t: float) -> bool:
+        """Was the object refuted (:meth:`refute`) within ``refuted_for_s``?"""
+        return any(
+            t - when <= self.cfg.refuted_for_s for when, *_ in self._refuted.get(tr.name, ())
+        )
 
     def _is_refuted(self, tr: ObjectTrack, T: np.ndarray, t: float) -> bool:
         """Within ``refuted_radius`` of a refuted place, and, where a pose was refuted,
