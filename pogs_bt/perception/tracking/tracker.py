@@ -943,11 +943,16 @@ class Tracker:
         """Would their footprints touch (centres closer than half their longer sides),
         neither resting on or inside the other? A weak estimate's place is uncertain:
         a hypothesis this near it contests it (see :meth:`_claims`)."""
-        c_g = T_g[:3, :3] @ self._local_centre[g] + T_g[:3, 3]
-        c_h = T_h[:3, :3] @ self._local_centre[h] + T_h[:3, 3]
+        c_g = self._centre(g, T_g)
+        c_h = self._centre(h, T_h)
         if np.linalg.norm(c_g[:2] - c_h[:2]) >= self._reach[g] + self._reach[h]:
             return False
         return not self._stacked(g, T_g, h, T_h)
+
+    def _centre(self, g: int, T: np.ndarray) -> np.ndarray:
+        """Object g's centre (the mean of its Gaussians) in the world, at pose T: an
+        object's frame origin need not be near its middle."""
+        return T[:3, :3] @ self._local_centre[g] + T[:3, 3]
 
     def _stacked(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """One resting on or standing inside the other, either way: not sharing a place."""
@@ -1071,13 +1076,13 @@ class Tracker:
         too (clusters of all the points, after the free ones: the shelf's and rack's
         would crowd the list; not of the claimed points alone: an estimate that covers
         part of an object splits it in two off-centre clusters): where the free points
-        gave a place that touch or a close look then
-        refuted, the object may be under a look-alike's estimate. Seen (iron run i10): a
-        person moved the iron and then the jigsaw while both were being followed; the
-        jigsaw's search took the iron's new place (0.70, claiming it from then on) and
-        the iron's took the jigsaw's; three wrist looks did not see the iron there, and
-        every search after them found the jigsaw's place again. A hypothesis on claimed
-        points is contested (:meth:`_consider`): the claimer is judged at its best."""
+        gave a place that touch or a close look then refuted, the object may be under a
+        look-alike's estimate. Seen (iron run i10): a person moved the iron and then the
+        jigsaw while both were being followed; the jigsaw's search took the iron's new
+        place (0.70, claiming it from then on) and the iron's took the jigsaw's; three
+        wrist looks did not see the iron there, and every search after them found the
+        jigsaw's place again. A hypothesis on claimed points is contested
+        (:meth:`_consider`): the claimer is judged at its best."""
         zero = torch.zeros(self.G, 3, device=self.device)
         with torch.no_grad():
             r = self._render(obs, [t.T_world_obj for t in self.tracks], zero, zero)
@@ -1377,7 +1382,7 @@ class Tracker:
         search sees the same frame and estimates.
         """
         c = self.cfg
-        centre_g = at[:3, :3] @ self._local_centre[g] + at[:3, 3]
+        centre_g = self._centre(g, at)
         key = (h, *np.round(centre_g[:2] / 0.03).astype(int).tolist())
         defended = best.setdefault("defended", {})
         if key in defended:
@@ -1387,13 +1392,13 @@ class Tracker:
             for k, t in enumerate(self.tracks)
         ]
         T_h = poses[h]
-        centre_h = T_h[:3, :3] @ self._local_centre[h] + T_h[:3, 3]
+        centre_h = self._centre(h, T_h)
         moved = T_h.copy()
         moved[:2, 3] += centre_g[:2] - centre_h[:2]
         turns = []
         for base, pivot in (
             (T_h, centre_h),
-            (moved, moved[:3, :3] @ self._local_centre[h] + moved[:3, 3]),
+            (moved, self._centre(h, moved)),
         ):
             for k in range(c.relocalize_yaws):
                 turn = np.eye(4)
