@@ -5,6 +5,10 @@
 #   bash bench/gpu_session.sh train DATASET    # training benchmark, both backends
 #   bash bench/gpu_session.sh track MODEL      # tracker throughput, gsplat vs torch
 #   bash bench/gpu_session.sh speed MODEL      # build, gpu tests, eager vs compiled tracker
+#   bash bench/gpu_session.sh ab MODEL BASE    # build; the tracker of BASE (an older tree, e.g.
+#                                              # `git archive REV pogs_bt bench | tar -x -C BASE`)
+#                                              # and of this one, eager, side by side; then
+#                                              # this one compiled and profiled
 #   bash bench/gpu_session.sh quick MODEL      # build, eager tracker at 8 and 4 iterations,
 #                                              # then compiled if time is left (short leases)
 set -uo pipefail
@@ -38,6 +42,8 @@ elif [ "$STAGE" = track ]; then
     done
   done
 elif [ "$STAGE" = speed ]; then
+  # one call of at most 600 s: build (~100 s), eager vs compiled at 8 and 4 iterations, a
+  # profile of the compiled step (the gpu tests are in the check stage)
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
     python -c "import torch, triton; print('torch', torch.__version__, 'triton', triton.__version__)"
@@ -45,14 +51,38 @@ elif [ "$STAGE" = speed ]; then
     python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
     echo "gsplat build: $(( $(date +%s) - t0 )) s"
   } 2>&1 | tee "$OUT/setup.txt"
-  timeout 260 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+  timeout 230 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
     --compile 2>&1 | grep -vE "^\s*$" | tail -12 | tee "$OUT/speed_8.txt"
-  timeout 150 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 4 \
+  timeout 140 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 4 \
     --compile --skip-torch 2>&1 | tail -8 | tee "$OUT/speed_4.txt"
-  timeout 90 python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 \
-    | grep -E "max/mean|passed|failed|Error|assert" | tee "$OUT/gpu_tests.txt"
-  timeout 100 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
+  timeout 90 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
     --phases --phases-compile reduce-overhead 2>&1 | tail -45 | tee "$OUT/phases.txt"
+elif [ "$STAGE" = ab ]; then
+  BASE=${3:?ab needs the baseline tree}
+  MODEL_ABS=$(realpath "$DATASET")
+  {
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+    t0=$(date +%s)
+    python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
+    echo "gsplat build: $(( $(date +%s) - t0 )) s"
+  } 2>&1 | tee "$OUT/setup.txt"
+  for round in 1 2; do  # twice, interleaved: the host's speed drifts
+    for it in 8 4; do
+      echo "round $round, $it iterations" | tee -a "$OUT/ab.txt"
+      (cd "$BASE" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
+        --frames 30 --width 320 --iterations $it --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /') \
+        | tee -a "$OUT/ab.txt"
+      timeout 60 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
+        --skip-torch 2>&1 | tail -1 | sed 's/^/  this: /' | tee -a "$OUT/ab.txt"
+    done
+  done
+  timeout 70 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
+    --phases 2>&1 | grep -E "phases|step total|_optimise|_assess|_hold|kernel launches" \
+    | tee "$OUT/phases.txt"
+  timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+    --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
+  timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
+    tests/test_render_loss.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
 elif [ "$STAGE" = quick ]; then
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader

@@ -39,9 +39,8 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
     K = np.array([[fx, 0, width / 2 - 0.5], [0, fx, h / 2 - 0.5], [0, 0, 1.0]])
     cam = Camera.from_pose(T_cam, K, width, h, tracker.device)
     probe = Observation(t, cam, None, None, None, None, T_cam)  # type: ignore[arg-type]
-    zero = torch.zeros(tracker.G, 3, device=tracker.device)
     with torch.no_grad():
-        r = tracker._render(probe, poses, zero, zero)
+        r = tracker._render(probe, poses)
     depth = r["depth"] * (r["alpha_all"] > 0.5)
     above = r["alpha"] > 0.5
     return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)

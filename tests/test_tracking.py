@@ -56,8 +56,10 @@ def test_tracker_follows_a_moved_object_then_finds_it_again_after_a_jump(setup):
     assert dt < 0.02 and math.degrees(dr) < 15, (dt, dr)
     assert tracker.track("clothes_iron").state == TRACKING
 
-    # teleported out of the tracker's reach: it must read lost, not keep a wrong pose
-    iron.T_world_obj = yaw_pose(-0.40, 0.28, T0[2, 3], 2.0)
+    # teleported out of the tracker's reach (34 cm and 140 degrees): it must read lost,
+    # not keep a wrong pose. (20 cm is not out of reach: from (-0.40, 0.28) the optimiser
+    # sometimes follows the iron there by itself, as float rounding has it.)
+    iron.T_world_obj = yaw_pose(-0.28, 0.36, T0[2, 3], 2.0)
     for _ in range(4):
         obs = _frame(clock, world, tracker)
         tracker.step(obs)

@@ -48,6 +48,12 @@ import torch.nn.functional as F
 from pogs_bt.perception.splat.model import Camera
 from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
 from pogs_bt.perception.splat.rasterize import rasterize
+from pogs_bt.perception.tracking.render_loss import (
+    LossWeights,
+    composite,
+    composite_loss,
+    composite_loss_autograd,
+)
 from pogs_bt.perception.tracking.se3 import (
     ROTATION,
     exp_so3,
@@ -267,13 +273,11 @@ class Tracker:
         )
         self.T0 = [o.T_world_obj.copy() for o in objects]
         # constants made once: every render of every frame uses them (see _render)
-        dt, dev = self.means0.dtype, self.device
+        dt = self.means0.dtype
         q0 = np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0])
         self._scan_inverse = right_matrix(q0 * np.array([1.0, -1.0, -1.0, -1.0]))  # (G, 4, 4)
-        self._scan_origin = torch.tensor(
-            np.stack([T[:3, 3] for T in self.T0]), dtype=dt, device=dev
-        )
-        self._rotation_table = torch.as_tensor(ROTATION, dtype=dt, device=dev).reshape(9, 16).T
+        self._scan_origin = torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt)
+        self._rotation_table = torch.as_tensor(ROTATION, dtype=dt).reshape(9, 16).T
         self._times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4): q -> q * quats0
         self._means0_np = self.means0.cpu().numpy()
         self._local_np = self.local.cpu().numpy()
@@ -327,14 +331,19 @@ class Tracker:
         self.backend = (
             choose_backend(self.device) if self.cfg.backend == "auto" else self.cfg.backend
         )
+        self._n_features = 0 if self.feats is None else int(self.feats.shape[1])
+        self._loss_weights = LossWeights(
+            self.cfg.feature_weight, self.cfg.depth_weight, self.cfg.depth_scale
+        )
         self._gaussians_at = self._gaussians_eager
-        self._composite = self._composite_eager
-        self._loss_terms = self._loss_eager
+        self._composite = composite
+        self._loss_terms = composite_loss  # its gradient written out
         if self.cfg.compile and self.device.type == "cuda":
             mode = self.cfg.compile_mode
             self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False, mode=mode)
-            self._composite = torch.compile(self._composite_eager, dynamic=False, mode=mode)
-            self._loss_terms = torch.compile(self._loss_eager, dynamic=False, mode=mode)
+            self._composite = torch.compile(composite, dynamic=False, mode=mode)
+            # autograd's version: inductor fuses forward and backward itself
+            self._loss_terms = torch.compile(composite_loss_autograd, dynamic=False, mode=mode)
 
     # --- observation --------------------------------------------------------------------
     def observe(
@@ -410,13 +419,15 @@ class Tracker:
 
     # --- rendering ----------------------------------------------------------------------
     def _pose_tensors(self, poses: list[np.ndarray]) -> _PoseTensors:
-        dt, dev = self.means0.dtype, self.device
+        """On the host: the per-object math is a few numbers (G objects), and each op on
+        a GPU would cost a kernel launch both ways, as much as one over the whole image."""
+        dt = self.means0.dtype
         q_pose = np.stack([rotmat_to_quat(P[:3, :3]) for P in poses])
         compose = left_matrix(q_pose) @ self._scan_inverse  # q * e * q0^-1 = L(q) R(q0^-1) e
         return _PoseTensors(
-            torch.tensor(compose, dtype=dt, device=dev),
-            torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt, device=dev),
-            torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt, device=dev),
+            torch.tensor(compose, dtype=dt),
+            torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt),
+            torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt),
         )
 
     def _background_of(self, obs: Observation) -> tuple:
@@ -424,23 +435,28 @@ class Tracker:
             self._bg_last = (obs, self._background(obs.camera))
         return self._bg_last[1]
 
-    def _render(
+    def _raster(
         self,
         obs: Observation,
         poses: list[np.ndarray] | _PoseTensors,
-        w: torch.Tensor,
-        v: torch.Tensor,
-    ) -> dict[str, torch.Tensor]:
-        """Render the objects at ``pose · exp(w, v)`` each (``w``, ``v``: (G, 3), in the
-        object's frame) over the static background.
+        w: torch.Tensor | None = None,
+        v: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The objects alone at ``pose · exp(w, v)`` each (``w``, ``v``: (G, 3) on the
+        host, in the object's frame; None: zero): blended values (H, W, F + G: features,
+        then each object's weight), alpha and blend-weighted depth sum (H, W).
 
-        Written for few tensor ops (each costs a kernel launch forward and backward, which
-        on a GPU outweighs the arithmetic): the per-object transforms come from constant
-        tables (:mod:`~pogs_bt.perception.tracking.se3`), and reach the Gaussians through
-        one matmul with the one-hot object membership instead of an indexed gather.
+        Written for few tensor ops on the device (each costs a kernel launch forward and
+        backward, which on a GPU outweighs the arithmetic): the per-object transforms are
+        made on the host from constant tables (:mod:`~pogs_bt.perception.tracking.se3`),
+        cross to the device as one (G, 16) tensor, and reach the Gaussians through one
+        matmul with the one-hot object membership instead of an indexed gather.
         """
         st = poses if isinstance(poses, _PoseTensors) else self._pose_tensors(poses)
-        means, quats = self._gaussians_at(st.compose, st.R_pose, st.p_pose, w, v)
+        if w is None or v is None:
+            w = v = torch.zeros(self.G, 3, dtype=self.means0.dtype)
+        motion = self._object_motion(st, w, v).to(self.device)  # one copy to the device
+        means, quats = self._gaussians_at(motion)
         cam = obs.camera
         out = rasterize(
             means,
@@ -456,13 +472,26 @@ class Tracker:
             layer=self.cfg.layer,
             expected_depth=False,
         )
+        return out.features[0], out.alpha[0, ..., 0], out.depth_acc[0, ..., 0]
+
+    def _render(
+        self,
+        obs: Observation,
+        poses: list[np.ndarray] | _PoseTensors,
+        w: torch.Tensor | None = None,
+        v: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """:meth:`_raster` composited over the static background: alpha, depth, alpha of
+        all, each object's weight (H, W, G) and, with features, the features and the
+        background's."""
+        acc, alpha_o, depth_acc = self._raster(obs, poses, w, v)
         bg_f, bg_dacc, bg_a = self._background_of(obs)
         alpha, depth, a_all, features = self._composite(
-            out.features[0], out.alpha[0, ..., 0], out.depth_acc[0, ..., 0], bg_f, bg_dacc, bg_a
+            acc, alpha_o, depth_acc, bg_f, bg_dacc, bg_a, self._n_features
         )
         res = {
             "alpha": alpha,
-            "weights": out.features[0][..., -self.G :],
+            "weights": acc[..., -self.G :],
             "depth": depth,
             "alpha_all": a_all,
         }
@@ -471,79 +500,49 @@ class Tracker:
             res["bg_features"] = bg_f
         return res
 
-    def _gaussians_eager(
-        self,
-        compose: torch.Tensor,
-        R_pose: torch.Tensor,
-        p_pose: torch.Tensor,
-        w: torch.Tensor,
-        v: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every object Gaussian's mean and rotation at ``pose · exp(w, v)``: pure tensor
-        math between the pose updates and the rasteriser (compiled where asked)."""
-        G, N = self.G, len(self.idx)
-        q_g = (compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
+    def _object_motion(self, st: _PoseTensors, w: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """(G, 16) on the host: each object's motion from its scan pose to ``pose · exp(w,
+        v)``, as rotation (9, row-major), translation (3) and the rotation's quaternion (4,
+        wxyz). Differentiable in ``w`` and ``v``."""
+        G = self.G
+        q_g = (st.compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
         qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
         R_g = (qq @ self._rotation_table).reshape(G, 3, 3)
         t_g = (
-            p_pose + (R_pose @ v[..., None])[..., 0] - (R_g @ self._scan_origin[..., None])[..., 0]
+            st.p_pose
+            + (st.R_pose @ v[..., None])[..., 0]
+            - (R_g @ self._scan_origin[..., None])[..., 0]
         )
-        R_n = (self.onehot @ R_g.reshape(G, 9)).reshape(N, 3, 3)
-        means = (R_n @ self.means0[..., None])[..., 0] + self.onehot @ t_g
-        quats = (self._times_scan_quat @ (self.onehot @ q_g)[..., None])[..., 0]
+        return torch.cat([R_g.reshape(G, 9), t_g, q_g], dim=1)
+
+    def _gaussians_eager(self, motion: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every object Gaussian's mean and rotation under its object's ``motion`` (G, 16):
+        pure tensor math between the pose updates and the rasteriser (compiled where
+        asked)."""
+        N = len(self.idx)
+        each = self.onehot @ motion  # (N, 16): its object's motion, one matmul
+        R_n = each[:, :9].reshape(N, 3, 3)
+        means = (R_n @ self.means0[..., None])[..., 0] + each[:, 9:12]
+        quats = (self._times_scan_quat @ each[:, 12:, None])[..., 0]
         return means, quats
 
-    def _composite_eager(
-        self,
-        acc: torch.Tensor,
-        alpha: torch.Tensor,
-        depth_acc: torch.Tensor,
-        bg_f: torch.Tensor | None,
-        bg_dacc: torch.Tensor,
-        bg_a: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """The objects' render over the static background: (alpha, depth, alpha of all,
-        features or None). ``depth_acc``: the objects' blend-weighted depth sum."""
-        through = 1.0 - alpha
-        d_acc = depth_acc + through * bg_dacc
-        a_all = alpha + through * bg_a
-        depth = d_acc / a_all.clamp(min=1e-6)
-        features = None
-        if self.feats is not None:
-            f_obj = acc[..., : -self.G]
-            features = f_obj + through[..., None] * bg_f if bg_f is not None else f_obj
-        return alpha, depth, a_all, features
-
-    def _loss(self, obs: Observation, r: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Masked sums, no branching on tensor values: nothing here waits for the GPU."""
-        return self._loss_terms(
-            r.get("features"), obs.features, r["depth"], obs.depth, r["alpha_all"], obs.valid
-        )
-
-    def _loss_eager(
-        self,
-        features: torch.Tensor | None,
-        obs_features: torch.Tensor | None,
-        depth: torch.Tensor,
-        obs_depth: torch.Tensor,
-        alpha_all: torch.Tensor,
-        obs_valid: torch.Tensor | None,
+    def _loss(
+        self, obs: Observation, acc: torch.Tensor, alpha: torch.Tensor, depth_acc: torch.Tensor
     ) -> torch.Tensor:
-        c = self.cfg
-        loss = torch.zeros((), device=depth.device)
-        # pixels nothing renders (the table under where an object stood at scan time was
-        # never seen) carry no evidence: left out, else they pull objects back there
-        known = alpha_all > 0.5
-        if obs_valid is not None:
-            known = known & obs_valid
-        if features is not None:
-            res = (features - obs_features).norm(dim=-1)
-            loss = loss + c.feature_weight * (res * known).sum() / known.numel()
-        valid = (obs_depth > 0) & known
-        e2 = (depth - obs_depth) ** 2
-        gm = e2 / (e2 + c.depth_scale**2)
-        loss = loss + c.depth_weight * (gm * valid).sum() / (valid.numel() * 0.05)
-        return loss
+        """The fit of a render (:meth:`_raster`) to the frame: see
+        :mod:`~pogs_bt.perception.tracking.render_loss`. Masked sums, no branching on
+        tensor values: nothing here waits for the GPU."""
+        return self._loss_terms(
+            acc,
+            alpha,
+            depth_acc,
+            self._background_of(obs),
+            obs.features,
+            obs.depth,
+            obs.valid,
+            self._n_features,
+            self._loss_weights,
+        )
 
     # --- optimisation -------------------------------------------------------------------
     def _optimise(
@@ -556,21 +555,21 @@ class Tracker:
         """Adam on each moving object's pose update (rotation vector and translation in
         the object's frame) from ``poses``; the others are held."""
         c = self.cfg
-        w = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
-        v = torch.zeros(self.G, 3, device=self.device, requires_grad=True)
+        # the pose updates and their optimiser live on the host (see _pose_tensors)
+        w = torch.zeros(self.G, 3, dtype=self.means0.dtype, requires_grad=True)
+        v = torch.zeros(self.G, 3, dtype=self.means0.dtype, requires_grad=True)
         opt = torch.optim.Adam(
             [{"params": [w], "lr": c.lr_rot}, {"params": [v], "lr": c.lr_trans}],
-            fused=self.device.type == "cuda",  # one kernel per step on a GPU
+            fused=True,  # one op a step (the parameters are on the host, see _pose_tensors)
         )
         gamma = c.lr_decay ** (1.0 / max(iterations - 1, 1))
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
-        frozen = torch.ones(self.G, 1, device=self.device)
+        frozen = torch.ones(self.G, 1)
         frozen[moving] = 0.0
         loss = torch.zeros(())
         state = self._pose_tensors(poses)
         for _ in range(iterations):
-            r = self._render(obs, state, w, v)
-            loss = self._loss(obs, r)
+            loss = self._loss(obs, *self._raster(obs, state, w, v))
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
             opt.zero_grad(set_to_none=True)
@@ -613,8 +612,7 @@ class Tracker:
         at the true pose (0.12-0.15 measured on the sim scenes), so it separates poorly.
         """
         c = self.cfg
-        zero = torch.zeros(self.G, 3, device=self.device)
-        r = self._render(obs, poses, zero, zero)
+        r = self._render(obs, poses)
         own = r["weights"] > 0.5  # (H, W, G)
         if obs.valid is not None:  # the robot's pixels say nothing about any object
             own = own & obs.valid[..., None]
@@ -1083,9 +1081,8 @@ class Tracker:
         wrist looks did not see the iron there, and every search after them found the
         jigsaw's place again. A hypothesis on claimed points is contested
         (:meth:`_consider`): the claimer is judged at its best."""
-        zero = torch.zeros(self.G, 3, device=self.device)
         with torch.no_grad():
-            r = self._render(obs, [t.T_world_obj for t in self.tracks], zero, zero)
+            r = self._render(obs, [t.T_world_obj for t in self.tracks])
         claimed = torch.zeros_like(obs.above_table)
         for k, tr in enumerate(self.tracks):
             if k != g and self._claims(tr):
