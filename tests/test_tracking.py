@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
@@ -721,3 +722,33 @@ def test_better_appearance_lowers_the_contest_margin_never_below_zero():
     assert iron["confidence"] >= jigsaw["confidence"] + margin
     assert tracker._contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
     assert tracker._contest_margin({"features": 5.0}, jigsaw) == 0.0
+
+
+def test_gaussians_follow_each_objects_pose_update(setup):
+    """The host-side object motion and the device-side placement of the Gaussians put each
+    one where its object's pose, updated by exp(w, v) in the object's frame, takes it."""
+    from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
+    from pogs_bt.perception.tracking.se3 import exp_so3
+
+    _, _, model = setup
+    tracker = Tracker(model)
+    rng = np.random.default_rng(0)
+    poses = [
+        t.T_world_obj @ yaw_pose(*rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1))
+        for t in tracker.tracks
+    ]
+    w = torch.tensor(rng.uniform(-0.3, 0.3, (tracker.G, 3)), dtype=torch.float32)
+    v = torch.tensor(rng.uniform(-0.05, 0.05, (tracker.G, 3)), dtype=torch.float32)
+    Rt, q = tracker._object_motion(tracker._pose_tensors(poses), w, v)
+    means, quats = tracker._gaussians_eager(Rt, q)
+    local = tracker.local.numpy()
+    for g, P in enumerate(poses):
+        D = np.eye(4)
+        D[:3, :3], D[:3, 3] = exp_so3(w[g].double().numpy()), v[g].double().numpy()
+        X = P @ D @ np.linalg.inv(tracker.T0[g])  # scan -> now
+        ours = local == g
+        want = tracker.means0[ours].double().numpy() @ X[:3, :3].T + X[:3, 3]
+        np.testing.assert_allclose(means[ours].double().numpy(), want, atol=2e-5)
+        R_now = quat_to_rotmat(quats[ours].double())
+        R_scan = quat_to_rotmat(tracker.quats0[ours].double())
+        np.testing.assert_allclose(R_now.numpy(), X[:3, :3] @ R_scan.numpy(), atol=2e-5)

@@ -92,7 +92,7 @@ class _CompositeLoss(torch.autograd.Function):
     @staticmethod
     def forward(
         ctx,
-        acc: torch.Tensor,  # (H, W, C): the objects' features first, then anything else
+        acc: torch.Tensor | None,  # (H, W, C): the objects' features first, then the rest
         alpha: torch.Tensor,  # (H, W)
         depth_acc: torch.Tensor,  # (H, W)
         bg_f: torch.Tensor | None,
@@ -131,7 +131,7 @@ class _CompositeLoss(torch.autograd.Function):
         ctx.save_for_backward(a_all, a_safe, depth, kf, vm, e, den, diff, res, bg_f, bg_a, bg_dacc)
         ctx.n_features, ctx.channels, ctx.c_f, ctx.c_d, ctx.s2 = (
             n_features,
-            acc.shape[-1],
+            0 if acc is None else acc.shape[-1],
             c_f,
             c_d,
             s2,
@@ -152,7 +152,8 @@ class _CompositeLoss(torch.autograd.Function):
             g_feat = diff * (kf / res.clamp(min=1e-12))[..., None] * (g * ctx.c_f)
             if bg_f is not None:
                 g_alpha = g_alpha - (g_feat * bg_f).sum(-1)
-            g_acc = F.pad(g_feat, (0, ctx.channels - ctx.n_features))
+            pad = ctx.channels - ctx.n_features  # the blended values after the features
+            g_acc = F.pad(g_feat, (0, pad)) if pad else g_feat
         elif ctx.needs_input_grad[0]:
             g_acc = torch.zeros(
                 (*depth.shape, ctx.channels), dtype=depth.dtype, device=depth.device
@@ -161,7 +162,7 @@ class _CompositeLoss(torch.autograd.Function):
 
 
 def composite_loss(
-    acc: torch.Tensor,
+    acc: torch.Tensor | None,
     alpha: torch.Tensor,
     depth_acc: torch.Tensor,
     background: tuple[torch.Tensor | None, torch.Tensor, torch.Tensor],

@@ -279,6 +279,9 @@ class Tracker:
         self._scan_origin = torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt)
         self._rotation_table = torch.as_tensor(ROTATION, dtype=dt).reshape(9, 16).T
         self._times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4): q -> q * quats0
+        self._means0_h = torch.cat(  # (N, 4, 1): homogeneous scan positions
+            [self.means0, torch.ones_like(self.means0[:, :1])], dim=1
+        )[..., None]
         self._means0_np = self.means0.cpu().numpy()
         self._local_np = self.local.cpu().numpy()
         self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
@@ -441,22 +444,25 @@ class Tracker:
         poses: list[np.ndarray] | _PoseTensors,
         w: torch.Tensor | None = None,
         v: torch.Tensor | None = None,
+        weights: bool = True,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The objects alone at ``pose · exp(w, v)`` each (``w``, ``v``: (G, 3) on the
         host, in the object's frame; None: zero): blended values (H, W, F + G: features,
-        then each object's weight), alpha and blend-weighted depth sum (H, W).
+        then, with ``weights``, each object's weight), alpha and blend-weighted depth sum
+        (H, W). The loss needs no weights: without them gsplat blends F + 1 channels (17
+        with 16 features, a count it has kernels for) instead of padding F + G + 1 to 32.
 
         Written for few tensor ops on the device (each costs a kernel launch forward and
         backward, which on a GPU outweighs the arithmetic): the per-object transforms are
         made on the host from constant tables (:mod:`~pogs_bt.perception.tracking.se3`),
-        cross to the device as one (G, 16) tensor, and reach the Gaussians through one
-        matmul with the one-hot object membership instead of an indexed gather.
+        cross to the device as (G, 12) and (G, 4) tensors, and reach the Gaussians through
+        matmuls with the one-hot object membership instead of an indexed gather.
         """
         st = poses if isinstance(poses, _PoseTensors) else self._pose_tensors(poses)
         if w is None or v is None:
             w = v = torch.zeros(self.G, 3, dtype=self.means0.dtype)
-        motion = self._object_motion(st, w, v).to(self.device)  # one copy to the device
-        means, quats = self._gaussians_at(motion)
+        Rt, q = self._object_motion(st, w, v)
+        means, quats = self._gaussians_at(Rt.to(self.device), q.to(self.device))
         cam = obs.camera
         out = rasterize(
             means,
@@ -467,12 +473,14 @@ class Tracker:
             cam.K[None],
             cam.width,
             cam.height,
-            features=self._values,
+            features=self._values if weights else self.feats,
             backend=self.backend,
             layer=self.cfg.layer,
             expected_depth=False,
         )
-        return out.features[0], out.alpha[0, ..., 0], out.depth_acc[0, ..., 0]
+        # squeeze, not [0]: a view both ways, where indexing costs a kernel backward
+        acc = out.features.squeeze(0) if out.features is not None else None
+        return acc, out.alpha.squeeze(0).squeeze(-1), out.depth_acc.squeeze(0).squeeze(-1)
 
     def _render(
         self,
@@ -500,10 +508,12 @@ class Tracker:
             res["bg_features"] = bg_f
         return res
 
-    def _object_motion(self, st: _PoseTensors, w: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        """(G, 16) on the host: each object's motion from its scan pose to ``pose · exp(w,
-        v)``, as rotation (9, row-major), translation (3) and the rotation's quaternion (4,
-        wxyz). Differentiable in ``w`` and ``v``."""
+    def _object_motion(
+        self, st: _PoseTensors, w: torch.Tensor, v: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """On the host: each object's motion from its scan pose to ``pose · exp(w, v)``, as
+        (G, 12) ``[R | t]`` (row-major 3 x 4) and (G, 4) the rotation's quaternion (wxyz).
+        Differentiable in ``w`` and ``v``."""
         G = self.G
         q_g = (st.compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
         qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
@@ -513,17 +523,20 @@ class Tracker:
             + (st.R_pose @ v[..., None])[..., 0]
             - (R_g @ self._scan_origin[..., None])[..., 0]
         )
-        return torch.cat([R_g.reshape(G, 9), t_g, q_g], dim=1)
+        return torch.cat([R_g, t_g[..., None]], dim=2).reshape(G, 12), q_g
 
-    def _gaussians_eager(self, motion: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every object Gaussian's mean and rotation under its object's ``motion`` (G, 16):
-        pure tensor math between the pose updates and the rasteriser (compiled where
-        asked)."""
+    def _gaussians_eager(
+        self, Rt: torch.Tensor, q: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every object Gaussian's mean and rotation under its object's motion (``Rt``
+        (G, 12), ``q`` (G, 4), see :meth:`_object_motion`): pure tensor math between the
+        pose updates and the rasteriser (compiled where asked). Each Gaussian takes its
+        object's motion by one matmul with the one-hot membership, and the mean comes
+        from one batched product with its homogeneous scan position: no slicing, which
+        would cost kernels backward."""
         N = len(self.idx)
-        each = self.onehot @ motion  # (N, 16): its object's motion, one matmul
-        R_n = each[:, :9].reshape(N, 3, 3)
-        means = (R_n @ self.means0[..., None])[..., 0] + each[:, 9:12]
-        quats = (self._times_scan_quat @ each[:, 12:, None])[..., 0]
+        means = ((self.onehot @ Rt).view(N, 3, 4) @ self._means0_h).squeeze(-1)
+        quats = (self._times_scan_quat @ (self.onehot @ q)[..., None]).squeeze(-1)
         return means, quats
 
     def _loss(
@@ -569,7 +582,7 @@ class Tracker:
         loss = torch.zeros(())
         state = self._pose_tensors(poses)
         for _ in range(iterations):
-            loss = self._loss(obs, *self._raster(obs, state, w, v))
+            loss = self._loss(obs, *self._raster(obs, state, w, v, weights=False))
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
             opt.zero_grad(set_to_none=True)
