@@ -289,8 +289,12 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     assert isinstance(first, Hint)
     np.testing.assert_allclose(first.axis, T_tcp[:3, 1])
     np.testing.assert_allclose(first.pivot, T_tcp[:3, 3])
-    turned = tracked.T_world_obj.copy()  # as if tracking had found the tool turned
-    turned[:3, :3] = exp_so3(T_tcp[:3, 1] * 0.3) @ turned[:3, :3]
+    # as if tracking had found the tool turned in the fingers: about the grip axis, through
+    # the TCP
+    turn = np.eye(4)
+    turn[:3, :3] = exp_so3(T_tcp[:3, 1] * 0.3)
+    turn[:3, 3] = T_tcp[:3, 3] - turn[:3, :3] @ T_tcp[:3, 3]
+    turned = turn @ tracked.T_world_obj
     tracked.T_world_obj = turned
     robot.q = robot.q + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])  # the arm moves on
     T_now = robot.kin.fk(robot.state().q)
@@ -298,6 +302,50 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     np.testing.assert_allclose(carried, T_now @ np.linalg.inv(T_tcp) @ turned, atol=1e-9)
     grip = T_now @ run.runtime.services["held"]["T_tcp_obj"]
     assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
+
+    # an estimate that drifted off the fingers (8 cm along the tool) is not carried on:
+    # the warm start goes back to the grasp's grip
+    drifted = turned.copy()
+    drifted[:3, 3] += 0.08 * turned[:3, 0]
+    tracked.T_world_obj = drifted
+    regrips = track._regrips
+    back = track._held_hint()["drill"].T_world_obj
+    np.testing.assert_allclose(back, T_now @ run.runtime.services["held"]["T_tcp_obj"])
+    assert track._regrips == regrips + 1
+
+
+def test_a_held_object_may_turn_about_the_grip_axis_not_slide_or_tilt_off_it():
+    from pogs_bt.behaviors.tracking import grip_offset
+
+    T_tcp = np.eye(4)
+    T_tcp[:3, :3] = exp_so3(np.array([0.3, -0.2, 1.0]))
+    T_tcp[:3, 3] = [-0.5, 0.1, 0.3]
+    T_tcp_obj = yaw_pose(0.02, -0.01, -0.15, 0.4)  # the object hangs below the fingers
+    T_obj = T_tcp @ T_tcp_obj
+
+    def about(axis, deg, pivot):
+        M = np.eye(4)
+        M[:3, :3] = exp_so3(np.asarray(axis) * math.radians(deg))
+        M[:3, 3] = pivot - M[:3, :3] @ pivot
+        return M
+
+    def offset(T):
+        return grip_offset(T, T_tcp, T_tcp_obj)
+
+    assert offset(T_obj) == pytest.approx((0.0, 0.0), abs=1e-6)
+    for deg in (-45, 30, 90):  # turned in the fingers: any angle
+        assert offset(about(T_tcp[:3, 1], deg, T_tcp[:3, 3]) @ T_obj) == pytest.approx(
+            (0.0, 0.0), abs=1e-4
+        )
+    slid = T_obj.copy()
+    slid[:3, 3] += [0.0, 0.0, 0.05]
+    assert offset(slid) == pytest.approx((0.05, 0.0), abs=1e-6)
+    # the same turn about the object's own origin moves the grip on the object by
+    # 2 sin(15 deg) x 15 cm
+    slip, _ = offset(about(T_tcp[:3, 1], 30, T_obj[:3, 3]) @ T_obj)
+    assert slip == pytest.approx(2 * math.sin(math.radians(15)) * 0.1513, rel=0.02)
+    # tilted off the grip axis (about the TCP's x)
+    assert offset(about(T_tcp[:3, 0], 25, T_tcp[:3, 3]) @ T_obj)[1] == pytest.approx(25.0)
 
 
 def _turned_on_the_table(yaw_search: bool) -> float:

@@ -8,6 +8,7 @@ behaviours start it, ask it questions and ask it to search.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,24 @@ def service_of(behaviour: PogsBehaviour) -> Any:
     return behaviour.rt.services.get("tracking")
 
 
+def grip_offset(
+    T_world_obj: np.ndarray, T_world_tcp: np.ndarray, T_tcp_obj: np.ndarray
+) -> tuple[float, float]:
+    """How far the fingers at ``T_world_tcp`` are from holding the object at
+    ``T_world_obj`` as the grasp holds it (``T_tcp_obj``): the TCP's distance (m) from
+    where the grasp has it in the object, and the grip axis' tilt (deg) there.
+
+    A tool turns in the fingers about the grip axis (TCP y) through the TCP, which
+    changes neither; it may slide and tilt a little. Much more is the estimate, not the
+    tool."""
+    T_obj_tcp_now = np.linalg.inv(T_world_obj) @ T_world_tcp
+    T_obj_tcp_grasp = np.linalg.inv(T_tcp_obj)
+    slip = float(np.linalg.norm(T_obj_tcp_now[:3, 3] - T_obj_tcp_grasp[:3, 3]))
+    cos = float(np.clip(T_obj_tcp_now[:3, 1] @ T_obj_tcp_grasp[:3, 1], -1.0, 1.0))
+    # the fingers close on either side: the axis may read either way round
+    return slip, math.degrees(math.acos(abs(cos)))
+
+
 @behavior
 class Track(PogsBehaviour):
     type_name = "track"
@@ -67,6 +86,18 @@ class Track(PogsBehaviour):
             description="Leave out the pixels that show the robot (drawn from its joint "
             "angles), so the arm is never mistaken for an object.",
         )
+        grip_slip: float = Field(
+            0.05,
+            gt=0,
+            description="How far (m) a held object's tracked pose may put the grip from "
+            "where the grasp holds it before its warm start goes back to the grasp.",
+        )
+        grip_tilt_deg: float = Field(
+            20.0,
+            gt=0,
+            le=90,
+            description="... and how far (deg) it may tilt the grip axis in the object.",
+        )
 
     def initialise(self) -> None:
         p = self.params()
@@ -76,6 +107,8 @@ class Track(PogsBehaviour):
         from pogs_bt.perception.tracking.tracker import TrackerConfig
 
         self._tcp_then: tuple[str, np.ndarray] | None = None  # (held name, TCP at last hint)
+        self._in_grip = True  # the held object's last carried estimate was in the grip
+        self._regrips = 0  # warm starts put back to the grasp's grip (see grip_offset)
         old = service_of(self)
         if old is not None:
             old.stop()
@@ -144,7 +177,12 @@ class Track(PogsBehaviour):
         frame (``T_tcp_now @ inv(T_tcp_then) @ T_tracked``), not reset to the grip
         recorded at the grasp: a tool turned in the hand stays turned in the warm start,
         so the tracker follows a 30-degree turn over frames instead of restarting from
-        the old grip every frame. Lost or not yet tracked: the recorded grip. The held
+        the old grip every frame. Lost, not yet tracked, or carried out of the grip
+        (:func:`grip_offset` past ``grip_slip`` or ``grip_tilt_deg``): the recorded
+        grip. (Seen, servo 30 deg, seed 1: after a turn the estimate drifted off the
+        drill frame by frame, 24 cm away within 7 s, and stayed there out of view for
+        the rest of the run, the servo blind to every later turn; the fingers cannot let
+        a tool go that far.) The held
         object's hint carries the grip axis (TCP y, the line between the finger pads,
         through the TCP): the one axis a tool can turn about in the fingers, which the
         tracker searches when the fit degrades."""
@@ -164,7 +202,21 @@ class Track(PogsBehaviour):
             try:
                 tr = svc.tracker.track(held["name"])
                 if tr.state != "lost":
-                    hint = T_tcp @ np.linalg.inv(then[1]) @ tr.T_world_obj
+                    carried = T_tcp @ np.linalg.inv(then[1]) @ tr.T_world_obj
+                    p = self.params()
+                    slip, tilt = grip_offset(carried, T_tcp, held["T_tcp_obj"])
+                    if slip <= p.grip_slip and tilt <= p.grip_tilt_deg:
+                        hint = carried
+                    else:
+                        self._regrips += 1
+                        if self._in_grip:  # news only when it leaves the grip
+                            self.emit(
+                                "held_estimate_regripped",
+                                object=held["name"],
+                                slip_m=round(slip, 4),
+                                tilt_deg=round(tilt, 1),
+                            )
+                    self._in_grip = hint is carried
             except KeyError:
                 pass
         self._tcp_then = (held["name"], T_tcp)
@@ -202,6 +254,7 @@ class Track(PogsBehaviour):
             "losses": losses,
             "recoveries": recoveries,
             "restarts": len(services) - 1,
+            "held_regrips": self._regrips,
         }
         if any(s.truth is not None for s in services):
             metrics["truth"] = tracking_errors(history)
