@@ -66,7 +66,7 @@ elif [ "$STAGE" = ab ]; then
     python -c "from gsplat.cuda._backend import _C; print('gsplat CUDA extension ready:', _C is not None)"
     echo "gsplat build: $(( $(date +%s) - t0 )) s"
   } 2>&1 | tee "$OUT/setup.txt"
-  for round in 1 2; do  # twice, interleaved: the host's speed drifts
+  for round in $(seq "${ROUNDS:-1}"); do  # interleaved: the host's speed drifts
     for it in 8 4; do
       echo "round $round, $it iterations" | tee -a "$OUT/ab.txt"
       (cd "$BASE" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
@@ -79,10 +79,10 @@ elif [ "$STAGE" = ab ]; then
   timeout 70 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
     --phases 2>&1 | grep -E "phases|step total|_optimise|_assess|_hold|kernel launches" \
     | tee "$OUT/phases.txt"
-  timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
-    --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
   timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
     tests/test_render_loss.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+  timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+    --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
 elif [ "$STAGE" = quick ]; then
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader

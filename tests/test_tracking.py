@@ -303,10 +303,10 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     grip = T_now @ run.runtime.services["held"]["T_tcp_obj"]
     assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
 
-    # an estimate that drifted off the fingers (8 cm along the tool) is not carried on:
+    # an estimate that drifted off the fingers (15 cm along the tool) is not carried on:
     # the warm start goes back to the grasp's grip
     drifted = turned.copy()
-    drifted[:3, 3] += 0.08 * turned[:3, 0]
+    drifted[:3, 3] += 0.15 * turned[:3, 0]
     tracked.T_world_obj = drifted
     regrips = track._regrips
     back = track._held_hint()["drill"].T_world_obj

@@ -87,13 +87,15 @@ class Track(PogsBehaviour):
             "angles), so the arm is never mistaken for an object.",
         )
         grip_slip: float = Field(
-            0.05,
+            0.10,
             gt=0,
             description="How far (m) a held object's tracked pose may put the grip from "
-            "where the grasp holds it before its warm start goes back to the grasp.",
+            "where the grasp holds it before its warm start goes back to the grasp: a "
+            "bound on a runaway estimate, not a tracker (the grasp's own estimate of the "
+            "grip is seen 5 cm off).",
         )
         grip_tilt_deg: float = Field(
-            20.0,
+            30.0,
             gt=0,
             le=90,
             description="... and how far (deg) it may tilt the grip axis in the object.",
