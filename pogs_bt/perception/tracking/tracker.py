@@ -82,12 +82,12 @@ class TrackerConfig:
     max_gaussians: int = 600  # per object, the most opaque
     layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
     backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
-    # torch.compile the tensor math around the rasteriser (CUDA only; opt-in): on a GPU a
-    # tracking step is bound by kernel launches (H200, profiled: 10.8k launches, CPU
-    # 589 ms against 42 ms of GPU work), and fusing the elementwise ops cuts them
+    # torch.compile the tensor math around the rasteriser (CUDA only; opt-in). Measured on
+    # an H100 (2026-12-17, 8 iterations): "default" 0.91x the eager step (the launches it
+    # saves are few once the pose math is on the host and the loss' gradient written out,
+    # and its guards cost host time); "reduce-overhead" (CUDA graphs) fails: the assessment
+    # reads a composite a later replay has overwritten
     compile: bool = False
-    # torch.compile's mode: "reduce-overhead" also replays each compiled stage as a CUDA
-    # graph (one launch for the stage)
     compile_mode: str = "default"
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     # an object not held keeps its last pose where the frame's fit explains it worse by
