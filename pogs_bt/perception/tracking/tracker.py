@@ -227,7 +227,8 @@ class ObjectTrack:
 
 @dataclass
 class _PoseTensors:
-    """One set of object poses as the constant tensors every render on them needs."""
+    """One set of object poses as the constant tensors every render on them needs, on the
+    host (see :meth:`Tracker._pose_tensors`)."""
 
     compose: torch.Tensor  # (G, 4, 4): q_group = compose @ exp(w) = q_pose * exp(w) * q_scan^-1
     R_pose: torch.Tensor  # (G, 3, 3)
