@@ -56,7 +56,7 @@ def test_written_out_gradient_matches_autograd(features, background_features, va
     assert ours.item() == pytest.approx(ref.item(), rel=1e-12)
     for k, (mine, theirs) in enumerate(zip(leaves, ref_leaves, strict=True)):
         if theirs.grad is None:  # the blended values without features: not in the loss
-            assert k == 0 and not features and not mine.grad.any()
+            assert k == 0 and not features and (mine.grad is None or not mine.grad.any())
             continue
         assert theirs.grad.abs().max() > 0
         torch.testing.assert_close(mine.grad, theirs.grad, rtol=1e-9, atol=1e-12)

@@ -4,9 +4,9 @@ autograd node with its gradient written out.
 Why: on a GPU a tracker iteration is bound by kernel launches, not arithmetic (H200,
 profiled: 42 ms of GPU work in 589 ms of host time over five steps). Autograd's version
 of this math records some 25 ops forward and replays about 35 backward, each a launch;
-written out, the backward is about 20 ops and the forward records nothing. The
-arithmetic is the same as composite-then-loss (``tests/test_render_loss.py`` checks
-value and gradient against autograd on that composition).
+written out, the backward is about 20 ops and the forward (:func:`composite`, then the
+sums) records nothing. ``tests/test_render_loss.py`` checks value and gradient against
+autograd on the same composition.
 
 The loss, per pixel ``p`` the objects' render covers over the background:
 
@@ -48,13 +48,12 @@ def composite(
     features or None). ``acc``: blended values, the first ``n_features`` features;
     ``depth_acc``: the objects' blend-weighted depth sum."""
     through = 1.0 - alpha
-    d_acc = depth_acc + through * bg_dacc
-    a_all = alpha + through * bg_a
-    depth = d_acc / a_all.clamp(min=1e-6)
+    a_all = torch.addcmul(alpha, through, bg_a)  # one op for x + y z
+    depth = torch.addcmul(depth_acc, through, bg_dacc) / a_all.clamp(min=1e-6)
     features = None
     if n_features:
         f_obj = acc[..., :n_features]
-        features = f_obj + through[..., None] * bg_f if bg_f is not None else f_obj
+        features = f_obj if bg_f is None else torch.addcmul(f_obj, through[..., None], bg_f)
     return alpha, depth, a_all, features
 
 
@@ -107,19 +106,14 @@ class _CompositeLoss(torch.autograd.Function):
         hw = alpha.numel()
         c_f, c_d = weights.feature / hw, weights.depth / (0.05 * hw)
         s2 = weights.depth_scale**2
-        through = 1.0 - alpha
-        a_all = torch.addcmul(alpha, through, bg_a)
-        a_safe = a_all.clamp(min=1e-6)
-        depth = torch.addcmul(depth_acc, through, bg_dacc) / a_safe
+        _, depth, a_all, feats = composite(acc, alpha, depth_acc, bg_f, bg_dacc, bg_a, n_features)
         known = a_all > 0.5
         if obs_valid is not None:
             known &= obs_valid
         kf = known.to(alpha.dtype)
         loss = torch.zeros((), dtype=alpha.dtype, device=alpha.device)
         diff = res = None
-        if n_features:
-            f_obj = acc[..., :n_features]
-            feats = f_obj if bg_f is None else torch.addcmul(f_obj, through[..., None], bg_f)
+        if feats is not None:
             diff = feats - obs_f
             res = torch.linalg.vector_norm(diff, dim=-1)
             loss = torch.dot(res.flatten(), kf.flatten()) * c_f
@@ -128,7 +122,7 @@ class _CompositeLoss(torch.autograd.Function):
         e2 = e * e
         den = e2 + s2
         loss = torch.add(loss, torch.dot((e2 / den).flatten(), vm.flatten()), alpha=c_d)
-        ctx.save_for_backward(a_all, a_safe, depth, kf, vm, e, den, diff, res, bg_f, bg_a, bg_dacc)
+        ctx.save_for_backward(a_all, depth, kf, vm, e, den, diff, res, bg_f, bg_a, bg_dacc)
         ctx.n_features, ctx.channels, ctx.c_f, ctx.c_d, ctx.s2 = (
             n_features,
             0 if acc is None else acc.shape[-1],
@@ -140,24 +134,20 @@ class _CompositeLoss(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g: torch.Tensor):
-        a_all, a_safe, depth, kf, vm, e, den, diff, res, bg_f, bg_a, bg_dacc = ctx.saved_tensors
+        a_all, depth, kf, vm, e, den, diff, res, bg_f, bg_a, bg_dacc = ctx.saved_tensors
         # depth term: d gm / de = 2 e s^2 / (e^2 + s^2)^2
         g_depth = (e * vm) / (den * den) * (g * (2.0 * ctx.s2 * ctx.c_d))
-        g_dacc = g_depth / a_safe  # d depth / d (composited depth sum)
+        g_dacc = g_depth / a_all.clamp(min=1e-6)  # d depth / d (composited depth sum)
         # d depth / d a_all = -depth / a_all where the clamp passes; a_all and the
         # composited depth sum both depend on alpha through (1 - alpha)
         g_alpha = -g_dacc * (depth * (a_all > 1e-6) * (1.0 - bg_a) + bg_dacc)
-        g_acc = None
-        if ctx.n_features:
+        g_acc = None  # without features the blended values are not in the loss
+        if diff is not None:
             g_feat = diff * (kf / res.clamp(min=1e-12))[..., None] * (g * ctx.c_f)
             if bg_f is not None:
                 g_alpha = g_alpha - (g_feat * bg_f).sum(-1)
             pad = ctx.channels - ctx.n_features  # the blended values after the features
             g_acc = F.pad(g_feat, (0, pad)) if pad else g_feat
-        elif ctx.needs_input_grad[0]:
-            g_acc = torch.zeros(
-                (*depth.shape, ctx.channels), dtype=depth.dtype, device=depth.device
-            )
         return g_acc, g_alpha, g_dacc, None, None, None, None, None, None, None, None
 
 
