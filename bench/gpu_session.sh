@@ -74,15 +74,21 @@ elif [ "$STAGE" = ab ]; then
         | tee -a "$OUT/ab.txt"
       timeout 60 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
         --skip-torch 2>&1 | tail -1 | sed 's/^/  this: /' | tee -a "$OUT/ab.txt"
+      timeout 60 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
+        --skip-torch --no-fused 2>&1 | tail -1 | sed 's/^/  this, torch loss: /' \
+        | tee -a "$OUT/ab.txt"
     done
   done
   timeout 70 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
-    --phases 2>&1 | grep -E "phases|step total|_optimise|_assess|_hold|kernel launches" \
+    --phases > "$OUT/phases_full.txt" 2>&1
+  grep -E "phases|step total|_optimise|_assess|_hold|kernel launches" "$OUT/phases_full.txt" \
     | tee "$OUT/phases.txt"
   timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
-    tests/test_render_loss.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
-  timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
-    --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
+    tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+  if [ "${COMPILE:-1}" = 1 ]; then  # COMPILE=0: leave out torch.compile (200 s)
+    timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+      --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
+  fi
 elif [ "$STAGE" = quick ]; then
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader

@@ -46,9 +46,11 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
     return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)
 
 
-def make_tracker(model, backend: str, width: int, iterations: int, compile: str | None) -> Tracker:
+def make_tracker(
+    model, backend: str, width: int, iterations: int, compile: str | None, fused: bool = True
+) -> Tracker:
     """``compile``: None (eager) or a torch.compile mode for the stages around the
-    rasteriser (TrackerConfig.compile_mode)."""
+    rasteriser (TrackerConfig.compile_mode); ``fused``: the Triton loss where it can run."""
     return Tracker(
         model,
         TrackerConfig(
@@ -57,6 +59,7 @@ def make_tracker(model, backend: str, width: int, iterations: int, compile: str 
             backend=backend,
             compile=compile is not None,
             compile_mode=compile or "default",
+            fused_loss=fused,
         ),
     )
 
@@ -68,9 +71,10 @@ def run(
     width: int,
     iterations: int,
     compile: str | None = None,
+    fused: bool = True,
 ) -> dict:
     """The tracker's step time and error on the synthetic motion."""
-    tracker = make_tracker(model, backend, width, iterations, compile)
+    tracker = make_tracker(model, backend, width, iterations, compile, fused)
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
     times, errs = [], []
@@ -92,6 +96,7 @@ def run(
     steady = times[3:] if len(times) > 5 else times  # (compiling happens in the first)
     return {
         "backend": backend + (f" + compile {compile}" if compile else ""),
+        "loss": tracker.loss_kind,
         "objects": tracker.G,
         "gaussians": len(tracker.idx),
         "step_ms": 1000 * float(np.median(steady)),
@@ -101,16 +106,22 @@ def run(
 
 
 def phase_breakdown(
-    model, backend: str, frames: int, width: int, iterations: int, compile: str | None = None
+    model,
+    backend: str,
+    frames: int,
+    width: int,
+    iterations: int,
+    compile: str | None = None,
+    fused: bool = True,
 ) -> None:
     """Where a step's time goes: each phase timed with the GPU drained before and after
     (slower in all than an untimed step, but it shows the fixed cost beside the
     per-iteration one), then the top operators by self CPU time from torch.profiler and
     the number of kernel launches."""
-    tracker = make_tracker(model, backend, width, iterations, compile)
+    tracker = make_tracker(model, backend, width, iterations, compile, fused)
     sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
     spent: dict[str, list[float]] = {}
-    for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_pose_tensors"):
+    for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_hold_still"):
         fn = getattr(tracker, name)
 
         def timed(*a, _fn=fn, _name=name, **kw):
@@ -139,7 +150,10 @@ def phase_breakdown(
         sync()
         totals.append(time.perf_counter() - t0)
     label = backend + (f" + compile {compile}" if compile else "")
-    print(f"phases ({label}, {iterations} iterations, width {width}), median ms per step:")
+    print(
+        f"phases ({label}, loss {tracker.loss_kind}, {iterations} iterations, width {width}), "
+        "median ms per step:"
+    )
     print(f"  step total {1000 * np.median(totals):.2f}")
     for name, ts in spent.items():
         per_step = len(ts) / max(len(totals), 1)
@@ -185,6 +199,9 @@ def main() -> None:
         "--skip-torch", action="store_true", help="leave out the torch-rasteriser baseline"
     )
     ap.add_argument(
+        "--no-fused", action="store_true", help="the torch loss, not the Triton kernels"
+    )
+    ap.add_argument(
         "--phases-compile",
         metavar="MODE",
         help="with --phases: profile the compiled tracker in this torch.compile mode",
@@ -194,13 +211,22 @@ def main() -> None:
     if args.phases:
         backend = "gsplat" if args.device == "cuda" else "torch"
         phase_breakdown(
-            model, backend, args.frames, args.width, args.iterations, args.phases_compile
+            model,
+            backend,
+            args.frames,
+            args.width,
+            args.iterations,
+            args.phases_compile,
+            not args.no_fused,
         )
         return
     backends = ([] if args.skip_torch else ["torch"]) + (
         ["gsplat"] if args.device == "cuda" else []
     )
-    rows = [run(model, b, args.frames, args.width, args.iterations) for b in backends]
+    rows = [
+        run(model, b, args.frames, args.width, args.iterations, fused=not args.no_fused)
+        for b in backends
+    ]
     if args.compile and args.device == "cuda":
         for mode in ("default", "reduce-overhead"):
             try:
@@ -215,6 +241,7 @@ def main() -> None:
         print(
             f"{r['backend']:>16}: {r['objects']} objects, {r['gaussians']} Gaussians, "
             f"{r['step_ms']:.1f} ms/frame = {r['hz']:.1f} Hz, mean error {r['trans_err_mm']:.1f} mm"
+            f" (loss {r['loss']})"
         )
     by = {r["backend"]: r for r in rows}
     eager = by.get("gsplat")

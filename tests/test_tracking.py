@@ -776,6 +776,7 @@ def test_gaussians_follow_each_objects_pose_update(setup):
     """The host-side object motion and the device-side placement of the Gaussians put each
     one where its object's pose, updated by exp(w, v) in the object's frame, takes it."""
     from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
+    from pogs_bt.perception.tracking.pose_update import object_motion
     from pogs_bt.perception.tracking.se3 import exp_so3
 
     _, _, model = setup
@@ -785,14 +786,14 @@ def test_gaussians_follow_each_objects_pose_update(setup):
         t.T_world_obj @ yaw_pose(*rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1))
         for t in tracker.tracks
     ]
-    w = torch.tensor(rng.uniform(-0.3, 0.3, (tracker.G, 3)), dtype=torch.float32)
-    v = torch.tensor(rng.uniform(-0.05, 0.05, (tracker.G, 3)), dtype=torch.float32)
-    Rt, q = tracker._object_motion(tracker._pose_tensors(poses), w, v)
-    means, quats = tracker._gaussians_eager(Rt, q)
+    w = rng.uniform(-0.3, 0.3, (tracker.G, 3))
+    v = rng.uniform(-0.05, 0.05, (tracker.G, 3))
+    motion = object_motion(tracker._pose_frame(poses), w, v)
+    means, quats = tracker._gaussians_eager(*tracker._placement(motion))
     local = tracker.local.numpy()
     for g, P in enumerate(poses):
         D = np.eye(4)
-        D[:3, :3], D[:3, 3] = exp_so3(w[g].double().numpy()), v[g].double().numpy()
+        D[:3, :3], D[:3, 3] = exp_so3(w[g]), v[g]
         X = P @ D @ np.linalg.inv(tracker.T0[g])  # scan -> now
         ours = local == g
         want = tracker.means0[ours].double().numpy() @ X[:3, :3].T + X[:3, 3]
@@ -800,3 +801,42 @@ def test_gaussians_follow_each_objects_pose_update(setup):
         R_now = quat_to_rotmat(quats[ours].double())
         R_scan = quat_to_rotmat(tracker.quats0[ours].double())
         np.testing.assert_allclose(R_now.numpy(), X[:3, :3] @ R_scan.numpy(), atol=2e-5)
+
+
+def test_the_devices_gradient_reaches_each_objects_pose_update(setup):
+    """The chain from the Gaussians back to each object's (w, v): the device's gradient in
+    the placement tensors, unpacked (_placement_grad) and carried through the host's pose
+    math, equals finite differences of the same function (float64 throughout)."""
+    from pogs_bt.perception.tracking.pose_update import object_motion
+
+    _, _, model = setup
+    tracker = Tracker(model)
+    tracker.means0 = tracker.means0.double()  # the placement's dtype
+    tracker._place_means = tracker._place_means.double()
+    tracker._place_quats = tracker._place_quats.double()
+    rng = np.random.default_rng(4)
+    poses = [t.T_world_obj @ yaw_pose(0.02, -0.01, 0.0, 0.3) for t in tracker.tracks]
+    frame = tracker._pose_frame(poses)
+    N = len(tracker.idx)
+    A_m, A_q = rng.normal(size=(N, 3)), rng.normal(size=(N, 4))
+
+    def f(x: np.ndarray) -> float:
+        means, quats = tracker._gaussians_eager(
+            *tracker._placement(object_motion(frame, x[:, :3], x[:, 3:]))
+        )
+        return float((means.numpy() * A_m).sum() + (quats.numpy() * A_q).sum())
+
+    x = rng.normal(size=(tracker.G, 6)) * 0.1
+    motion = object_motion(frame, x[:, :3], x[:, 3:])
+    placement = tracker._placement(motion, grad=True)
+    means, quats = tracker._gaussians_eager(*placement)
+    ((means * torch.from_numpy(A_m)).sum() + (quats * torch.from_numpy(A_q)).sum()).backward()
+    grad = motion.backward(*tracker._placement_grad(placement))
+    numeric = np.zeros_like(x)
+    for i in np.ndindex(x.shape):
+        up, down = x.copy(), x.copy()
+        up[i] += 1e-6
+        down[i] -= 1e-6
+        numeric[i] = (f(up) - f(down)) / 2e-6
+    np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-5)
+    assert np.abs(grad).min() > 1e-3  # every object, every coordinate pulls

@@ -9,6 +9,17 @@ from tracking each frame (so a tool turned in the gripper is corrected for), the
 follows the IK of the goal through online ruckig (``robot.servo``), always within
 limits. Each time the tip leaves the tolerance (a perturbation), the time until it is
 back is recorded.
+
+Two rules keep the servo honest about what it does not see well:
+
+* the tracked grip is adopted only while tracking is sure *for this tool*: its state is
+  ``tracking`` and its confidence at least ``adopt_of_reference`` of the tool's reference
+  confidence (:func:`adopts_tracked_grip`). A fixed 0.55 left the drill's turns
+  uncorrected where it never scored above 0.45-0.55 (seed 1);
+* the goal is raised while the held tool's lowest point, at its pose now or at the goal,
+  is closer than ``clearance`` to the table (:func:`clearance_lift`): a 30-degree turn in
+  the fingers swings the drill's battery down by about as much as its 14 cm margin, and
+  it was pushed up to 1.8 cm into the table before the correction brought it back.
 """
 
 from __future__ import annotations
@@ -66,6 +77,35 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + K + K @ K / (1 + c)
 
 
+def adopts_tracked_grip(
+    state: str, confidence: float, reference: float, arm_speed: float, of_reference: float
+) -> bool:
+    """Take the tracked tool pose as the new grip? Only when tracking is sure of the tool
+    (``tracking``, at ``of_reference`` of its reference confidence or more) and the arm is
+    still (joint speeds under 0.05 rad/s): a lagging estimate while moving would feed
+    back into the goal."""
+    return state == "tracking" and confidence >= of_reference * reference and arm_speed < 0.05
+
+
+def clearance_lift(
+    points_obj: np.ndarray,
+    T_world_obj_now: np.ndarray,
+    T_world_obj_goal: np.ndarray,
+    table_z: float,
+    clearance: float,
+    most: float = 0.2,
+) -> float:
+    """How far (m, at most ``most``) to raise the goal so that the held tool's lowest
+    point (``points_obj``: (N, 3) in its frame) keeps ``clearance`` above the table, at
+    its pose now and at the goal. Now: the correction starts from there (a turn just
+    swung it down); the goal: where it ends."""
+    low = min(
+        float((points_obj @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+        for T in (T_world_obj_now, T_world_obj_goal)
+    )
+    return float(np.clip(table_z + clearance - low, 0.0, most))
+
+
 class ServoJob(SteppedJob):
     def __init__(self, b: Servo, p: Any) -> None:
         super().__init__("servo")
@@ -88,6 +128,26 @@ class ServoJob(SteppedJob):
         # simulation only: the same errors with the tool's true pose, for the metrics
         self.true_errors: list[tuple[float, float, float]] = []
         self.unrecovered = 0
+        self.lifted_ticks = 0  # ticks with the goal raised for clearance
+        self.adopted_ticks = 0  # ticks that took the tracked grip
+        self.confidences: list[float] = []  # the tool's, each tick (for the summary)
+        self.reference: float | None = None
+        self.max_lift = 0.0
+        self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
+
+    def _tool_geometry(self) -> tuple[np.ndarray, float] | None:
+        """The tool's points in its own frame and the table's height, from the scene
+        model the tracker runs on (None without tracking: no clearance rule then)."""
+        if self._geometry is None:
+            svc = self.b.rt.services.get("tracking")
+            if svc is None or not svc.started:
+                return None
+            try:
+                pts = svc.tracker.object_points(self.tool)
+            except KeyError:
+                return None
+            self._geometry = (pts, float(svc.tracker.model.table_z))
+        return self._geometry
 
     def _look(self) -> np.ndarray | None:
         f = self.camera.read()
@@ -101,11 +161,14 @@ class ServoJob(SteppedJob):
         if svc is not None and svc.started:
             try:
                 tr = svc.tracker.track(self.tool)
-                still = float(np.abs(self.robot.state().qd).max()) < 0.05
-                # adopt the tracked grip only when tracking is sure and the arm is still:
-                # a lagging estimate while moving would feed back into the goal
-                if tr.state == "tracking" and tr.confidence >= 0.55 and still:
+                speed = float(np.abs(self.robot.state().qd).max())
+                self.confidences.append(tr.confidence)
+                self.reference = tr.reference
+                if adopts_tracked_grip(
+                    tr.state, tr.confidence, tr.reference, speed, self.p.adopt_of_reference
+                ):
                     self.held["T_tcp_obj"] = np.linalg.inv(T_tcp) @ tr.T_world_obj
+                    self.adopted_ticks += 1
             except KeyError:
                 pass
         return T_tcp @ self.held["T_tcp_obj"]
@@ -152,6 +215,13 @@ class ServoJob(SteppedJob):
         T_goal = np.eye(4)
         T_goal[:3, :3] = R_goal
         T_goal[:3, 3] = goal_tip - R_goal @ self.tip
+        geometry = self._tool_geometry()
+        if geometry is not None and p.clearance > 0:
+            lift = clearance_lift(geometry[0], T_tool, T_goal, geometry[1], p.clearance)
+            if lift > 0:  # the error above stays measured against the goal as asked
+                T_goal[2, 3] += lift
+                self.lifted_ticks += 1
+                self.max_lift = max(self.max_lift, lift)
         T_tcp_goal = T_goal @ np.linalg.inv(self.held["T_tcp_obj"])
         try:
             q = self.robot.kin.ik_nearest(T_tcp_goal, self.robot.state().q)
@@ -206,6 +276,16 @@ class ServoJob(SteppedJob):
             "final_inside": inside,
             "mean_error_cm": round(100 * float(np.mean([e[1] for e in self.errors])), 2),
             "judged_on": "true" if self.true_errors else "tracked",
+            "clearance_lifted_ticks": self.lifted_ticks,
+            "tracked_grip_adopted_ticks": self.adopted_ticks,
+            "ticks": len(self.errors),
+            "tool_confidence_median": (
+                round(float(np.median(self.confidences)), 3) if self.confidences else None
+            ),
+            "tool_reference_confidence": (
+                None if self.reference is None else round(float(self.reference), 3)
+            ),
+            "max_clearance_lift_cm": round(100 * self.max_lift, 2),
             "perturbations": per,
         }
         if self.true_errors:
@@ -241,6 +321,19 @@ class Servo(JobBehaviour):
         tolerance: float = Field(0.03, gt=0, description="Tip position tolerance, m.")
         tolerance_deg: float = Field(5.0, gt=0, description="Tool axis tolerance, deg.")
         duration_s: float = Field(20.0, gt=0, description="How long to servo, s.")
+        adopt_of_reference: float = Field(
+            0.75,
+            gt=0,
+            le=1.5,
+            description="Adopt the tracked grip at this fraction of the tool's reference "
+            "confidence or more (and while the arm is still).",
+        )
+        clearance: float = Field(
+            0.03,
+            ge=0,
+            description="Keep the held tool's lowest point this far above the table, m "
+            "(the goal is raised meanwhile); 0: no rule.",
+        )
 
     def make_job(self) -> Job:
         if not self.rt.services.get("held"):

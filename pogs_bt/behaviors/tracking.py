@@ -63,9 +63,10 @@ def grip_offset(
     T_obj_tcp_now = np.linalg.inv(T_world_obj) @ T_world_tcp
     T_obj_tcp_grasp = np.linalg.inv(T_tcp_obj)
     slip = float(np.linalg.norm(T_obj_tcp_now[:3, 3] - T_obj_tcp_grasp[:3, 3]))
-    cos = float(np.clip(T_obj_tcp_now[:3, 1] @ T_obj_tcp_grasp[:3, 1], -1.0, 1.0))
-    # the fingers close on either side: the axis may read either way round
-    return slip, math.degrees(math.acos(abs(cos)))
+    a, b = T_obj_tcp_now[:3, 1], T_obj_tcp_grasp[:3, 1]
+    # atan2, not acos: exact near zero, where acos turns rounding into a visible angle;
+    # the fingers close on either side, so the axis may read either way round
+    return slip, math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), abs(float(a @ b))))
 
 
 @behavior

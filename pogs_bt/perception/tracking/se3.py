@@ -44,15 +44,6 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def quat_exp(w: torch.Tensor) -> torch.Tensor:
-    """wxyz quaternions (..., 4) of rotation vectors (..., 3), differentiable at zero."""
-    theta2 = (w * w).sum(-1, keepdim=True)
-    theta = torch.sqrt(theta2 + 1e-12)
-    half = 0.5 * theta
-    k = torch.where(theta2 < 1e-8, 0.5 - theta2 / 48, torch.sin(half) / theta)
-    return torch.cat([torch.cos(half), k * w], dim=-1)
-
-
 def yaw_of(T: np.ndarray) -> float:
     return math.atan2(T[1, 0], T[0, 0])
 

@@ -46,8 +46,14 @@ import torch
 import torch.nn.functional as F
 
 from pogs_bt.perception.splat.model import Camera
-from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
 from pogs_bt.perception.splat.rasterize import rasterize
+from pogs_bt.perception.tracking.pose_update import (
+    HostAdam,
+    ObjectMotion,
+    PoseFrame,
+    object_motion,
+    quat_exp,
+)
 from pogs_bt.perception.tracking.render_loss import (
     LossWeights,
     composite,
@@ -58,11 +64,8 @@ from pogs_bt.perception.tracking.se3 import (
     ROTATION,
     exp_so3,
     extrapolate,
-    left_matrix,
-    quat_exp,
     right_matrix,
     rot_z,
-    rotmat_to_quat,
     yaw_of,
 )
 
@@ -89,6 +92,9 @@ class TrackerConfig:
     # reads a composite a later replay has overwritten
     compile: bool = False
     compile_mode: str = "default"
+    # on CUDA, the loss and its gradient as two Triton kernels (render_loss_fused) where
+    # Triton imports (it ships with CUDA builds of torch), instead of ~20 ops each way
+    fused_loss: bool = True
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
     # an object not held keeps its last pose where the frame's fit explains it worse by
     # more than this (confidence): what is not pushed does not move, and the optimiser's
@@ -225,16 +231,6 @@ class ObjectTrack:
         }
 
 
-@dataclass
-class _PoseTensors:
-    """One set of object poses as the constant tensors every render on them needs, on the
-    host (see :meth:`Tracker._pose_tensors`)."""
-
-    compose: torch.Tensor  # (G, 4, 4): q_group = compose @ exp(w) = q_pose * exp(w) * q_scan^-1
-    R_pose: torch.Tensor  # (G, 3, 3)
-    p_pose: torch.Tensor  # (G, 3)
-
-
 class Tracker:
     """Tracks every object of a scene model from one camera."""
 
@@ -273,16 +269,18 @@ class Tracker:
             self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
         )
         self.T0 = [o.T_world_obj.copy() for o in objects]
-        # constants made once: every render of every frame uses them (see _render)
-        dt = self.means0.dtype
-        q0 = np.stack([rotmat_to_quat(T[:3, :3]) for T in self.T0])
-        self._scan_inverse = right_matrix(q0 * np.array([1.0, -1.0, -1.0, -1.0]))  # (G, 4, 4)
-        self._scan_origin = torch.tensor(np.stack([T[:3, 3] for T in self.T0]), dtype=dt)
-        self._rotation_table = torch.as_tensor(ROTATION, dtype=dt).reshape(9, 16).T
-        self._times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4): q -> q * quats0
-        self._means0_h = torch.cat(  # (N, 4, 1): homogeneous scan positions
-            [self.means0, torch.ones_like(self.means0[:, :1])], dim=1
-        )[..., None]
+        # constants made once, that place every Gaussian with its object's motion in one
+        # matmul each for means and rotations (see _gaussians_eager): row n of
+        # _place_means holds Gaussian n's homogeneous scan position in its object's
+        # 4 columns (N, 4G); rows 4n..4n+3 of _place_quats the matrix q -> q * quats0[n]
+        # in its object's 4 columns (4N, 4G)
+        N = len(self.idx)
+        means0_h = torch.cat([self.means0, torch.ones_like(self.means0[:, :1])], dim=1)
+        self._place_means = (self.onehot[:, :, None] * means0_h[:, None, :]).reshape(N, 4 * self.G)
+        times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4)
+        self._place_quats = (
+            times_scan_quat[:, :, None, :] * self.onehot[:, None, :, None]
+        ).reshape(4 * N, 4 * self.G)
         self._means0_np = self.means0.cpu().numpy()
         self._local_np = self.local.cpu().numpy()
         self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
@@ -342,7 +340,17 @@ class Tracker:
         self._gaussians_at = self._gaussians_eager
         self._composite = composite
         self._loss_terms = composite_loss  # its gradient written out
+        self.loss_kind = "written out"
+        if self.cfg.fused_loss and self.device.type == "cuda" and not self.cfg.compile:
+            try:
+                from pogs_bt.perception.tracking.render_loss_fused import fused_composite_loss
+            except ImportError:  # no Triton: the torch version
+                pass
+            else:
+                self._loss_terms = fused_composite_loss
+                self.loss_kind = "fused (Triton)"
         if self.cfg.compile and self.device.type == "cuda":
+            self.loss_kind = f"autograd, torch.compile {self.cfg.compile_mode}"
             mode = self.cfg.compile_mode
             self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False, mode=mode)
             self._composite = torch.compile(composite, dynamic=False, mode=mode)
@@ -422,17 +430,36 @@ class Tracker:
         return self._bg_cache[key]
 
     # --- rendering ----------------------------------------------------------------------
-    def _pose_tensors(self, poses: list[np.ndarray]) -> _PoseTensors:
+    def _pose_frame(self, poses: list[np.ndarray]) -> PoseFrame:
         """On the host: the per-object math is a few numbers (G objects), and each op on
         a GPU would cost a kernel launch both ways, as much as one over the whole image."""
+        return PoseFrame.of(poses, self.T0)
+
+    def _placement(
+        self, motion: ObjectMotion, grad: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The objects' motion on the device, as :meth:`_gaussians_eager` takes it:
+        ``[R | t]`` transposed per object (4G, 3) and the quaternions (4G, 1); leaves
+        that collect the loss' gradient with ``grad``."""
+        G = self.G
+        Rt = np.concatenate([motion.R, motion.t[..., None]], axis=2)  # (G, 3, 4)
         dt = self.means0.dtype
-        q_pose = np.stack([rotmat_to_quat(P[:3, :3]) for P in poses])
-        compose = left_matrix(q_pose) @ self._scan_inverse  # q * e * q0^-1 = L(q) R(q0^-1) e
-        return _PoseTensors(
-            torch.tensor(compose, dtype=dt),
-            torch.tensor(np.stack([P[:3, :3] for P in poses]), dtype=dt),
-            torch.tensor(np.stack([P[:3, 3] for P in poses]), dtype=dt),
-        )
+        out = []
+        for a in (Rt.transpose(0, 2, 1).reshape(4 * G, 3), motion.q.reshape(4 * G, 1)):
+            x = torch.from_numpy(np.ascontiguousarray(a)).to(self.device, dt)
+            out.append(x.requires_grad_() if grad else x)
+        return out[0], out[1]
+
+    @staticmethod
+    def _placement_grad(
+        placement: tuple[torch.Tensor, torch.Tensor],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The loss' gradient in R (G, 3, 3), t (G, 3) and q (G, 4), off the device."""
+        g_RtT = placement[0].grad.cpu().numpy().astype(float)
+        g_q = placement[1].grad.cpu().numpy().astype(float)
+        G = len(g_q) // 4
+        g_Rt = g_RtT.reshape(G, 4, 3).transpose(0, 2, 1)
+        return g_Rt[:, :, :3], g_Rt[:, :, 3], g_q.reshape(G, 4)
 
     def _background_of(self, obs: Observation) -> tuple:
         if self._bg_last is None or self._bg_last[0] is not obs:
@@ -442,28 +469,21 @@ class Tracker:
     def _raster(
         self,
         obs: Observation,
-        poses: list[np.ndarray] | _PoseTensors,
-        w: torch.Tensor | None = None,
-        v: torch.Tensor | None = None,
+        placement: tuple[torch.Tensor, torch.Tensor],
         weights: bool = True,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The objects alone at ``pose · exp(w, v)`` each (``w``, ``v``: (G, 3) on the
-        host, in the object's frame; None: zero): blended values (H, W, F + G: features,
-        then, with ``weights``, each object's weight), alpha and blend-weighted depth sum
-        (H, W). The loss needs no weights: without them gsplat blends F + 1 channels (17
-        with 16 features, a count it has kernels for) instead of padding F + G + 1 to 32.
+        """The objects alone, moved by ``placement`` (:meth:`_placement`): blended values
+        (H, W, F + G: features, then, with ``weights``, each object's weight), alpha and
+        blend-weighted depth sum (H, W). The loss needs no weights: without them gsplat
+        blends F + 1 channels (17 with 16 features, a count it has kernels for) instead
+        of padding F + G + 1 to 32.
 
         Written for few tensor ops on the device (each costs a kernel launch forward and
-        backward, which on a GPU outweighs the arithmetic): the per-object transforms are
-        made on the host from constant tables (:mod:`~pogs_bt.perception.tracking.se3`),
-        cross to the device as (G, 12) and (G, 4) tensors, and reach the Gaussians through
-        matmuls with the one-hot object membership instead of an indexed gather.
+        backward, which on a GPU outweighs the arithmetic): the per-object motion is made
+        on the host (:mod:`~pogs_bt.perception.tracking.pose_update`) and reaches the
+        Gaussians through two constant matmuls.
         """
-        st = poses if isinstance(poses, _PoseTensors) else self._pose_tensors(poses)
-        if w is None or v is None:
-            w = v = torch.zeros(self.G, 3, dtype=self.means0.dtype)
-        Rt, q = self._object_motion(st, w, v)
-        means, quats = self._gaussians_at(Rt.to(self.device), q.to(self.device))
+        means, quats = self._gaussians_at(*placement)
         cam = obs.camera
         out = rasterize(
             means,
@@ -483,17 +503,13 @@ class Tracker:
         acc = out.features.squeeze(0) if out.features is not None else None
         return acc, out.alpha.squeeze(0).squeeze(-1), out.depth_acc.squeeze(0).squeeze(-1)
 
-    def _render(
-        self,
-        obs: Observation,
-        poses: list[np.ndarray] | _PoseTensors,
-        w: torch.Tensor | None = None,
-        v: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """:meth:`_raster` composited over the static background: alpha, depth, alpha of
-        all, each object's weight (H, W, G) and, with features, the features and the
-        background's."""
-        acc, alpha_o, depth_acc = self._raster(obs, poses, w, v)
+    def _render(self, obs: Observation, poses: list[np.ndarray]) -> dict[str, torch.Tensor]:
+        """The objects at ``poses`` (:meth:`_raster`) composited over the static
+        background: alpha, depth, alpha of all, each object's weight (H, W, G) and, with
+        features, the features and the background's."""
+        zero = np.zeros((self.G, 3))
+        motion = object_motion(self._pose_frame(poses), zero, zero)
+        acc, alpha_o, depth_acc = self._raster(obs, self._placement(motion))
         bg_f, bg_dacc, bg_a = self._background_of(obs)
         alpha, depth, a_all, features = self._composite(
             acc, alpha_o, depth_acc, bg_f, bg_dacc, bg_a, self._n_features
@@ -509,35 +525,16 @@ class Tracker:
             res["bg_features"] = bg_f
         return res
 
-    def _object_motion(
-        self, st: _PoseTensors, w: torch.Tensor, v: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """On the host: each object's motion from its scan pose to ``pose · exp(w, v)``, as
-        (G, 12) ``[R | t]`` (row-major 3 x 4) and (G, 4) the rotation's quaternion (wxyz).
-        Differentiable in ``w`` and ``v``."""
-        G = self.G
-        q_g = (st.compose @ quat_exp(w)[..., None])[..., 0]  # (G, 4) scan -> now
-        qq = (q_g[:, :, None] * q_g[:, None, :]).reshape(G, 16)
-        R_g = (qq @ self._rotation_table).reshape(G, 3, 3)
-        t_g = (
-            st.p_pose
-            + (st.R_pose @ v[..., None])[..., 0]
-            - (R_g @ self._scan_origin[..., None])[..., 0]
-        )
-        return torch.cat([R_g, t_g[..., None]], dim=2).reshape(G, 12), q_g
-
     def _gaussians_eager(
-        self, Rt: torch.Tensor, q: torch.Tensor
+        self, RtT: torch.Tensor, q: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every object Gaussian's mean and rotation under its object's motion (``Rt``
-        (G, 12), ``q`` (G, 4), see :meth:`_object_motion`): pure tensor math between the
-        pose updates and the rasteriser (compiled where asked). Each Gaussian takes its
-        object's motion by one matmul with the one-hot membership, and the mean comes
-        from one batched product with its homogeneous scan position: no slicing, which
-        would cost kernels backward."""
-        N = len(self.idx)
-        means = ((self.onehot @ Rt).view(N, 3, 4) @ self._means0_h).squeeze(-1)
-        quats = (self._times_scan_quat @ (self.onehot @ q)[..., None]).squeeze(-1)
+        """Every object Gaussian's mean and rotation under its object's motion (see
+        :meth:`_placement`): pure tensor math between the pose updates and the
+        rasteriser (compiled where asked), one matmul each with a constant that carries
+        each Gaussian's scan value in its object's columns (no gather or slicing, which
+        cost kernels backward)."""
+        means = self._place_means @ RtT
+        quats = (self._place_quats @ q).view(-1, 4)
         return means, quats
 
     def _loss(
@@ -569,42 +566,33 @@ class Tracker:
         """Adam on each moving object's pose update (rotation vector and translation in
         the object's frame) from ``poses``; the others are held."""
         c = self.cfg
-        # the pose updates and their optimiser live on the host (see _pose_tensors)
-        w = torch.zeros(self.G, 3, dtype=self.means0.dtype, requires_grad=True)
-        v = torch.zeros(self.G, 3, dtype=self.means0.dtype, requires_grad=True)
-        opt = torch.optim.Adam(
-            [{"params": [w], "lr": c.lr_rot}, {"params": [v], "lr": c.lr_trans}],
-            fused=True,  # one op a step (the parameters are on the host, see _pose_tensors)
-        )
+        # the pose updates, their gradient's last steps and Adam live on the host in
+        # numpy (see pose_update); the device gets two small tensors an iteration
+        G = self.G
+        x = np.zeros((G, 6))  # per object: w (rotation vector), v (translation)
         gamma = c.lr_decay ** (1.0 / max(iterations - 1, 1))
-        sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
-        frozen = torch.ones(self.G, 1)
-        frozen[moving] = 0.0
+        adam = HostAdam(x.shape, np.repeat([c.lr_rot, c.lr_trans], 3), gamma)
+        keep = np.zeros((G, 1))
+        keep[moving] = 1.0
         loss = torch.zeros(())
-        state = self._pose_tensors(poses)
+        frame = self._pose_frame(poses)
         for _ in range(iterations):
-            loss = self._loss(obs, *self._raster(obs, state, w, v, weights=False))
+            motion = object_motion(frame, x[:, :3], x[:, 3:])
+            placement = self._placement(motion, grad=True)
+            loss = self._loss(obs, *self._raster(obs, placement, weights=False))
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
-            opt.zero_grad(set_to_none=True)
             loss.backward()
-            w.grad.mul_(1 - frozen)
-            v.grad.mul_(1 - frozen)
-            opt.step()
-            sched.step()
-        with torch.no_grad():
-            q_exp = quat_exp(w).cpu().numpy()
-            vv = v.detach().cpu().numpy()
+            adam.step(x, motion.backward(*self._placement_grad(placement)) * keep)
+        q_update, _ = quat_exp(x[:, :3])
         out = []
         for g, P in enumerate(poses):
             if g not in moving:
                 out.append(P)
                 continue
-            qw, qx, qy, qz = q_exp[g]
-            Rd = quat_to_rotmat(torch.tensor([[qw, qx, qy, qz]], dtype=torch.float64))[0].numpy()
             D = np.eye(4)
-            D[:3, :3] = Rd
-            D[:3, 3] = vv[g]
+            D[:3, :3] = np.einsum("kij,i,j->k", ROTATION, q_update[g], q_update[g]).reshape(3, 3)
+            D[:3, 3] = x[g, 3:]
             out.append(P @ D)
         return out, float(loss.item())
 
@@ -1548,6 +1536,11 @@ class Tracker:
                 else:
                     tr.state = LOST
         return {tr.name: tr.state == TRACKING for tr in self.tracks}
+
+    def object_points(self, name: str) -> np.ndarray:
+        """A subsample (up to 400) of the object's Gaussian means in its own frame: its
+        shape, for whoever must keep it clear of something (the servo, the table)."""
+        return self._local_points[self.tracks.index(self.track(name))].copy()
 
     def track(self, name: str) -> ObjectTrack:
         for tr in self.tracks:
