@@ -100,7 +100,19 @@ def opaque_rasterizer(counter: OpCounter, real, calls: Counter):
     return rasterize
 
 
-PHASES = ("_optimise", "_assess", "_hold_still", "_turn_search", "_resolve_overlaps")
+def opaque_placements(counter: OpCounter, real, calls: Counter):
+    """``rasterize_placements`` (the batched rasteriser the assessment uses, without
+    gradients) with its ops uncounted."""
+
+    def rasterize_placements(*args, **kwargs):
+        calls["rasterize"] += 1
+        with counter.paused():
+            return real(*args, **kwargs)
+
+    return rasterize_placements
+
+
+PHASES = ("_optimise", "_assess_sets", "_hold_still", "_turn_search", "_resolve_overlaps")
 
 
 def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
@@ -108,8 +120,11 @@ def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
     counter = OpCounter()
     calls: Counter[str] = Counter()
     tracker_module.rasterize = opaque_rasterizer(counter, tracker_module.rasterize, calls)
+    tracker_module.rasterize_placements = opaque_placements(
+        counter, tracker_module.rasterize_placements, calls
+    )
     tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend="torch"))
-    for name in PHASES:  # outermost phase wins: _hold_still's own _assess counts there
+    for name in PHASES:  # outermost phase wins
         fn = getattr(tracker, name)
 
         def phased(*a, _fn=fn, _name=name, **kw):

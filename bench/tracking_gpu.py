@@ -121,7 +121,7 @@ def phase_breakdown(
     tracker = make_tracker(model, backend, width, iterations, compile, fused)
     sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
     spent: dict[str, list[float]] = {}
-    for name in ("_optimise", "_assess", "_turn_search", "_resolve_overlaps", "_hold_still"):
+    for name in ("_optimise", "_assess_sets", "_turn_search", "_resolve_overlaps"):
         fn = getattr(tracker, name)
 
         def timed(*a, _fn=fn, _name=name, **kw):

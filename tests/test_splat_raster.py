@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pogs_bt.perception.splat.model import Camera, GaussianModel
-from pogs_bt.perception.splat.rasterize import gsplat_available, rasterize
+from pogs_bt.perception.splat.rasterize import gsplat_available, rasterize, rasterize_placements
 
 W, H = 48, 32
 
@@ -252,3 +252,41 @@ def test_mask_renders_only_the_chosen_gaussians():
         masked = model.render([c], with_features=True, mask=keep)
         alone = sub.render([c], with_features=True)
     assert torch.allclose(masked.rgb, alone.rgb) and torch.allclose(masked.features, alone.features)
+
+
+def _placements_match_single_renders(backend: str, dev: str, dtype) -> None:
+    """Two placements of the same Gaussians in one batched call render exactly as each
+    on its own."""
+    g = torch.Generator().manual_seed(3)
+    n = 300
+    base = (torch.randn(n, 3, generator=g, dtype=dtype) * 0.2 + torch.tensor([0, 0, 1.5])).to(dev)
+    means = torch.stack([base, base + torch.tensor([0.05, -0.02, 0.1], dtype=dtype, device=dev)])
+    quats = torch.randn(2, n, 4, generator=g, dtype=dtype).to(dev)
+    scales = (torch.rand(n, 3, generator=g, dtype=dtype) * 0.03 + 0.01).to(dev)
+    op = (torch.rand(n, generator=g, dtype=dtype) * 0.8 + 0.1).to(dev)
+    feats = torch.rand(n, 5, generator=g, dtype=dtype).to(dev)
+    V = torch.eye(4, dtype=dtype, device=dev)
+    K = torch.tensor([[60.0, 0, 31.5], [0, 60, 23.5], [0, 0, 1]], dtype=dtype, device=dev)
+    acc, alpha, dacc = rasterize_placements(
+        means, quats, scales, op, V, K, 64, 48, feats, backend=backend
+    )
+    assert acc.shape == (2, 48, 64, 5) and alpha.shape == dacc.shape == (2, 48, 64)
+    for b in range(2):
+        r = rasterize(
+            means[b], quats[b], scales, op, V[None], K[None], 64, 48, features=feats,
+            backend=backend, expected_depth=False,
+        )  # fmt: skip
+        torch.testing.assert_close(acc[b], r.features[0], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(alpha[b], r.alpha[0, ..., 0], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(dacc[b], r.depth_acc[0, ..., 0], rtol=1e-5, atol=1e-6)
+    assert alpha[0].sum() > 10 and (alpha[0] - alpha[1]).abs().max() > 0.1  # two images
+
+
+def test_batched_placements_render_as_each_alone():
+    _placements_match_single_renders("torch", "cpu", torch.float64)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not gsplat_available(), reason="needs a CUDA GPU with gsplat")
+def test_batched_placements_render_as_each_alone_with_gsplat():
+    _placements_match_single_renders("gsplat", "cuda", torch.float32)

@@ -427,11 +427,17 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
     drifted[:3, 3] += [0.03, 0.0, 0.0]
     poses[g_shelf] = drifted
     poses[g_iron] = sim_truth_fn(model, world)()["clothes_iron"]
-    evidence = tracker._assess(obs, poses)
+    held_poses = [t.T_world_obj for t in tracker.tracks]
+    evidence, held = tracker._assess_sets(obs, [poses, held_poses])
+    # judged in one batch, each set as on its own
+    for one, batched in (
+        (tracker._assess(obs, poses), evidence),
+        (tracker._assess(obs, held_poses), held),
+    ):
+        for a, b in zip(one, batched, strict=True):
+            assert a == pytest.approx(b, abs=1e-6)
     before = tracker.holds
-    tracker._hold_still(
-        obs, poses, evidence, [g_shelf, g_iron], [t.T_world_obj for t in tracker.tracks]
-    )
+    tracker._hold_still(poses, evidence, held, [g_shelf, g_iron], held_poses)
     assert np.allclose(poses[g_shelf], last[g_shelf])  # undone
     assert np.linalg.norm(poses[g_iron][:3, 3] - last[g_iron][:3, 3]) > 0.05  # followed
     assert tracker.holds == before + 1

@@ -256,3 +256,78 @@ def pixel_weights(
     return raster_torch.top_weights(
         means2d[0], conics[0], opacities, radii[0], depths[0], visible[0], width, height, k
     )
+
+
+def rasterize_placements(
+    means: torch.Tensor,
+    quats: torch.Tensor,
+    scales: torch.Tensor,
+    opacities: torch.Tensor,
+    viewmat: torch.Tensor,
+    K: torch.Tensor,
+    width: int,
+    height: int,
+    features: torch.Tensor | None,
+    backend: Backend = "torch",
+    layer: int = 32,
+) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
+    """The same Gaussians at B placements (``means`` (B, N, 3), ``quats`` (B, N, 4);
+    ``scales`` (N, 3), ``opacities`` (N,), ``features`` (N, F) shared) into one camera:
+    blended features (B, H, W, F) or None, alpha (B, H, W) and the blend-weighted depth
+    sum (B, H, W).
+
+    Why: the tracker judges several pose sets of one frame (its fit and the last poses,
+    hypotheses); gsplat renders them as one batch, one call's kernels instead of B. The
+    torch backend renders them in turn (the same images)."""
+    B = means.shape[0]
+    if backend == "gsplat":
+        from gsplat import rasterization
+
+        N = means.shape[1]
+        values = (
+            features[None].expand(B, N, features.shape[-1])
+            if features is not None
+            else torch.zeros(B, N, 1, device=means.device, dtype=means.dtype)
+        )
+        image, alpha, _ = rasterization(
+            means,
+            quats,
+            scales[None].expand(B, N, 3),
+            opacities[None].expand(B, N),
+            values,
+            viewmat[None, None].expand(B, 1, 4, 4),
+            K[None, None].expand(B, 1, 3, 3),
+            width,
+            height,
+            near_plane=0.01,
+            far_plane=1e10,
+            sh_degree=None,
+            packed=False,
+            render_mode="RGB+D",
+        )
+        image, alpha = image[:, 0], alpha[:, 0, ..., 0]
+        acc = image[..., :-1] if features is not None else None
+        return acc, alpha, image[..., -1]
+    outs = [
+        rasterize(
+            means[b],
+            quats[b],
+            scales,
+            opacities,
+            viewmat[None],
+            K[None],
+            width,
+            height,
+            features=features,
+            backend=backend,
+            layer=layer,
+            expected_depth=False,
+        )
+        for b in range(B)
+    ]
+    acc = torch.cat([o.features for o in outs]) if features is not None else None
+    return (
+        acc,
+        torch.cat([o.alpha[..., 0] for o in outs]),
+        torch.cat([o.depth_acc[..., 0] for o in outs]),
+    )

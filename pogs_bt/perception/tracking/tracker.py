@@ -46,7 +46,7 @@ import torch
 import torch.nn.functional as F
 
 from pogs_bt.perception.splat.model import Camera
-from pogs_bt.perception.splat.rasterize import rasterize
+from pogs_bt.perception.splat.rasterize import rasterize, rasterize_placements
 from pogs_bt.perception.tracking.pose_update import (
     HostAdam,
     ObjectMotion,
@@ -450,6 +450,16 @@ class Tracker:
             out.append(x.requires_grad_() if grad else x)
         return out[0], out[1]
 
+    def _placements(self, motions: list[ObjectMotion]) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_placement` of B motions, stacked: (B, 4G, 3) and (B, 4G, 1)."""
+        G, dt = self.G, self.means0.dtype
+        Rt = np.stack([np.concatenate([m.R, m.t[..., None]], axis=2) for m in motions])
+        RtT = Rt.transpose(0, 1, 3, 2).reshape(len(motions), 4 * G, 3)
+        q = np.stack([m.q.reshape(4 * G, 1) for m in motions])
+        return tuple(
+            torch.from_numpy(np.ascontiguousarray(a)).to(self.device, dt) for a in (RtT, q)
+        )
+
     @staticmethod
     def _placement_grad(
         placement: tuple[torch.Tensor, torch.Tensor],
@@ -504,12 +514,36 @@ class Tracker:
         return acc, out.alpha.squeeze(0).squeeze(-1), out.depth_acc.squeeze(0).squeeze(-1)
 
     def _render(self, obs: Observation, poses: list[np.ndarray]) -> dict[str, torch.Tensor]:
-        """The objects at ``poses`` (:meth:`_raster`) composited over the static
-        background: alpha, depth, alpha of all, each object's weight (H, W, G) and, with
-        features, the features and the background's."""
+        """The objects at ``poses`` composited over the static background: alpha, depth,
+        alpha of all (H, W), each object's weight (H, W, G) and, with features, the
+        features and the background's (H, W, F)."""
+        return {
+            k: v if k == "bg_features" else v[0] for k, v in self._render_sets(obs, [poses]).items()
+        }
+
+    def _render_sets(
+        self, obs: Observation, pose_sets: list[list[np.ndarray]]
+    ) -> dict[str, torch.Tensor]:
+        """:meth:`_render` of B pose sets at once, as one batch (each value with a
+        leading B; the background's features (H, W, F) shared): one rasteriser call and
+        one set of composite ops, where each op is a kernel launch on a GPU."""
         zero = np.zeros((self.G, 3))
-        motion = object_motion(self._pose_frame(poses), zero, zero)
-        acc, alpha_o, depth_acc = self._raster(obs, self._placement(motion))
+        motions = [object_motion(self._pose_frame(p), zero, zero) for p in pose_sets]
+        means, quats = self._gaussians_at(*self._placements(motions))
+        cam = obs.camera
+        acc, alpha_o, depth_acc = rasterize_placements(
+            means,
+            quats,
+            self.scales,
+            self.opac,
+            cam.viewmat,
+            cam.K,
+            cam.width,
+            cam.height,
+            self._values,
+            backend=self.backend,
+            layer=self.cfg.layer,
+        )
         bg_f, bg_dacc, bg_a = self._background_of(obs)
         alpha, depth, a_all, features = self._composite(
             acc, alpha_o, depth_acc, bg_f, bg_dacc, bg_a, self._n_features
@@ -533,9 +567,9 @@ class Tracker:
         rasteriser (compiled where asked), one matmul each with a constant that carries
         each Gaussian's scan value in its object's columns (no gather or slicing, which
         cost kernels backward)."""
-        means = self._place_means @ RtT
-        quats = (self._place_quats @ q).view(-1, 4)
-        return means, quats
+        means = self._place_means @ RtT  # (N, 3), or (B, N, 3) for (B, 4G, 3)
+        quats = self._place_quats @ q
+        return means, quats.view(*quats.shape[:-2], -1, 4)
 
     def _loss(
         self, obs: Observation, acc: torch.Tensor, alpha: torch.Tensor, depth_acc: torch.Tensor
@@ -597,7 +631,6 @@ class Tracker:
         return out, float(loss.item())
 
     # --- evidence -----------------------------------------------------------------------
-    @torch.no_grad()
     def _assess(self, obs: Observation, poses: list[np.ndarray]) -> list[dict[str, float]]:
         """Per object: visible fraction, depth agreement, silhouette IoU, feature gain.
 
@@ -613,31 +646,46 @@ class Tracker:
         The feature gain is recorded but left out: with the offline encoder it is small even
         at the true pose (0.12-0.15 measured on the sim scenes), so it separates poorly.
         """
+        return self._assess_sets(obs, [poses])[0]
+
+    @torch.no_grad()
+    def _assess_sets(
+        self, obs: Observation, pose_sets: list[list[np.ndarray]]
+    ) -> list[list[dict[str, float]]]:
+        """:meth:`_assess` of B pose sets of one frame at once (one batched render and
+        one set of ops: a step judges its fit and the last poses, see _hold_still)."""
         c = self.cfg
-        r = self._render(obs, poses)
-        own = r["weights"] > 0.5  # (H, W, G)
+        r = self._render_sets(obs, pose_sets)
+        own = r["weights"] > 0.5  # (B, H, W, G)
         if obs.valid is not None:  # the robot's pixels say nothing about any object
             own = own & obs.valid[..., None]
-        n = own.sum((0, 1))
+        n = own.sum((1, 2))  # (B, G)
         has_depth = obs.depth > 0
         close = ((r["depth"] - obs.depth).abs() < c.depth_tolerance) & has_depth
-        d_ok = (own & close[..., None]).sum((0, 1)) / (own & has_depth[..., None]).sum(
-            (0, 1)
+        d_ok = (own & close[..., None]).sum((1, 2)) / (own & has_depth[..., None]).sum(
+            (1, 2)
         ).clamp(min=1)
         # silhouette IoU within each object's padded box; foreground no other object claims
-        box = self._span(own.any(1))[:, None, :] & self._span(own.any(0))[None, :, :]
+        box = self._span(own.any(2))[:, :, None, :] & self._span(own.any(1))[:, None, :, :]
         others = (own.sum(-1, keepdim=True) - own.int()) > 0
         fg = obs.above_table[..., None] & ~others
-        sil = (own & fg & box).sum((0, 1)) / ((own | fg) & box).sum((0, 1)).clamp(min=1)
-        feat = torch.ones(self.G, device=self.device)
+        sil = (own & fg & box).sum((1, 2)) / ((own | fg) & box).sum((1, 2)).clamp(min=1)
+        feat = torch.ones_like(d_ok)
         if "features" in r and r.get("bg_features") is not None:
             ownf = own.to(r["features"].dtype)
-            e_obj = ((r["features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((0, 1))
-            e_bg = ((r["bg_features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((0, 1))
+            e_obj = ((r["features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((1, 2))
+            e_bg = ((r["bg_features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((1, 2))
             feat = (1 - e_obj / e_bg.clamp(min=1e-6)).clamp(0, 1)
         stats = torch.stack([n.to(d_ok.dtype), d_ok, sil.to(d_ok.dtype), feat.to(d_ok.dtype)])
-        stats = stats.cpu().numpy()  # the one wait for the GPU per assessment
-        vis = self._visible_fraction(obs, poses)
+        stats = stats.cpu().numpy()  # (4, B, G): the one wait for the GPU per assessment
+        return [
+            self._evidence(stats[:, b], self._visible_fraction(obs, poses))
+            for b, poses in enumerate(pose_sets)
+        ]
+
+    def _evidence(self, stats: np.ndarray, vis: list[float]) -> list[dict[str, float]]:
+        """Per object, from its (4, G) stats (pixels, depth, silhouette, features) and
+        visible fraction: the evidence and its confidence (see :meth:`_assess`)."""
         out = []
         for g in range(self.G):
             pixels, depth_ok, silhouette, features = (float(x) for x in stats[:, g])
@@ -662,12 +710,12 @@ class Tracker:
 
     @staticmethod
     def _span(along: torch.Tensor, pad: int = 3) -> torch.Tensor:
-        """(L, G) bool 'object present at this row/column' -> its [first, last] span,
+        """(B, L, G) bool 'object present at this row/column' -> its [first, last] span,
         widened by ``pad`` on both sides."""
         f = along.float()
-        inside = (f.cumsum(0) > 0) & (f.flip(0).cumsum(0).flip(0) > 0)
-        grown = F.max_pool1d(inside.T.float()[None], 2 * pad + 1, 1, pad)[0].T
-        return grown > 0
+        inside = (f.cumsum(1) > 0) & (f.flip(1).cumsum(1).flip(1) > 0)
+        grown = F.max_pool1d(inside.transpose(1, 2).float(), 2 * pad + 1, 1, pad)
+        return grown.transpose(1, 2) > 0
 
     def _host(self, obs: Observation) -> dict[str, Any]:
         """The observation's camera, depth, features and valid mask as numpy, copied off
@@ -755,14 +803,21 @@ class Tracker:
             for g in moving:
                 if self.tracks[g].name not in hints:
                     poses[g] = self._settled(g, poses[g], self.tracks[g].T_world_obj)
-        evidence = self._assess(obs, poses)
-        if c.hold_still:
-            free = [
+        free = (
+            [
                 g
                 for g in moving
                 if self.tracks[g].name not in hints and self.tracks[g].state == TRACKING
             ]
-            self._hold_still(obs, poses, evidence, free, [t.T_world_obj for t in self.tracks])
+            if c.hold_still
+            else []
+        )
+        if free:  # the fit and the last poses judged in one batch
+            last = [t.T_world_obj for t in self.tracks]
+            evidence, held = self._assess_sets(obs, [poses, last])
+            self._hold_still(poses, evidence, held, free, last)
+        else:
+            evidence = self._assess(obs, poses)
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
@@ -795,9 +850,9 @@ class Tracker:
 
     def _hold_still(
         self,
-        obs: Observation,
         poses: list[np.ndarray],
         evidence: list[dict[str, float]],
+        held: list[dict[str, float]],
         candidates: list[int],
         last: list[np.ndarray],
     ) -> None:
@@ -811,12 +866,9 @@ class Tracker:
         thresholds are calibrated on) at the last pose against the new one: an object a
         person moves fits its last pose worse at once, so it is followed; a still one is
         held, and its velocity becomes zero. At the start ``last`` is the scan pose: the
-        20-iteration first fit had moved the untouched shelf 2.2 cm. Updates ``poses`` and
-        ``evidence`` in place.
+        20-iteration first fit had moved the untouched shelf 2.2 cm. ``held``: the
+        evidence at ``last``. Updates ``poses`` and ``evidence`` in place.
         """
-        if not candidates:
-            return
-        held = self._assess(obs, last)
         for g in candidates:
             if evidence[g]["confidence"] < held[g]["confidence"] - self.cfg.hold_margin:
                 poses[g], evidence[g] = last[g], held[g]
@@ -1510,9 +1562,12 @@ class Tracker:
             list(range(self.G)),
             self.cfg.relocalize_iterations,
         )
-        ev = self._assess(obs, poses)
         if self.cfg.hold_still:  # where the scan pose explains the frame as well, it stands
-            self._hold_still(obs, poses, ev, list(range(self.G)), [T.copy() for T in self.T0])
+            scan = [T.copy() for T in self.T0]
+            ev, held = self._assess_sets(obs, [poses, scan])
+            self._hold_still(poses, ev, held, list(range(self.G)), scan)
+        else:
+            ev = self._assess(obs, poses)
         misfit = []
         for g, tr in enumerate(self.tracks):
             tr.T_world_obj = tr.T_prev = poses[g]
