@@ -32,7 +32,7 @@ def test_adoption_is_relative_to_the_tools_reference_confidence():
 
 def test_no_lift_with_room_under_the_tool():
     upright = _pose(0.30)  # the battery 16 cm over a table at z = 0
-    assert clearance_lift(TOOL, upright, upright, 0.0, 0.03) == 0.0
+    assert clearance_lift(TOOL, [upright, upright], 0.0, 0.03) == 0.0
 
 
 def test_a_turn_that_swings_the_tool_down_raises_the_goal_by_the_missing_clearance():
@@ -40,16 +40,19 @@ def test_a_turn_that_swings_the_tool_down_raises_the_goal_by_the_missing_clearan
     low = float((TOOL @ turned[:3, :3].T + turned[:3, 3])[:, 2].min())
     assert low < 0.03  # within the clearance of the table
     goal = _pose(0.30)
-    lift = clearance_lift(TOOL, turned, goal, 0.0, 0.03)
+    lift = clearance_lift(TOOL, [turned, goal], 0.0, 0.03)
     assert math.isclose(lift, 0.03 - low, abs_tol=1e-12)
     # raised by that much, the turned tool keeps the clearance exactly
     raised = turned.copy()
     raised[2, 3] += lift
-    assert math.isclose(clearance_lift(TOOL, raised, goal, 0.0, 0.03), 0.0, abs_tol=1e-12)
+    assert math.isclose(clearance_lift(TOOL, [raised, goal], 0.0, 0.03), 0.0, abs_tol=1e-12)
 
 
-def test_the_goal_itself_is_kept_clear_and_the_lift_is_bounded():
+def test_the_way_and_the_goal_are_kept_clear_and_the_lift_is_bounded():
     low_goal = _pose(0.12)  # a goal that would put the battery 2 cm into the table
-    assert math.isclose(clearance_lift(TOOL, _pose(0.3), low_goal, 0.0, 0.03), 0.05)
+    assert math.isclose(clearance_lift(TOOL, [_pose(0.3), low_goal], 0.0, 0.03), 0.05)
+    # high at both ends, low on the way (a correction swinging the tool through)
+    way = [_pose(0.3), _pose(0.17, -30.0), _pose(0.3)]
+    assert clearance_lift(TOOL, way, 0.0, 0.03) > 0.02
     # an estimate far under the table (a bad fit) cannot send the arm flying up
-    assert clearance_lift(TOOL, _pose(-2.0), low_goal, 0.0, 0.03, most=0.2) == 0.2
+    assert clearance_lift(TOOL, [_pose(-2.0), low_goal], 0.0, 0.03, most=0.2) == 0.2

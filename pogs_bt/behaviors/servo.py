@@ -16,10 +16,11 @@ Two rules keep the servo honest about what it does not see well:
   ``tracking`` and its confidence at least ``adopt_of_reference`` of the tool's reference
   confidence (:func:`adopts_tracked_grip`). A fixed 0.55 left the drill's turns
   uncorrected where it never scored above 0.45-0.55 (seed 1);
-* the goal is raised while the held tool's lowest point, at its pose now or at the goal,
-  is closer than ``clearance`` to the table (:func:`clearance_lift`): a 30-degree turn in
-  the fingers swings the drill's battery down by about as much as its 14 cm margin, and
-  it was pushed up to 1.8 cm into the table before the correction brought it back.
+* the goal is raised while the held tool's lowest point, at its pose now, on the way
+  (the joint-space line to the goal's joints, sampled) or at the goal, is closer than
+  ``clearance`` to the table (:func:`clearance_lift`): a 30-degree turn in the fingers
+  swings the drill's battery down by about as much as its 14 cm margin, and it was
+  pushed up to 1.8 cm into the table before the correction brought it back.
 """
 
 from __future__ import annotations
@@ -89,20 +90,16 @@ def adopts_tracked_grip(
 
 def clearance_lift(
     points_obj: np.ndarray,
-    T_world_obj_now: np.ndarray,
-    T_world_obj_goal: np.ndarray,
+    T_world_obj: list[np.ndarray],
     table_z: float,
     clearance: float,
     most: float = 0.2,
 ) -> float:
     """How far (m, at most ``most``) to raise the goal so that the held tool's lowest
-    point (``points_obj``: (N, 3) in its frame) keeps ``clearance`` above the table, at
-    its pose now and at the goal. Now: the correction starts from there (a turn just
-    swung it down); the goal: where it ends."""
-    low = min(
-        float((points_obj @ T[:3, :3].T + T[:3, 3])[:, 2].min())
-        for T in (T_world_obj_now, T_world_obj_goal)
-    )
+    point (``points_obj``: (N, 3) in its frame) keeps ``clearance`` above the table at
+    every pose of ``T_world_obj``: now (a turn just swung it down), along the way and at
+    the goal."""
+    low = min(float((points_obj @ T[:3, :3].T + T[:3, 3])[:, 2].min()) for T in T_world_obj)
     return float(np.clip(table_z + clearance - low, 0.0, most))
 
 
@@ -133,6 +130,7 @@ class ServoJob(SteppedJob):
         self.confidences: list[float] = []  # the tool's, each tick (for the summary)
         self.reference: float | None = None
         self.max_lift = 0.0
+        self.lifts: list[dict] = []  # episodes of raised goals: when, until, most (m)
         self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
 
     def _tool_geometry(self) -> tuple[np.ndarray, float] | None:
@@ -215,19 +213,9 @@ class ServoJob(SteppedJob):
         T_goal = np.eye(4)
         T_goal[:3, :3] = R_goal
         T_goal[:3, 3] = goal_tip - R_goal @ self.tip
-        geometry = self._tool_geometry()
-        if geometry is not None and p.clearance > 0:
-            lift = clearance_lift(geometry[0], T_tool, T_goal, geometry[1], p.clearance)
-            if lift > 0:  # the error above stays measured against the goal as asked
-                T_goal[2, 3] += lift
-                self.lifted_ticks += 1
-                self.max_lift = max(self.max_lift, lift)
-        T_tcp_goal = T_goal @ np.linalg.inv(self.held["T_tcp_obj"])
-        try:
-            q = self.robot.kin.ik_nearest(T_tcp_goal, self.robot.state().q)
+        q = self._goal_joints(T_goal, now)
+        if q is not None:
             self.robot.servo(q)
-        except Exception as exc:  # unreachable goal: hold, keep trying
-            self.message = f"goal unreachable: {exc}"
         inside = err < p.tolerance and ang < p.tolerance_deg
         if inside:
             if self.left_at is not None:
@@ -249,6 +237,40 @@ class ServoJob(SteppedJob):
                 raise JobFailed(f"servo ended off target: {self.message}")
             return True
         return False
+
+    def _goal_joints(self, T_goal: np.ndarray, now: float) -> np.ndarray | None:
+        """The joints that put the tool at ``T_goal``, raised where the held tool would
+        come within ``clearance`` of the table now, on the way or there (the servo moves
+        in joint space: the way is sampled on the line from here to the goal's joints);
+        None (hold) when unreachable."""
+        kin, T_tcp_obj = self.robot.kin, self.held["T_tcp_obj"]
+        q_now = self.robot.state().q
+        try:
+            q = kin.ik_nearest(T_goal @ np.linalg.inv(T_tcp_obj), q_now)
+        except Exception as exc:  # unreachable goal: hold, keep trying
+            self.message = f"goal unreachable: {exc}"
+            return None
+        geometry = self._tool_geometry()
+        if geometry is None or self.p.clearance <= 0:
+            return q
+        way = [kin.fk(q_now + s * (q - q_now)) @ T_tcp_obj for s in (0.0, 0.25, 0.5, 0.75)]
+        lift = clearance_lift(geometry[0], [*way, T_goal], geometry[1], self.p.clearance)
+        if lift <= 0:
+            return q
+        self.lifted_ticks += 1  # the error stays measured against the goal as asked
+        self.max_lift = max(self.max_lift, lift)
+        last = self.lifts[-1] if self.lifts else None
+        if last is not None and now - last["until"] < 0.2:
+            last["until"], last["most"] = now, max(last["most"], lift)
+        else:
+            self.lifts.append({"t": now, "until": now, "most": lift})
+        raised = T_goal.copy()
+        raised[2, 3] += lift
+        try:
+            return kin.ik_nearest(raised @ np.linalg.inv(T_tcp_obj), q_now)
+        except Exception as exc:
+            self.message = f"raised goal unreachable: {exc}"
+            return None
 
     def _true_tool_pose(self) -> np.ndarray | None:
         svc = self.b.rt.services.get("tracking")
@@ -286,6 +308,14 @@ class ServoJob(SteppedJob):
                 None if self.reference is None else round(float(self.reference), 3)
             ),
             "max_clearance_lift_cm": round(100 * self.max_lift, 2),
+            "clearance_lifts": [  # when, to line up with the run's events
+                {
+                    "t": round(e["t"], 2),
+                    "until": round(e["until"], 2),
+                    "cm": round(100 * e["most"], 1),
+                }
+                for e in self.lifts[:40]
+            ],
             "perturbations": per,
         }
         if self.true_errors:
