@@ -488,6 +488,30 @@ def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, wr
         assert metrics["simulator"]["held_object_in_table"] == 0
 
 
+def test_a_place_found_taken_by_touch_is_avoided_by_the_next_put_back(write, tmp_path):
+    """Contact well above the table (here: the hand believes the iron 6 cm higher than it
+    is, as if it stood on something) marks that footprint taken; the retry's free spot
+    keeps clear of it instead of touching down on the same thing again."""
+    run, result, _metrics, events = _iron_run(
+        write,
+        tmp_path,
+        """
+        - grasp: {object: clothes_iron, look: false}
+        - bias_held_for_test: {dz: 0.06}
+        - selector: {children: [{place: {onto: table}}, {place: {onto: table}}]}
+        """,
+    )
+    assert result.exit_code != 0  # the bias stays: every spot "touches" early
+    occupied = [e for e in events if e["event"] == "spot_occupied"]
+    moved = [e for e in events if e["event"] == "spot_taken"]
+    first = np.array(occupied[0]["xy"])
+    assert moved, "the second place kept the spot the first found taken"
+    chose = np.array(moved[-1]["chose"])
+    assert np.linalg.norm(chose - first) > 0.08  # clear of the iron's own footprint there
+    assert any(np.linalg.norm(np.array(e["xy"]) - chose) < 1e-3 for e in occupied)
+    assert len(run.runtime.services["occupied_spots"]) == len(occupied)
+
+
 @pytest.mark.parametrize("misplaced", [False, True])
 def test_no_grasp_where_tracked_looks_before_giving_up(misplaced, write, tmp_path):
     """No grasp on the object as tracked (a sampler made too strict here): the wrist

@@ -808,6 +808,17 @@ def free_spot(
     return None
 
 
+OCCUPIED_FOR_S = 120.0  # how long a place a touch-down found taken stays taken
+
+
+def occupied_points(spots: list[tuple[float, np.ndarray]], now: float) -> np.ndarray:
+    """The footprints (world points, (N, 3)) of table places a touch-down found taken in
+    the last ``OCCUPIED_FOR_S`` seconds (see ``Place``): obstacles for ``free_spot`` that
+    tracking does not show."""
+    recent = [pts for t, pts in spots if now - t < OCCUPIED_FOR_S]
+    return np.vstack(recent) if recent else np.zeros((0, 3))
+
+
 @behavior
 class Place(JobBehaviour):
     type_name = "place"
@@ -863,7 +874,8 @@ class Place(JobBehaviour):
         bounds = model.extent_xy(5.0)
         others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
         others = others[others[:, 2] > model.table_z + 0.005]
-        spot = free_spot(local, others, xy, yaw, bounds)
+        taken = occupied_points(self.rt.services.get("occupied_spots", []), self.rt.clock.now())
+        spot = free_spot(local, np.vstack([others, taken]), xy, yaw, bounds)
         if spot is None:
             raise JobFailed(f"no clear spot on the table for {name} near {np.round(xy, 3)}")
         if np.linalg.norm(spot - xy) > 1e-9:
@@ -913,6 +925,7 @@ class Place(JobBehaviour):
         # the table any yaw will do, the scan's first
         turns = (0.0, math.pi) if p.onto != "table" else (0.0, math.pi, math.pi / 2, -math.pi / 2)
         self._name, self._on = name, p.onto
+        self._local, self._support = local, support
         self._goals: list[np.ndarray] = []
         attempts = []
         q_now = robot.state().q
@@ -937,6 +950,18 @@ class Place(JobBehaviour):
             raise JobFailed(f"no reachable way to put {name} on {p.onto}")
         self._goal = self._goals[0]
         return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs)
+
+    def _remember_taken(self, k: int, early: float) -> None:
+        """A touch-down on the table met something well above it: that place is taken
+        by something tracking does not show there. Seen (iron run i20): the jigsaw's
+        estimate 22 cm off its truth, the free spot chosen on the real jigsaw, and the
+        put-back touched it 9.9 cm up three times in a row. Until ``OCCUPIED_FOR_S``, the
+        footprint tried there is an obstacle for the next free spot."""
+        T = self._goals[k]
+        pts = self._local @ T[:3, :3].T + T[:3, 3]
+        pts[:, 2] = self._support + early  # above the table: kept by the height filter
+        self.rt.services.setdefault("occupied_spots", []).append((self.rt.clock.now(), pts))
+        self.emit("spot_occupied", object=self._name, xy=T[:2, 3].round(3).tolist())
 
     def _steps(
         self,
@@ -969,6 +994,8 @@ class Place(JobBehaviour):
                     q = hit.get("q_contact", robot.state().q)
                     early = float(robot.kin.fk(q)[2, 3] - T_tcp[2, 3])
                     if early > p.max_early_contact:
+                        if self._on == "table":
+                            self._remember_taken(k, early)
                         return (
                             f"touched something {100 * early:.1f} cm above the surface "
                             "under the goal: not released there"
