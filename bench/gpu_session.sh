@@ -67,7 +67,7 @@ elif [ "$STAGE" = ab ]; then
     echo "gsplat build: $(( $(date +%s) - t0 )) s"
   } 2>&1 | tee "$OUT/setup.txt"
   for round in $(seq "${ROUNDS:-1}"); do  # interleaved: the host's speed drifts
-    for it in 8 4; do
+    for it in ${ITS:-8 4}; do  # ITS: the iteration counts to time
       echo "round $round, $it iterations" | tee -a "$OUT/ab.txt"
       (cd "$BASE" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
         --frames 30 --width 320 --iterations $it --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /') \

@@ -220,7 +220,9 @@ def test_a_lost_object_is_relocalised_by_the_recovery_subtree(write, tmp_path):
               - oracle_model: {}
               - track: {rate_hz: 5}
               - wait: {duration: 0.5}
-              - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
+              # 34 cm and 140 degrees: out of the optimiser's reach (a shorter jump, 20
+              # cm, it followed by itself on some float roundings and not on others)
+              - teleport_for_test: {label: clothes iron, xy: [-0.28, 0.36], yaw: 2.0}
               - wait: {duration: 1.2}
               - subtree: {file: recover_tracking, name: recover, args: {object: clothes_iron}}
               - tracking_ok: {object: clothes_iron}
@@ -257,7 +259,7 @@ def test_look_around_finds_a_lost_object_from_wrist_views(write, tmp_path):
               - oracle_model: {}
               - track: {rate_hz: 5, auto_relocalize: false}
               - wait: {duration: 0.5}
-              - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
+              - teleport_for_test: {label: clothes iron, xy: [-0.28, 0.36], yaw: 2.0}
               - wait: {duration: 1.5}
               - look_around: {objects: [clothes_iron], views: 4}
               - tracking_ok: {object: clothes_iron, allow_uncertain: true}
