@@ -875,7 +875,9 @@ class Place(JobBehaviour):
         others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
         others = others[others[:, 2] > model.table_z + 0.005]
         taken = occupied_points(self.rt.services.get("occupied_spots", []), self.rt.clock.now())
-        spot = free_spot(local, np.vstack([others, taken]), xy, yaw, bounds)
+        # out to 48 cm: with places found taken by touch (their footprints turned four
+        # ways) a 24 cm search found nothing left (run i21)
+        spot = free_spot(local, np.vstack([others, taken]), xy, yaw, bounds, rings=12)
         if spot is None:
             raise JobFailed(f"no clear spot on the table for {name} near {np.round(xy, 3)}")
         if np.linalg.norm(spot - xy) > 1e-9:
