@@ -962,7 +962,10 @@ class Place(JobBehaviour):
         T = self._goals[k]
         pts = self._local @ T[:3, :3].T + T[:3, 3]
         pts[:, 2] = self._support + early  # above the table: kept by the height filter
-        self.rt.services.setdefault("occupied_spots", []).append((self.rt.clock.now(), pts))
+        now = self.rt.clock.now()
+        spots = self.rt.services.setdefault("occupied_spots", [])
+        spots[:] = [(t, p) for t, p in spots if now - t < OCCUPIED_FOR_S]  # a long run's
+        spots.append((now, pts))
         self.emit("spot_occupied", object=self._name, xy=T[:2, 3].round(3).tolist())
 
     def _steps(

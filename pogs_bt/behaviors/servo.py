@@ -129,7 +129,6 @@ class ServoJob(SteppedJob):
         self.adopted_ticks = 0  # ticks that took the tracked grip
         self.confidences: list[float] = []  # the tool's, each tick (for the summary)
         self.reference: float | None = None
-        self.max_lift = 0.0
         self.lifts: list[dict] = []  # episodes of raised goals: when, until, most (m)
         self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
 
@@ -258,7 +257,6 @@ class ServoJob(SteppedJob):
         if lift <= 0:
             return q
         self.lifted_ticks += 1  # the error stays measured against the goal as asked
-        self.max_lift = max(self.max_lift, lift)
         last = self.lifts[-1] if self.lifts else None
         if last is not None and now - last["until"] < 0.2:
             last["until"], last["most"] = now, max(last["most"], lift)
@@ -307,7 +305,9 @@ class ServoJob(SteppedJob):
             "tool_reference_confidence": (
                 None if self.reference is None else round(float(self.reference), 3)
             ),
-            "max_clearance_lift_cm": round(100 * self.max_lift, 2),
+            "max_clearance_lift_cm": round(
+                100 * max((e["most"] for e in self.lifts), default=0.0), 2
+            ),
             "clearance_lifts": [  # when, to line up with the run's events
                 {
                     "t": round(e["t"], 2),

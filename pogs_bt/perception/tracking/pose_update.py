@@ -56,14 +56,32 @@ class PoseFrame:
 
     @classmethod
     def of(cls, poses: list[np.ndarray], scan_poses: list[np.ndarray]) -> PoseFrame:
-        q_pose = np.stack([rotmat_to_quat(P[:3, :3]) for P in poses])
+        return ScanPoses.of(scan_poses).frame(poses)
+
+
+@dataclass(frozen=True)
+class ScanPoses:
+    """What of the objects' scan poses every :class:`PoseFrame` needs, made once (a
+    tracker makes a frame per optimisation and per render)."""
+
+    inverse: np.ndarray  # (G, 4, 4): e -> e * q_scan^-1
+    origin: np.ndarray  # (G, 3)
+
+    @classmethod
+    def of(cls, scan_poses: list[np.ndarray]) -> ScanPoses:
         q_scan = np.stack([rotmat_to_quat(T[:3, :3]) for T in scan_poses])
-        scan_inverse = right_matrix(q_scan * np.array([1.0, -1.0, -1.0, -1.0]))
         return cls(
-            left_matrix(q_pose) @ scan_inverse,  # q * e * q0^-1 = L(q) R(q0^-1) e
+            right_matrix(q_scan * np.array([1.0, -1.0, -1.0, -1.0])),
+            np.stack([T[:3, 3] for T in scan_poses]),
+        )
+
+    def frame(self, poses: list[np.ndarray]) -> PoseFrame:
+        q_pose = np.stack([rotmat_to_quat(P[:3, :3]) for P in poses])
+        return PoseFrame(
+            left_matrix(q_pose) @ self.inverse,  # q * e * q0^-1 = L(q) R(q0^-1) e
             np.stack([P[:3, :3] for P in poses]),
             np.stack([P[:3, 3] for P in poses]),
-            np.stack([T[:3, 3] for T in scan_poses]),
+            self.origin,
         )
 
 

@@ -51,8 +51,8 @@ from pogs_bt.perception.tracking.pose_update import (
     HostAdam,
     ObjectMotion,
     PoseFrame,
+    ScanPoses,
     object_motion,
-    quat_exp,
 )
 from pogs_bt.perception.tracking.render_loss import (
     LossWeights,
@@ -61,7 +61,6 @@ from pogs_bt.perception.tracking.render_loss import (
     composite_loss_autograd,
 )
 from pogs_bt.perception.tracking.se3 import (
-    ROTATION,
     exp_so3,
     extrapolate,
     right_matrix,
@@ -269,6 +268,7 @@ class Tracker:
             self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
         )
         self.T0 = [o.T_world_obj.copy() for o in objects]
+        self._scan = ScanPoses.of(self.T0)
         # constants made once, that place every Gaussian with its object's motion in one
         # matmul each for means and rotations (see _gaussians_eager): row n of
         # _place_means holds Gaussian n's homogeneous scan position in its object's
@@ -433,32 +433,32 @@ class Tracker:
     def _pose_frame(self, poses: list[np.ndarray]) -> PoseFrame:
         """On the host: the per-object math is a few numbers (G objects), and each op on
         a GPU would cost a kernel launch both ways, as much as one over the whole image."""
-        return PoseFrame.of(poses, self.T0)
+        return self._scan.frame(poses)
+
+    def _packed(self, motions: list[ObjectMotion]) -> tuple[np.ndarray, np.ndarray]:
+        """B motions as :meth:`_gaussians_eager` takes them, on the host: ``[R | t]``
+        transposed per object (B, 4G, 3) and the quaternions (B, 4G, 1)."""
+        B, G = len(motions), self.G
+        Rt = np.stack([np.concatenate([m.R, m.t[..., None]], axis=2) for m in motions])
+        RtT = Rt.transpose(0, 1, 3, 2).reshape(B, 4 * G, 3)
+        return RtT, np.stack([m.q for m in motions]).reshape(B, 4 * G, 1)
+
+    def _on_device(self, a: np.ndarray, grad: bool = False) -> torch.Tensor:
+        x = torch.from_numpy(np.ascontiguousarray(a)).to(self.device, self.means0.dtype)
+        return x.requires_grad_() if grad else x
 
     def _placement(
         self, motion: ObjectMotion, grad: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The objects' motion on the device, as :meth:`_gaussians_eager` takes it:
-        ``[R | t]`` transposed per object (4G, 3) and the quaternions (4G, 1); leaves
-        that collect the loss' gradient with ``grad``."""
-        G = self.G
-        Rt = np.concatenate([motion.R, motion.t[..., None]], axis=2)  # (G, 3, 4)
-        dt = self.means0.dtype
-        out = []
-        for a in (Rt.transpose(0, 2, 1).reshape(4 * G, 3), motion.q.reshape(4 * G, 1)):
-            x = torch.from_numpy(np.ascontiguousarray(a)).to(self.device, dt)
-            out.append(x.requires_grad_() if grad else x)
-        return out[0], out[1]
+        """One motion on the device (4G, 3) and (4G, 1); leaves that collect the loss'
+        gradient with ``grad``."""
+        RtT, q = self._packed([motion])
+        return self._on_device(RtT[0], grad), self._on_device(q[0], grad)
 
     def _placements(self, motions: list[ObjectMotion]) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`_placement` of B motions, stacked: (B, 4G, 3) and (B, 4G, 1)."""
-        G, dt = self.G, self.means0.dtype
-        Rt = np.stack([np.concatenate([m.R, m.t[..., None]], axis=2) for m in motions])
-        RtT = Rt.transpose(0, 1, 3, 2).reshape(len(motions), 4 * G, 3)
-        q = np.stack([m.q.reshape(4 * G, 1) for m in motions])
-        return tuple(
-            torch.from_numpy(np.ascontiguousarray(a)).to(self.device, dt) for a in (RtT, q)
-        )
+        RtT, q = self._packed(motions)
+        return self._on_device(RtT), self._on_device(q)
 
     @staticmethod
     def _placement_grad(
@@ -480,13 +480,13 @@ class Tracker:
         self,
         obs: Observation,
         placement: tuple[torch.Tensor, torch.Tensor],
-        weights: bool = True,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The objects alone, moved by ``placement`` (:meth:`_placement`): blended values
-        (H, W, F + G: features, then, with ``weights``, each object's weight), alpha and
-        blend-weighted depth sum (H, W). The loss needs no weights: without them gsplat
+    ) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
+        """What the loss needs of the objects alone, moved by ``placement``
+        (:meth:`_placement`): blended features (H, W, F; None without), alpha and
+        blend-weighted depth sum (H, W). No per-object weights: without them gsplat
         blends F + 1 channels (17 with 16 features, a count it has kernels for) instead
-        of padding F + G + 1 to 32.
+        of padding F + G + 1 to 32 (the assessment's render, :meth:`_render_sets`,
+        carries them).
 
         Written for few tensor ops on the device (each costs a kernel launch forward and
         backward, which on a GPU outweighs the arithmetic): the per-object motion is made
@@ -504,7 +504,7 @@ class Tracker:
             cam.K[None],
             cam.width,
             cam.height,
-            features=self._values if weights else self.feats,
+            features=self.feats,
             backend=self.backend,
             layer=self.cfg.layer,
             expected_depth=False,
@@ -613,19 +613,18 @@ class Tracker:
         for _ in range(iterations):
             motion = object_motion(frame, x[:, :3], x[:, 3:])
             placement = self._placement(motion, grad=True)
-            loss = self._loss(obs, *self._raster(obs, placement, weights=False))
+            loss = self._loss(obs, *self._raster(obs, placement))
             if not loss.requires_grad:  # nothing of the moving objects is in view
                 break
             loss.backward()
             adam.step(x, motion.backward(*self._placement_grad(placement)) * keep)
-        q_update, _ = quat_exp(x[:, :3])
         out = []
         for g, P in enumerate(poses):
             if g not in moving:
                 out.append(P)
                 continue
             D = np.eye(4)
-            D[:3, :3] = np.einsum("kij,i,j->k", ROTATION, q_update[g], q_update[g]).reshape(3, 3)
+            D[:3, :3] = exp_so3(x[g, :3])
             D[:3, 3] = x[g, 3:]
             out.append(P @ D)
         return out, float(loss.item())
