@@ -2,7 +2,7 @@ mission: scan_and_train
 description: >
   The POGS scene model end to end in the simulator: the wrist camera scans the scene
   (stereo depth, poses from kinematics, simulated detector masks), then one job trains
-  the splat with colour-and-gradient teacher features, fits the grouping field to the
+  the splat with colour-and-texture teacher features, fits the grouping field to the
   masks, clusters the Gaussians into objects with automatic frames and labels, and a
   language query picks one. The run directory gets the model (model/), a picture
   (model/scene.png: captured | rendered | objects) and metrics.json (held-out PSNR,
@@ -15,7 +15,7 @@ params:
   miss_rate: 0.0     # simulated detector errors: masks missed,
   edge_px: 0         # edges eroded (-) or dilated (+),
   merge_rate: 0.0    # touching masks merged
-  encoder: colour_gradient  # teacher features: colour_gradient, rgb (the paper's "No DINO"), dinov2
+  encoder: colour_texture  # teacher features: colour_texture, rgb (the paper's "No DINO"), dinov2
 world: {backend: sim, scene: "${scene}"}
 executive: {rate_hz: 20, max_duration_s: 900}
 tree:

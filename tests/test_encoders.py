@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
-from pogs_bt.perception.encoders import ColourGradientEncoder, FeaturePCA, RGBEncoder, make_encoder
+from pogs_bt.perception.encoders import (
+    ColourGradientEncoder,
+    ColourTextureEncoder,
+    FeaturePCA,
+    RGBEncoder,
+    make_encoder,
+)
 
 
 def _texture(seed: int, size: int = 64, stripes: bool = True) -> np.ndarray:
@@ -18,7 +25,11 @@ def _texture(seed: int, size: int = 64, stripes: bool = True) -> np.ndarray:
     return np.clip(img, 0, 1)
 
 
-@pytest.mark.parametrize("encoder", [RGBEncoder(), ColourGradientEncoder()], ids=["rgb", "cg"])
+@pytest.mark.parametrize(
+    "encoder",
+    [RGBEncoder(), ColourTextureEncoder(), ColourGradientEncoder()],
+    ids=["rgb", "ct", "cg"],
+)
 def test_encoders_give_a_map_at_their_stride(encoder):
     out = encoder.encode(np.random.default_rng(0).random((72, 128, 3)).astype(np.float32))
     assert out.shape[:2] == (72 // encoder.stride, 128 // encoder.stride)
@@ -27,7 +38,8 @@ def test_encoders_give_a_map_at_their_stride(encoder):
 
 def test_colour_gradient_tells_texture_apart_where_colour_cannot():
     striped, flat = _texture(0, stripes=True), _texture(0, stripes=False)
-    for enc, should_differ in ((RGBEncoder(), False), (ColourGradientEncoder(), True)):
+    cases = ((RGBEncoder(), False), (ColourTextureEncoder(), True), (ColourGradientEncoder(), True))
+    for enc, should_differ in cases:
         a = enc.encode(striped)[4:-4, 4:-4].reshape(-1, enc.encode(striped).shape[-1]).mean(0)
         b = enc.encode(flat)[4:-4, 4:-4].reshape(-1, a.shape[0]).mean(0)
         gap = float(np.linalg.norm(a - b))
@@ -41,6 +53,40 @@ def test_stripe_orientation_is_encoded():
     a = enc.encode(vertical)[4:-4, 4:-4].mean((0, 1))
     b = enc.encode(horizontal)[4:-4, 4:-4].mean((0, 1))
     assert np.linalg.norm(a - b) > 0.2
+
+
+def _blotches(seed: int = 0, size: int = 128) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.random((size, size, 3)).astype(np.float32), (0, 0), 2)
+    return np.clip((img - 0.5) * 4 + 0.5, 0, 1)
+
+
+def test_colour_texture_features_turn_with_the_surface():
+    """A Gaussian keeps the feature it was trained with while its object turns on the
+    table: the feature of a surface point does not depend on which way the image of it
+    is turned. colour_gradient's does (its orientation channels), which is why it stopped
+    being the default (the tracked objects fitted best half turned round)."""
+    img = _blotches()
+    turned = np.ascontiguousarray(np.rot90(img))
+    inner = (slice(4, -4), slice(4, -4))
+    for enc, invariant in ((ColourTextureEncoder(), True), (ColourGradientEncoder(), False)):
+        a, b = np.rot90(enc.encode(img))[inner], enc.encode(turned)[inner]
+        rel = float(np.abs(a - b).mean() / np.abs(b).mean())
+        assert (rel < 1e-4) is invariant, (enc.name, rel)
+    # a turn by 30 degrees (resampled, so only nearly the same)
+    enc = ColourTextureEncoder()
+    M = cv2.getRotationMatrix2D((64, 64), 30, 1)
+    fa, fb = enc.encode(img), enc.encode(cv2.warpAffine(img, M, (128, 128)))
+    fa_turned = cv2.warpAffine(fa, cv2.getRotationMatrix2D((16, 16), 30, 1), (32, 32))
+    c = slice(10, 22)
+    assert np.abs(fa_turned - fb)[c, c].mean() < 0.15 * np.abs(fb[c, c]).mean()
+
+
+def test_the_offline_default_is_colour_texture():
+    from pogs_bt.perception.scene_model import SceneModelConfig
+
+    assert SceneModelConfig().encoder == "colour_texture"
+    assert make_encoder("colour_texture").name == "colour_texture"
 
 
 def test_pca_reduces_saves_and_loads(tmp_path):

@@ -181,6 +181,41 @@ def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
     assert tr.state == "tracking"  # 0.32 is confident for this object, not for a box
 
 
+def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
+    """Geometry alone took a look-alike (the jigsaw found inside the shelf's footprint at
+    0.48): where the model's features explained the object at the start, a pose whose
+    features do not is not the object, however well its depth fits; with a model whose
+    features never did, geometry alone decides."""
+    clock, world, model = setup
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    g = next(i for i, t in enumerate(tracker.tracks) if t.name == "jigsaw")
+    tr = tracker.tracks[g]
+    c = tracker.cfg
+    assert tr.reference_features >= c.feature_evidence_min  # oracle colours explain it
+    obs = _frame(clock, world, tracker)
+    truth = sim_truth_fn(model, world)()
+    right = [truth[t.name] for t in tracker.tracks]
+    inside_shelf = [T.copy() for T in right]
+    shelf = truth["shelf"]
+    inside_shelf[g][:2, 3] = shelf[:2, 3] + [-0.08, -0.08]
+    ev_right = tracker._assess(obs, right)[g]
+    ev_wrong = tracker._assess(obs, inside_shelf)[g]
+    assert not tracker._unlike(tr, ev_right), ev_right
+    assert tracker._unlike(tr, ev_wrong), ev_wrong
+
+    # confident by geometry but unlike: uncertain, then lost after lost_after frames
+    tr.state, tr.low_frames = TRACKING, 0
+    looks_fine = {**ev_wrong, "confidence": 0.9, "visible": 1.0}
+    for k in range(c.lost_after):
+        tracker._update_state(tr, looks_fine, 0.0)
+        assert tr.state == (LOST if k == c.lost_after - 1 else "uncertain"), (k, tr.state)
+    # a model whose features never explained the object: geometry decides
+    tr.state, tr.low_frames, tr.reference_features = TRACKING, 0, 0.1
+    tracker._update_state(tr, looks_fine, 0.0)
+    assert tr.state == TRACKING
+
+
 def _turned_in_the_fingers(with_axis: bool) -> tuple[float, int]:
     """The drill lifted (its motion the hint), then turned 30 degrees about its grip axis
     in one frame and held there: the rotation error (degrees) after four more frames,

@@ -66,7 +66,8 @@ class Train(JobBehaviour):
             None, gt=0, le=1, description="Override the preset's image scale."
         )
         encoder: str = Field(
-            "colour_gradient", description="Visual features: colour_gradient, rgb or dinov2."
+            "colour_texture",
+            description="Visual features: colour_texture, rgb, dinov2 (or colour_gradient).",
         )
         feature_dim: int = Field(16, ge=1, le=128, description="Stored feature channels (PCA).")
         grouping_steps: int = Field(300, ge=1, description="Grouping-field training steps.")

@@ -5,10 +5,18 @@ stride, (H / stride, W / stride, C). The splat distils these maps; live frames a
 encoded the same way and projected with the same saved PCA basis.
 
 * ``rgb``: colour only (CIE Lab), the paper's "No DINO" ablation.
-* ``colour_gradient``: the offline default: colour and oriented gradient energy at three
-  scales (Gaussian derivative filters, orientation as doubled-angle cos/sin weighted by
-  magnitude), so two surfaces of the same colour but different texture differ, which
-  colour alone cannot tell apart. Needs no weights.
+* ``colour_texture``: the offline default: chromaticity, damped lightness and texture
+  energy of log intensity at three scales, none of which changes when the surface
+  turns in the image or a side turns into the light (see the class), so two surfaces
+  of the same colour but different texture differ, which colour alone cannot tell
+  apart. Needs no weights.
+* ``colour_gradient``: the earlier default, kept for models trained with it: the same
+  but with the dominant orientation itself (doubled-angle cos/sin). Measured against
+  tracking (2026-12-18): a feature fixed in image orientation no longer matches a
+  Gaussian's stored one once the object turns on the table (the jigsaw turned 60-100
+  degrees: feature gain 0.00-0.02 at its true pose), and the doubled angle is exactly
+  the same for a half turn, so the object turned half round fitted as well or better
+  (0.19-0.21). Both objects of iron_shelf were tracked half turned for minutes.
 
 * ``dinov2``: DINOv2 patch features from local weights (:class:`DinoV2Encoder`).
 """
@@ -76,10 +84,64 @@ class ColourGradientEncoder(Encoder):
         return _pool(np.concatenate(channels, axis=-1), self.stride).astype(np.float32)
 
 
+@dataclass
+class ColourTextureEncoder(Encoder):
+    """Colour and texture of the surface itself, at ``sigmas`` (px).
+
+    A Gaussian keeps the feature it was trained with wherever its object goes, so the
+    feature must not change when the object turns on the table: neither with the way
+    its image is turned nor with the light on it (a side turned towards the light is
+    brighter; Lambertian shading multiplies the albedo). Per scale:
+
+    * chromaticity (rgb / (r + g + b)): unchanged by a multiplicative shade;
+    * lightness (Lab L), damped by ``lightness_weight``: it tells a white object from a
+      grey one, but a side's shade changes it by up to 2.5x;
+    * texture of log intensity (a shade is an offset there): gradient energy (mean
+      magnitude), how much of it has one orientation (the structure tensor's coherence:
+      1 for stripes whichever way they run, 0 for isotropic noise) times that energy,
+      and blob energy (mean magnitude of the scale-normalised Laplacian).
+
+    Each is unchanged by a turn of the image; a half turn is then told by *where* the
+    colour and texture lie, not by their direction or brightness."""
+
+    stride: int = 4
+    sigmas: tuple[float, ...] = (1.0, 2.0, 4.0)
+    lightness_weight: float = 0.3
+    chroma_weight: float = 3.0
+    name: str = "colour_texture"
+
+    def encode(self, rgb: np.ndarray) -> np.ndarray:
+        rgb = np.clip(rgb, 0, 1).astype(np.float32)
+        total = rgb.sum(-1, keepdims=True)
+        chroma = rgb / (total + 0.03)  # the floor: black is noise, not a colour
+        lightness = _lab(rgb)[..., :1]
+        log_i = np.log(total[..., 0] / 3.0 + 0.02)
+        channels = []
+        for s in self.sigmas:
+            k = int(2 * round(3 * s) + 1)
+            colour = cv2.GaussianBlur(np.concatenate([chroma, lightness], -1), (k, k), s)
+            colour *= np.array([self.chroma_weight] * 3 + [self.lightness_weight], np.float32)
+            g = cv2.GaussianBlur(log_i, (k, k), s)
+            gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) * s
+            gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) * s
+            lap = cv2.Laplacian(g, cv2.CV_32F, ksize=3) * s * s
+            mag = np.sqrt(gx * gx + gy * gy)
+            tensor = np.stack([mag, gx * gx - gy * gy, 2 * gx * gy, mag * mag, np.abs(lap)], -1)
+            pooled = cv2.GaussianBlur(tensor, (k, k), s)
+            coherence = np.hypot(pooled[..., 1], pooled[..., 2]) / (pooled[..., 3] + 1e-6)
+            energy = np.stack([pooled[..., 0], coherence * pooled[..., 0], pooled[..., 4]], -1)
+            channels += [colour, 0.5 * energy]
+        return _pool(np.concatenate(channels, axis=-1), self.stride).astype(np.float32)
+
+
 def make_encoder(name: str, **kwargs: object) -> Encoder:
     if name == "dinov2":
         return DinoV2Encoder(**kwargs)  # type: ignore[arg-type]
-    encoders = {"rgb": RGBEncoder, "colour_gradient": ColourGradientEncoder}
+    encoders = {
+        "rgb": RGBEncoder,
+        "colour_texture": ColourTextureEncoder,
+        "colour_gradient": ColourGradientEncoder,
+    }
     if name not in encoders:
         raise KeyError(
             f"unknown encoder '{name}'; available: {sorted([*encoders, 'dinov2'])} "

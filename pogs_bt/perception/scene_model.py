@@ -41,7 +41,7 @@ STAGE_SHARE = {"features": 0.05, "splat": 0.70, "grouping": 0.20, "objects": 0.0
 
 @dataclass
 class SceneModelConfig:
-    encoder: str = "colour_gradient"
+    encoder: str = "colour_texture"
     encoder_options: dict[str, Any] = field(default_factory=dict)
     feature_dim: int = 16
     splat: TrainConfig = field(default_factory=make_config)

@@ -167,6 +167,11 @@ class TrackerConfig:
     # then it is on or inside the other (a shoe in its rack; see Tracker._overlap)
     inside_step: float = 0.006
     rest_radius: float = 0.05  # m: an object put on another rests there until either moves this far
+    # appearance as evidence (see Tracker._unlike): where an object's features at the start
+    # explained its pixels at least this well (feature gain) ...
+    feature_evidence_min: float = 0.3
+    # ... a pose whose features explain them under this fraction of that is not the object
+    features_of_reference: float = 0.25
     seed: int = 0
 
 
@@ -218,6 +223,9 @@ class ObjectTrack:
     # starts a turn search; a level the object always fits at does not
     recent: float = 0.0
     searched_at: int = -100  # the tracker's frame count at the last turn search
+    # the feature gain at the start (see reference): how well this model's appearance
+    # explains the object where it is
+    reference_features: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -1079,15 +1087,34 @@ class Tracker:
             tr.T_prev = tr.T_world_obj  # hold still while out of sight
             return
         confident, lost_below = self.thresholds(tr)
-        if tr.confidence >= confident:
+        unlike = tr.name not in self._hinted and self._unlike(tr, ev)
+        if tr.confidence >= confident and not unlike:
             tr.state, tr.low_frames = TRACKING, 0
-        elif tr.confidence < lost_below:
+        elif tr.confidence < lost_below or unlike:
             tr.low_frames += 1
             tr.state = LOST if tr.low_frames >= c.lost_after else UNCERTAIN
             if tr.state == LOST:
                 tr.losses += 1
         else:
             tr.state, tr.low_frames = UNCERTAIN, 0
+
+    def _unlike(self, tr: ObjectTrack, ev: dict[str, float]) -> bool:
+        """Does this pose's appearance say it is not the object? Its features explain its
+        pixels under ``features_of_reference`` of how well they did at the start, for an
+        object whose features did explain it then (``feature_evidence_min``; a model whose
+        features never do, e.g. one of the earlier ``colour_gradient`` encoder, is judged
+        by geometry alone).
+
+        Geometry alone took a look-alike: the jigsaw lost in iron run i21 was found inside
+        the shelf's footprint, its front face on the shelf's legs, 50 cm from where it
+        stood, at 0.48 confidence (the truth 0.59), and kept there as `tracking` for 60
+        s. Replayed with a colour_texture model: feature gain 0.00 there, 0.57 at the
+        true pose, 0.43-0.67 at true poses turned any way."""
+        c = self.cfg
+        return (
+            tr.reference_features >= c.feature_evidence_min
+            and ev.get("features", 1.0) < c.features_of_reference * tr.reference_features
+        )
 
     def thresholds(self, tr: ObjectTrack) -> tuple[float, float]:
         """(confident, lost_below) for this object, scaled by its reference confidence.
@@ -1259,7 +1286,9 @@ class Tracker:
                 poses = [t.T_world_obj for t in self.tracks]
                 held, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
                 held_ev = self._assess(obs, held)[g]
-                if held_ev["confidence"] + c.relocalize_margin >= best_conf:
+                if held_ev["confidence"] + c.relocalize_margin >= best_conf and not self._unlike(
+                    tr, held_ev
+                ):
                     best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
             if found:
@@ -1290,7 +1319,8 @@ class Tracker:
         for g in gs:
             tr, ev = self.tracks[g], evidence[g]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
-            out[tr.name] = ok = ev["visible"] >= c.min_visible and ev["confidence"] >= accept
+            ok = ev["visible"] >= c.min_visible and ev["confidence"] >= accept
+            out[tr.name] = ok = ok and not self._unlike(tr, ev)
             if ok:
                 tr.T_world_obj = tr.T_prev = refined[g]
                 tr.confidence, tr.evidence, tr.t = ev["confidence"], ev, obs.t
@@ -1376,6 +1406,8 @@ class Tracker:
         ev = self._assess(
             obs, [self._out_of_view(P) if h in clash else P for h, P in enumerate(refined)]
         )[g]
+        if self._unlike(tr, ev):
+            return  # its appearance says it is something else (see _unlike)
         if contenders:
             # each contender judged in this frame without this object: its track's
             # confidence comes from the tracking camera, and an estimate that had slid
@@ -1578,6 +1610,7 @@ class Tracker:
                 tr.T_world_obj = tr.T_prev = self.T0[g].copy()
             elif ev[g]["confidence"] >= self.cfg.lost_below:
                 tr.reference = ev[g]["confidence"]
+                tr.reference_features = ev[g]["features"]
                 confident, _ = self.thresholds(tr)
                 tr.state = TRACKING if tr.confidence >= confident else UNCERTAIN
             else:
@@ -1587,6 +1620,7 @@ class Tracker:
             if tr.name in found:
                 if found[tr.name]:
                     tr.reference = tr.confidence
+                    tr.reference_features = tr.evidence["features"]
                 else:
                     tr.state = LOST
         return {tr.name: tr.state == TRACKING for tr in self.tracks}
