@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -201,12 +202,16 @@ def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
     inside_shelf[g][:2, 3] = shelf[:2, 3] + [-0.08, -0.08]
     ev_right = tracker._assess(obs, right)[g]
     ev_wrong = tracker._assess(obs, inside_shelf)[g]
-    assert not tracker._unlike(tr, ev_right), ev_right
-    assert tracker._unlike(tr, ev_wrong), ev_wrong
+    assert not tracker._unlike(tr, ev_right, obs), ev_right
+    assert tracker._unlike(tr, ev_wrong, obs), ev_wrong
+    # another camera's view: appearance differs by view, the references do not apply
+    assert not tracker._unlike(tr, ev_wrong, dataclasses.replace(obs, source="wrist"))
 
     # confident by geometry but unlike: uncertain, then lost after lost_after frames
     tr.state, tr.low_frames = TRACKING, 0
     looks_fine = {**ev_wrong, "confidence": 0.9, "visible": 1.0}
+    tracker._update_state(tr, looks_fine, 0.0, appearance=False)  # a wrist frame
+    assert tr.state == TRACKING
     for k in range(c.lost_after):
         tracker._update_state(tr, looks_fine, 0.0)
         assert tr.state == (LOST if k == c.lost_after - 1 else "uncertain"), (k, tr.state)

@@ -200,6 +200,7 @@ class Observation:
     # (H, W) bool: pixels that may show objects; False where the robot is (self-filter).
     # None: all of them.
     valid: torch.Tensor | None = None
+    source: str = ""  # the camera's name (StereoFrame.camera)
 
 
 @dataclass
@@ -299,6 +300,7 @@ class Tracker:
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
+        self._start_source = ""  # the camera the tracker started on (see _same_view)
         # name -> (t, xyz, yaw or None, (radius m, yaw window deg)) of each refutation
         self._refuted: dict[str, list[tuple[float, np.ndarray, float | None, tuple]]] = {}
         # object -> (the object it was put on or in, where each was then: xy): see rests_on
@@ -418,6 +420,7 @@ class Tracker:
             pts,
             T,
             valid,
+            str(getattr(frame, "camera", "") or ""),
         )
 
     def _background(self, cam: Camera) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -848,7 +851,7 @@ class Tracker:
                 # continue (most of the jump is catching up with what the optimiser missed)
                 turned = g in self._turned
                 tr.T_prev, tr.T_world_obj = (poses[g] if turned else tr.T_world_obj), poses[g]
-            self._update_state(tr, evidence[g], obs.t)
+            self._update_state(tr, evidence[g], obs.t, self._same_view(obs))
             tr.steady = tr.steady + 1 if tr.state != LOST else 0
             tr.recent = tr.confidence if tr.steady <= 1 else 0.8 * tr.recent + 0.2 * tr.confidence
         self._resolve_overlaps()
@@ -1077,7 +1080,11 @@ class Tracker:
                 worse.state, worse.low_frames, worse.steady = LOST, 0, 0
                 worse.losses += 1
 
-    def _update_state(self, tr: ObjectTrack, ev: dict[str, float], t: float) -> None:
+    def _update_state(
+        self, tr: ObjectTrack, ev: dict[str, float], t: float, appearance: bool = True
+    ) -> None:
+        """``appearance``: the frame is from the camera the references were set in, so
+        the features may refute a pose (see :meth:`_unlike`)."""
         c = self.cfg
         tr.evidence, tr.confidence, tr.t = ev, ev["confidence"], t
         if tr.state == LOST:
@@ -1087,7 +1094,7 @@ class Tracker:
             tr.T_prev = tr.T_world_obj  # hold still while out of sight
             return
         confident, lost_below = self.thresholds(tr)
-        unlike = tr.name not in self._hinted and self._unlike(tr, ev)
+        unlike = appearance and tr.name not in self._hinted and self._appearance_refutes(tr, ev)
         if tr.confidence >= confident and not unlike:
             tr.state, tr.low_frames = TRACKING, 0
         elif tr.confidence < lost_below or unlike:
@@ -1098,18 +1105,31 @@ class Tracker:
         else:
             tr.state, tr.low_frames = UNCERTAIN, 0
 
-    def _unlike(self, tr: ObjectTrack, ev: dict[str, float]) -> bool:
-        """Does this pose's appearance say it is not the object? Its features explain its
-        pixels under ``features_of_reference`` of how well they did at the start, for an
-        object whose features did explain it then (``feature_evidence_min``; a model whose
-        features never do, e.g. one of the earlier ``colour_gradient`` encoder, is judged
-        by geometry alone).
+    def _same_view(self, obs: Observation) -> bool:
+        """Is ``obs`` from the camera the tracker started on (where the references were
+        set)? Appearance differs by view: the shelf seen from the wrist camera 42 cm
+        above it explained its pixels no better than the table (feature gain 0.00, 0.58
+        from the static camera)."""
+        return obs.source == self._start_source
+
+    def _unlike(self, tr: ObjectTrack, ev: dict[str, float], obs: Observation) -> bool:
+        """Does this pose's appearance say it is not the object? In a frame of the
+        starting camera (:meth:`_same_view`), its features explain its pixels under
+        ``features_of_reference`` of how well they did at the start, for an object whose
+        features did explain it then (``feature_evidence_min``; a model whose features
+        never do, e.g. one of the earlier ``colour_gradient`` encoder, is judged by
+        geometry alone).
 
         Geometry alone took a look-alike: the jigsaw lost in iron run i21 was found inside
         the shelf's footprint, its front face on the shelf's legs, 50 cm from where it
         stood, at 0.48 confidence (the truth 0.59), and kept there as `tracking` for 60
-        s. Replayed with a colour_texture model: feature gain 0.00 there, 0.57 at the
-        true pose, 0.43-0.67 at true poses turned any way."""
+        s. In a static replay of that layout with a colour_texture model of the scene:
+        feature gain 0.00 there, 0.57 at the true pose, 0.43-0.67 at true poses turned
+        any way."""
+        return self._same_view(obs) and self._appearance_refutes(tr, ev)
+
+    def _appearance_refutes(self, tr: ObjectTrack, ev: dict[str, float]) -> bool:
+        """The feature test of :meth:`_unlike`, for a frame of the starting camera."""
         c = self.cfg
         return (
             tr.reference_features >= c.feature_evidence_min
@@ -1287,7 +1307,7 @@ class Tracker:
                 held, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
                 held_ev = self._assess(obs, held)[g]
                 if held_ev["confidence"] + c.relocalize_margin >= best_conf and not self._unlike(
-                    tr, held_ev
+                    tr, held_ev, obs
                 ):
                     best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
@@ -1320,7 +1340,7 @@ class Tracker:
             tr, ev = self.tracks[g], evidence[g]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             ok = ev["visible"] >= c.min_visible and ev["confidence"] >= accept
-            out[tr.name] = ok = ok and not self._unlike(tr, ev)
+            out[tr.name] = ok = ok and not self._unlike(tr, ev, obs)
             if ok:
                 tr.T_world_obj = tr.T_prev = refined[g]
                 tr.confidence, tr.evidence, tr.t = ev["confidence"], ev, obs.t
@@ -1406,7 +1426,7 @@ class Tracker:
         ev = self._assess(
             obs, [self._out_of_view(P) if h in clash else P for h, P in enumerate(refined)]
         )[g]
-        if self._unlike(tr, ev):
+        if self._unlike(tr, ev, obs):
             return  # its appearance says it is something else (see _unlike)
         if contenders:
             # each contender judged in this frame without this object: its track's
@@ -1587,6 +1607,7 @@ class Tracker:
         fit there (moved since the scan: up to any yaw, anywhere on the table)."""
         for tr in self.tracks:
             tr.state = UNCERTAIN
+        self._start_source = obs.source
         poses, _ = self._optimise(
             obs,
             [t.T_world_obj for t in self.tracks],
