@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -512,6 +513,11 @@ def test_a_place_found_taken_by_touch_is_avoided_by_the_next_put_back(write, tmp
     assert np.linalg.norm(chose - first) > 0.08  # clear of the iron's own footprint there
     assert any(np.linalg.norm(np.array(e["xy"]) - chose) < 1e-3 for e in occupied)
     assert len(run.runtime.services["occupied_spots"]) == len(occupied)
+    # within one place, the candidate after a taken touch-down goes to another spot
+    # (not the same spot turned), holding the object all along
+    spots = [np.array(e["xy"]) for e in occupied]
+    assert len(spots) >= 3
+    assert all(np.linalg.norm(a - b) > 0.08 for a, b in itertools.pairwise(spots))
 
 
 @pytest.mark.parametrize("misplaced", [False, True])
@@ -546,3 +552,40 @@ def test_no_grasp_where_tracked_looks_before_giving_up(misplaced, write, tmp_pat
         assert look["found"] and look["used"], look
         assert "no antipodal grasp found" in grasp["why"] and not refuted, grasp
     assert run.world.gripper.width() > 0.05  # never closed
+
+
+def test_a_correction_is_judged_by_the_grasp_it_moves_fingers_swapped_the_same():
+    """The wrist camera saw the iron half turned from the static camera's estimate (run
+    i22, twice): about a grasp at its middle, that is the grasp as planned with the
+    fingers swapped; about a grasp 5 cm off the middle it moves the grasp 10 cm."""
+    import math
+
+    from pogs_bt.behaviors.manipulation import grasp_shift, same_grip_nearest
+    from pogs_bt.perception.tracking.se3 import rot_z
+
+    down = np.diag([1.0, -1.0, -1.0])  # top-down: tool z along world -z
+    centre = np.array([-0.5, 0.1, 0.06])
+    half = np.eye(4)
+    half[:3, :3] = rot_z(math.pi)
+    half[:3, 3] = centre - half[:3, :3] @ centre
+    grip = np.eye(4)
+    grip[:3, :3] = rot_z(0.3) @ down
+    grip[:3, 3] = centre + np.array([0.0, 0.0, 0.05])
+    moved, turned = grasp_shift(half, grip)
+    assert moved < 1e-9 and turned < 1e-6, (moved, turned)
+    off = grip.copy()
+    off[:3, 3] += [0.05, 0.0, 0.0]
+    moved, _ = grasp_shift(half, off)
+    assert moved == pytest.approx(0.10, abs=1e-9)
+    # a small turn stays a small turn (no swap), and the swapped grip is the nearer one
+    small = np.eye(4)
+    small[:3, :3] = rot_z(math.radians(10))
+    small[:3, 3] = centre - small[:3, :3] @ centre
+    assert grasp_shift(small, grip)[1] == pytest.approx(10.0, abs=1e-6)
+    swapped = same_grip_nearest(half @ grip, grip)
+    assert swapped[:3, 0] @ grip[:3, 0] > 0.99 and swapped[:3, 2] @ grip[:3, 2] > 0.99
+    # a side grasp turned half round about world up is not the same grasp
+    side = np.eye(4)
+    side[:3, :3] = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    side[:3, 3] = centre
+    assert grasp_shift(half, side)[1] > 170

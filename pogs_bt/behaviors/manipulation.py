@@ -217,6 +217,24 @@ class _Check(SteppedJob):
         return True
 
 
+def same_grip_nearest(T_world_tcp: np.ndarray, T_ref: np.ndarray) -> np.ndarray:
+    """``T_world_tcp`` or the same grip turned half round about the approach (tool z):
+    a parallel gripper's two fingers swap and it holds the same; whichever turns the
+    wrist less from ``T_ref`` (its closing axis, tool x, nearer ``T_ref``'s)."""
+    if float(T_world_tcp[:3, 0] @ T_ref[:3, 0]) >= 0.0:
+        return T_world_tcp
+    return T_world_tcp @ np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def grasp_shift(D: np.ndarray, T_world_tcp: np.ndarray) -> tuple[float, float]:
+    """How far (m) and how much (deg) a correction ``D`` of the object (world frame)
+    moves the grasp ``T_world_tcp`` planned on it, the fingers turned half round about
+    the approach counting as the same grasp."""
+    moved_to = same_grip_nearest(D @ T_world_tcp, T_world_tcp)
+    dt, dr = pose_error(moved_to, T_world_tcp)
+    return float(dt), float(np.degrees(dr))
+
+
 def _offset(T: np.ndarray, dz_world: float = 0.0, dz_tool: float = 0.0) -> np.ndarray:
     out = T.copy()
     out[:3, 3] += np.array([0.0, 0.0, dz_world]) + T[:3, 2] * dz_tool
@@ -301,13 +319,14 @@ class Grasp(JobBehaviour):
         max_correction: float = Field(
             0.05,
             gt=0,
-            description="A wrist look that finds the object farther than this (m) from "
-            "where the grasps were planned ends the grasp: a retry plans on the new pose.",
+            description="A wrist look that finds the object where the grasp it was planned "
+            "for moves farther than this (m) ends the grasp: a retry plans on the new pose.",
         )
         max_turn_deg: float = Field(
             20.0,
             gt=0,
-            description="The same for a look that finds the object turned more than this.",
+            description="The same for a look by which the grasp turns more than this (the "
+            "fingers turned half round about the approach count as the same grasp).",
         )
         max_empty_closes: int = Field(
             4,
@@ -341,6 +360,7 @@ class Grasp(JobBehaviour):
         self._look_missed = False  # the pre-grasp look did not find it where tracked
         self._replan: str | None = None  # the look found it away from the grasps' plan
         self._planned_on = np.eye(4)
+        self._look_grip: np.ndarray | None = None  # the TCP pose planned when the look ran
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
         model = self.rt.services["scene_model"]
@@ -443,11 +463,12 @@ class Grasp(JobBehaviour):
                 job = self.job
 
                 def corrected() -> np.ndarray:
-                    return self._correction @ T_planned
+                    return same_grip_nearest(self._correction @ T_planned, T_planned)
 
                 looking: list[Step] = []
                 if look is not None and look_q is not None and not self._looked:
                     self._looked = True
+                    self._look_grip = T_planned
                     looking = [
                         (
                             "to look",
@@ -612,8 +633,17 @@ class Grasp(JobBehaviour):
                 return
             seen = svc.tracker.track(name).T_world_obj.copy()
             D = seen @ np.linalg.inv(self._planned_on)
-            moved = float(np.linalg.norm(seen[:3, 3] - self._planned_on[:3, 3]))
-            turned = float(np.degrees(pose_error(seen, self._planned_on)[1]))
+            # judged by the grasp it moves, not the object: the fingers are the same turned
+            # half round about the approach, so an object seen half turned about a grasp
+            # at its middle (the iron's handle) is grasped as planned. Seen (iron run i22):
+            # the wrist camera saw the iron 178 and 179 degrees from the static camera's
+            # estimate, and two regrasps in a row ended to replan, the reset's last two.
+            # (a look before giving up has no grasp: the object itself is compared)
+            if self._look_grip is not None:
+                moved, turned = grasp_shift(D, self._look_grip)
+            else:
+                moved, turn = pose_error(seen, self._planned_on)
+                moved, turned = float(moved), float(np.degrees(turn))
             ok = moved <= p.max_correction and turned <= p.max_turn_deg
             if ok:
                 self._correction = D
@@ -929,9 +959,12 @@ class Place(JobBehaviour):
         self._name, self._on = name, p.onto
         self._local, self._support = local, support
         self._goals: list[np.ndarray] = []
-        attempts = []
+        self._spot_taken = False  # a touch-down found this job's table spot taken
         q_now = robot.state().q
-        for turn in turns:
+
+        def goal_at(xy: np.ndarray, turn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """(object goal, TCP goal, pre-place) at ``xy`` turned by ``turn``; raises
+            PlanningError where the arm cannot reach them."""
             T_goal = np.eye(4)
             c, s = math.cos(yaw + turn), math.sin(yaw + turn)
             T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
@@ -942,11 +975,39 @@ class Place(JobBehaviour):
             try:
                 robot.kin.ik_nearest(pre, q_now)
                 robot.kin.ik_nearest(deepest, q_now)
-            except Exception:
+            except Exception as exc:
+                raise PlanningError(f"{name} at {np.round(xy, 3)} unreachable: {exc}") from exc
+            return T_goal, T_tcp, pre
+
+        def attempt(k: int, turn: float, T_tcp: np.ndarray, pre: np.ndarray) -> Callable:
+            def steps() -> list[Step]:
+                tcp, before = T_tcp, pre
+                if self._spot_taken:
+                    # the last touch-down met something standing there: the next candidate
+                    # goes to the nearest spot clear of it too (it is remembered as taken)
+                    # instead of the same spot turned (iron run i22: four candidates at
+                    # one taken spot; the job failed holding the iron, and the regrasp
+                    # dropped it there)
+                    self._xy = self._free_table_spot(model, name, local, self._xy, yaw)
+                    self._spot_taken = False
+                    self._goals[k], tcp, before = goal_at(self._xy, turn)
+                return self._steps(robot, gripper, planner, p, before, tcp, k)()
+
+            return steps
+
+        attempts = []
+        self._xy = xy
+        for turn in turns:
+            try:
+                T_goal, T_tcp, pre = goal_at(xy, turn)
+            except PlanningError:
                 continue
             self._goals.append(T_goal)
+            k = len(self._goals) - 1
             attempts.append(
-                self._steps(robot, gripper, planner, p, pre, T_tcp, len(self._goals) - 1)
+                attempt(k, turn, T_tcp, pre)
+                if p.onto == "table" and p.free_spot
+                else self._steps(robot, gripper, planner, p, pre, T_tcp, k)
             )
         if not attempts:
             raise JobFailed(f"no reachable way to put {name} on {p.onto}")
@@ -966,6 +1027,7 @@ class Place(JobBehaviour):
         spots = self.rt.services.setdefault("occupied_spots", [])
         spots[:] = [(t, p) for t, p in spots if now - t < OCCUPIED_FOR_S]  # a long run's
         spots.append((now, pts))
+        self._spot_taken = True
         self.emit("spot_occupied", object=self._name, xy=T[:2, 3].round(3).tolist())
 
     def _steps(
