@@ -960,6 +960,7 @@ class Place(JobBehaviour):
         self._local, self._support = local, support
         self._goals: list[np.ndarray] = []
         self._spot_taken = False  # a touch-down found this job's table spot taken
+        self._spot_taken_why = ""
         q_now = robot.state().q
 
         def goal_at(xy: np.ndarray, turn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -988,7 +989,10 @@ class Place(JobBehaviour):
                     # instead of the same spot turned (iron run i22: four candidates at
                     # one taken spot; the job failed holding the iron, and the regrasp
                     # dropped it there)
-                    self._xy = self._free_table_spot(model, name, local, self._xy, yaw)
+                    try:
+                        self._xy = self._free_table_spot(model, name, local, self._xy, yaw)
+                    except JobFailed as exc:
+                        raise JobFailed(f"{self._spot_taken_why}; then {exc}") from None
                     self._spot_taken = False
                     self._goals[k], tcp, before = goal_at(self._xy, turn)
                 return self._steps(robot, gripper, planner, p, before, tcp, k)()
@@ -1061,12 +1065,14 @@ class Place(JobBehaviour):
                     q = hit.get("q_contact", robot.state().q)
                     early = float(robot.kin.fk(q)[2, 3] - T_tcp[2, 3])
                     if early > p.max_early_contact:
-                        if self._on == "table":
-                            self._remember_taken(k, early)
-                        return (
+                        why = (
                             f"touched something {100 * early:.1f} cm above the surface "
                             "under the goal: not released there"
                         )
+                        if self._on == "table":
+                            self._remember_taken(k, early)
+                            self._spot_taken_why = why
+                        return why
                     self._touched_at = early
                     return None
                 return (
