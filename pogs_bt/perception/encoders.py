@@ -94,8 +94,9 @@ class ColourTextureEncoder(Encoder):
     brighter; Lambertian shading multiplies the albedo). Per scale:
 
     * chromaticity (rgb / (r + g + b)): unchanged by a multiplicative shade;
-    * lightness (Lab L), damped by ``lightness_weight``: it tells a white object from a
-      grey one, but a side's shade changes it by up to 2.5x;
+    * lightness (log intensity, scaled to about [0, 1]), damped by
+      ``lightness_weight``: it tells a white object from a grey one, but a side's shade
+      changes the intensity by up to 2.5x;
     * texture of log intensity (a shade is an offset there): gradient energy (mean
       magnitude), how much of it has one orientation (the structure tensor's coherence:
       1 for stripes whichever way they run, 0 for isotropic noise) times that energy,
@@ -112,26 +113,38 @@ class ColourTextureEncoder(Encoder):
 
     def encode(self, rgb: np.ndarray) -> np.ndarray:
         rgb = np.clip(rgb, 0, 1).astype(np.float32)
+        H, W = rgb.shape[0] // self.stride, rgb.shape[1] // self.stride
         total = rgb.sum(-1, keepdims=True)
         chroma = rgb / (total + 0.03)  # the floor: black is noise, not a colour
-        lightness = _lab(rgb)[..., :1]
-        log_i = np.log(total[..., 0] / 3.0 + 0.02)
+        log_i = np.log(total / 3.0 + 0.02)  # -3.9 (black) to 0 (white)
+        base = np.concatenate([chroma, 0.25 * log_i + 1.0, log_i], -1)
+        weights = np.array([self.chroma_weight] * 3 + [self.lightness_weight], np.float32)
         channels = []
         for s in self.sigmas:
-            k = int(2 * round(3 * s) + 1)
-            colour = cv2.GaussianBlur(np.concatenate([chroma, lightness], -1), (k, k), s)
-            colour *= np.array([self.chroma_weight] * 3 + [self.lightness_weight], np.float32)
-            g = cv2.GaussianBlur(log_i, (k, k), s)
-            gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) * s
-            gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) * s
-            lap = cv2.Laplacian(g, cv2.CV_32F, ksize=3) * s * s
+            # scale s on a pyramid level s times smaller at sigma 1 (scale-normalised
+            # derivatives are the level's own): a third of the full-size filtering cost
+            f = max(1, round(s))
+            level = base if f == 1 else _shrink(base, f)
+            sigma = s / f
+            k = int(2 * round(3 * sigma) + 1)
+            blurred = cv2.GaussianBlur(level, (k, k), sigma)
+            g = blurred[..., 4]
+            gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) * sigma
+            gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) * sigma
+            lap = cv2.Laplacian(g, cv2.CV_32F, ksize=3) * sigma * sigma
             mag = np.sqrt(gx * gx + gy * gy)
             tensor = np.stack([mag, gx * gx - gy * gy, 2 * gx * gy, mag * mag, np.abs(lap)], -1)
-            pooled = cv2.GaussianBlur(tensor, (k, k), s)
+            pooled = cv2.GaussianBlur(tensor, (k, k), sigma)
             coherence = np.hypot(pooled[..., 1], pooled[..., 2]) / (pooled[..., 3] + 1e-6)
             energy = np.stack([pooled[..., 0], coherence * pooled[..., 0], pooled[..., 4]], -1)
-            channels += [colour, 0.5 * energy]
-        return _pool(np.concatenate(channels, axis=-1), self.stride).astype(np.float32)
+            both = np.concatenate([blurred[..., :4] * weights, 0.5 * energy], -1)
+            channels.append(cv2.resize(both, (W, H), interpolation=cv2.INTER_AREA))
+        return np.concatenate(channels, axis=-1).astype(np.float32)
+
+
+def _shrink(img: np.ndarray, factor: int) -> np.ndarray:
+    h, w = img.shape[0] // factor, img.shape[1] // factor
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).reshape(h, w, -1)
 
 
 def make_encoder(name: str, **kwargs: object) -> Encoder:
