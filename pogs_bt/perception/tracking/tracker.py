@@ -653,8 +653,10 @@ class Tracker:
           the background would (1: perfectly, 0: no better).
 
         confidence = sqrt(depth x silhouette), scaled down when less than half is in view.
-        The feature gain is recorded but left out: with the offline encoder it is small even
-        at the true pose (0.12-0.15 measured on the sim scenes), so it separates poorly.
+        The feature gain stays out of it (a half-turned object explains its features
+        nearly as well, and the gain differs by view) but can refute a pose outright:
+        see :meth:`_unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
+        at a look-alike place; the earlier colour_gradient gave 0.00-0.28 at true poses).
         """
         return self._assess_sets(obs, [poses])[0]
 
