@@ -13,7 +13,7 @@ from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
-from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker
+from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.oracle_model import oracle_model
 from pogs_bt.sim.scene import yaw_pose
 from pogs_bt.sim.world import SimSettings, SimWorld
@@ -219,6 +219,57 @@ def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
     tr.state, tr.low_frames, tr.reference_features = TRACKING, 0, 0.1
     tracker._update_state(tr, looks_fine, 0.0)
     assert tr.state == TRACKING
+
+
+def _wrist_look_at(world, tracker, name):
+    """A wrist frame from 42 cm above ``name`` (as the pre-grasp look takes it)."""
+    from pogs_bt.motion.config import RobotSettings
+    from pogs_bt.motion.robot_shape import robot_parts
+    from pogs_bt.perception.scan_plan import look_down_joints
+    from pogs_bt.perception.self_filter import robot_pixels
+
+    g = next(i for i, t in enumerate(tracker.tracks) if t.name == name)
+    planner = RobotSettings().planner(world.robot.kin)
+    centre = tracker._centre(g, tracker.tracks[g].T_world_obj)
+    q0 = world.robot.q.copy()
+    q = look_down_joints(
+        world.robot.kin, q0, planner.limits, planner.finger_half_width, centre, 0.42
+    )
+    assert q is not None
+    world.robot.q = q
+    world.clock.advance(0.2)
+    f = world.cameras["wrist"].read()
+    K = f.intrinsics
+    parts = robot_parts(world.robot.kin, world.robot.q, world.gripper.width())
+    robot = robot_pixels(parts, f.T_world_camera, K.K, K.width, K.height, f.depth)
+    world.robot.q = q0
+    return tracker.observe(f, f.depth, exclude=robot)
+
+
+@pytest.mark.parametrize("half_turn", [True, False])
+def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, setup):
+    """From the static camera a near-symmetric object half turned fits about as well as
+    the truth; the close look before a grasp (refine, wrist camera) tries the half turn
+    too and takes it where clearly more confident."""
+    clock, world, model = setup
+    tracker = Tracker(model, TrackerConfig(refine_half_turn=half_turn))
+    tracker.start(_frame(clock, world, tracker))
+    truth = sim_truth_fn(model, world)
+    g = next(i for i, t in enumerate(tracker.tracks) if t.name == "clothes_iron")
+    tr = tracker.tracks[g]
+    T = truth()["clothes_iron"]
+    half = np.eye(4)
+    half[:3, :3] = exp_so3(np.array([0.0, 0.0, math.pi]))
+    centre = tracker._centre(g, T)
+    half[:3, 3] = centre - half[:3, :3] @ centre
+    tr.T_world_obj = tr.T_prev = half @ T
+    found = tracker.refine(_wrist_look_at(world, tracker, "clothes_iron"), ["clothes_iron"])
+    dt, dr = pose_error(tr.T_world_obj, truth()["clothes_iron"])
+    if half_turn:
+        assert found["clothes_iron"] and tracker.half_turns_found == 1
+        assert dt < 0.02 and math.degrees(dr) < 10, (dt, math.degrees(dr))
+    else:  # the refinement alone stays where it started
+        assert math.degrees(dr) > 150, math.degrees(dr)
 
 
 def _turned_in_the_fingers(with_axis: bool) -> tuple[float, int]:

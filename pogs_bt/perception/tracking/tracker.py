@@ -167,6 +167,10 @@ class TrackerConfig:
     # then it is on or inside the other (a shoe in its rack; see Tracker._overlap)
     inside_step: float = 0.006
     rest_radius: float = 0.05  # m: an object put on another rests there until either moves this far
+    # a close look (refine) also tries each object turned half round, taken where this
+    # much more confident (see Tracker._half_turn_check)
+    refine_half_turn: bool = True
+    half_turn_margin: float = 0.03
     # appearance as evidence (see Tracker._unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
@@ -298,6 +302,7 @@ class Tracker:
         self._hinted: set[str] = set()  # objects given a hint on the last step
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
+        self.half_turns_found = 0  # close looks that found an object half turned
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._start_source = ""  # the camera the tracker started on (see _same_view)
@@ -1337,6 +1342,9 @@ class Tracker:
         poses = [t.T_world_obj for t in self.tracks]
         refined, _ = self._optimise(obs, poses, gs, c.relocalize_iterations)
         evidence = self._assess(obs, refined)
+        if c.refine_half_turn:
+            for g in gs:
+                self._half_turn_check(obs, g, poses, refined, evidence)
         out = {}
         for g in gs:
             tr, ev = self.tracks[g], evidence[g]
@@ -1350,6 +1358,41 @@ class Tracker:
                     tr.recoveries += 1
                 tr.state, tr.low_frames = TRACKING, 0
         return out
+
+    def _half_turn_check(
+        self,
+        obs: Observation,
+        g: int,
+        poses: list[np.ndarray],
+        refined: list[np.ndarray],
+        evidence: list[dict[str, float]],
+    ) -> None:
+        """A close look also tries the object turned half round about its centre (from
+        its estimate, refined the same way) and takes it where clearly more confident
+        (``half_turn_margin``). Updates ``refined[g]`` and ``evidence[g]`` in place.
+
+        From the static camera a near-symmetric object half turned fits about as well
+        as the truth, and better where it shows the sides the scan saw best: in the
+        missions the iron and the jigsaw were tracked half turned 27-38% of the time
+        (runs i23, j21), and a grasp planned on such an estimate records the object half
+        turned in the hand. Close up from the wrist camera (42 cm above, a colour_texture
+        model), the truth was the more confident in 9 of 10 turns of the two objects
+        (by 0.05-0.19 where the static camera preferred the half turn); the tenth by
+        -0.013. An object held (hinted) or not standing as scanned is left alone."""
+        tr = self.tracks[g]
+        if tr.name in self._hinted or not self._upright(g, refined[g]):
+            return
+        half = np.eye(4)
+        half[:3, :3] = rot_z(math.pi)
+        centre = self._centre(g, poses[g])
+        half[:3, 3] = centre - half[:3, :3] @ centre
+        trial = list(refined)
+        trial[g] = half @ poses[g]
+        turned, _ = self._optimise(obs, trial, [g], self.cfg.relocalize_iterations)
+        ev = self._assess(obs, turned)[g]
+        if ev["confidence"] > evidence[g]["confidence"] + self.cfg.half_turn_margin:
+            refined[g], evidence[g] = turned[g], ev
+            self.half_turns_found += 1
 
     def _best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
         """The cheap score's best xy shift of hypothesis T (``relocalize_shift``): the
