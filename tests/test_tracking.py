@@ -247,11 +247,13 @@ def _wrist_look_at(world, tracker, name):
 
 
 @pytest.mark.parametrize("half_turn", [True, False])
-def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, setup):
+def test_a_close_look_finds_an_object_tracked_half_turned(half_turn):
     """From the static camera a near-symmetric object half turned fits about as well as
     the truth; the close look before a grasp (refine, wrist camera) tries the half turn
-    too and takes it where clearly more confident."""
-    clock, world, model = setup
+    too and takes it where clearly more confident. (The iron where the scene has it.)"""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
     tracker = Tracker(model, TrackerConfig(refine_half_turn=half_turn))
     tracker.start(_frame(clock, world, tracker))
     truth = sim_truth_fn(model, world)

@@ -53,6 +53,15 @@ def rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def turn_about(pivot: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The rigid motion (4x4) that turns by ``R`` about ``pivot`` (world frame): how an
+    object turned about its centre, or a held tool about its grip, moves."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(pivot, float) - R @ np.asarray(pivot, float)
+    return T
+
+
 def pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     """Translation error (m) and rotation error (rad) between two poses."""
     dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))

@@ -65,6 +65,7 @@ from pogs_bt.perception.tracking.se3 import (
     extrapolate,
     right_matrix,
     rot_z,
+    turn_about,
     yaw_of,
 )
 
@@ -963,10 +964,7 @@ class Tracker:
         hyps = []
         for deg in angles:
             for sign in (1.0, -1.0):
-                turn = np.eye(4)
-                turn[:3, :3] = exp_so3(axis * math.radians(sign * deg))
-                turn[:3, 3] = pivot - turn[:3, :3] @ pivot
-                T = turn @ poses[g]
+                T = turn_about(pivot, exp_so3(axis * math.radians(sign * deg))) @ poses[g]
                 hyps.append((self._score(obs, g, T), T, deg))
         hyps.sort(key=lambda h: -h[0])
         best_conf, best = ev["confidence"] + c.turn_margin, None
@@ -1301,10 +1299,7 @@ class Tracker:
                 # person was found 180 degrees off at 0.66 (its shape nearly fills the
                 # same depth either way) and grasped, placed and regrasped that way; the
                 # cheap score had not put its true yaw among the refined
-                half = np.eye(4)
-                half[:3, :3] = rot_z(math.pi)
-                centre = best["T"][:3, 3]
-                half[:3, 3] = centre - half[:3, :3] @ centre
+                half = turn_about(best["T"][:3, 3], rot_z(math.pi))
                 self._consider(obs, g, half @ best["T"], others, free, best)
             best_conf, best_T, best_ev = best["conf"], best["T"], best["ev"]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
@@ -1382,12 +1377,8 @@ class Tracker:
         tr = self.tracks[g]
         if tr.name in self._hinted or not self._upright(g, refined[g]):
             return
-        half = np.eye(4)
-        half[:3, :3] = rot_z(math.pi)
-        centre = self._centre(g, poses[g])
-        half[:3, 3] = centre - half[:3, :3] @ centre
         trial = list(refined)
-        trial[g] = half @ poses[g]
+        trial[g] = turn_about(self._centre(g, poses[g]), rot_z(math.pi)) @ poses[g]
         turned, _ = self._optimise(obs, trial, [g], self.cfg.relocalize_iterations)
         ev = self._assess(obs, turned)[g]
         if ev["confidence"] > evidence[g]["confidence"] + self.cfg.half_turn_margin:
@@ -1548,10 +1539,7 @@ class Tracker:
             (moved, self._centre(h, moved)),
         ):
             for k in range(c.relocalize_yaws):
-                turn = np.eye(4)
-                turn[:3, :3] = rot_z(2 * math.pi * k / c.relocalize_yaws)
-                turn[:3, 3] = pivot - turn[:3, :3] @ pivot
-                T = turn @ base
+                T = turn_about(pivot, rot_z(2 * math.pi * k / c.relocalize_yaws)) @ base
                 turns.append((self._score(obs, h, T), T))
         turns.sort(key=lambda s: -s[0])
         top = self._assess(obs, poses)[h]
