@@ -959,8 +959,7 @@ class Place(JobBehaviour):
         self._name, self._on = name, p.onto
         self._local, self._support = local, support
         self._goals: list[np.ndarray] = []
-        self._spot_taken = False  # a touch-down found this job's table spot taken
-        self._spot_taken_why = ""
+        self._spot_taken = ""  # why a touch-down found this job's table spot taken
         q_now = robot.state().q
 
         def goal_at(xy: np.ndarray, turn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -992,8 +991,8 @@ class Place(JobBehaviour):
                     try:
                         self._xy = self._free_table_spot(model, name, local, self._xy, yaw)
                     except JobFailed as exc:
-                        raise JobFailed(f"{self._spot_taken_why}; then {exc}") from None
-                    self._spot_taken = False
+                        raise JobFailed(f"{self._spot_taken}; then {exc}") from None
+                    self._spot_taken = ""
                     self._goals[k], tcp, before = goal_at(self._xy, turn)
                 return self._steps(robot, gripper, planner, p, before, tcp, k)()
 
@@ -1018,7 +1017,7 @@ class Place(JobBehaviour):
         self._goal = self._goals[0]
         return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs)
 
-    def _remember_taken(self, k: int, early: float) -> None:
+    def _remember_taken(self, k: int, early: float, why: str) -> None:
         """A touch-down on the table met something well above it: that place is taken
         by something tracking does not show there. Seen (iron run i20): the jigsaw's
         estimate 22 cm off its truth, the free spot chosen on the real jigsaw, and the
@@ -1031,7 +1030,7 @@ class Place(JobBehaviour):
         spots = self.rt.services.setdefault("occupied_spots", [])
         spots[:] = [(t, p) for t, p in spots if now - t < OCCUPIED_FOR_S]  # a long run's
         spots.append((now, pts))
-        self._spot_taken = True
+        self._spot_taken = why
         self.emit("spot_occupied", object=self._name, xy=T[:2, 3].round(3).tolist())
 
     def _steps(
@@ -1070,8 +1069,7 @@ class Place(JobBehaviour):
                             "under the goal: not released there"
                         )
                         if self._on == "table":
-                            self._remember_taken(k, early)
-                            self._spot_taken_why = why
+                            self._remember_taken(k, early, why)
                         return why
                     self._touched_at = early
                     return None

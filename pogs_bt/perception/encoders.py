@@ -124,7 +124,7 @@ class ColourTextureEncoder(Encoder):
             # scale s on a pyramid level s times smaller at sigma 1 (scale-normalised
             # derivatives are the level's own): a third of the full-size filtering cost
             f = max(1, round(s))
-            level = base if f == 1 else _shrink(base, f)
+            level = base if f == 1 else _pool(base, f)
             sigma = s / f
             k = int(2 * round(3 * sigma) + 1)
             blurred = cv2.GaussianBlur(level, (k, k), sigma)
@@ -140,11 +140,6 @@ class ColourTextureEncoder(Encoder):
             both = np.concatenate([blurred[..., :4] * weights, 0.5 * energy], -1)
             channels.append(cv2.resize(both, (W, H), interpolation=cv2.INTER_AREA))
         return np.concatenate(channels, axis=-1).astype(np.float32)
-
-
-def _shrink(img: np.ndarray, factor: int) -> np.ndarray:
-    h, w = img.shape[0] // factor, img.shape[1] // factor
-    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).reshape(h, w, -1)
 
 
 def make_encoder(name: str, **kwargs: object) -> Encoder:
