@@ -246,11 +246,13 @@ def _wrist_look_at(world, tracker, name):
     return tracker.observe(f, f.depth, exclude=robot)
 
 
-@pytest.mark.parametrize("half_turn", [True, False])
-def test_a_close_look_finds_an_object_tracked_half_turned(half_turn):
+@pytest.mark.parametrize(("half_turn", "tilt_deg"), [(True, 0.0), (False, 0.0), (True, 25.0)])
+def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, tilt_deg):
     """From the static camera a near-symmetric object half turned fits about as well as
     the truth; the close look before a grasp (refine, wrist camera) tries the half turn
-    too and takes it where clearly more confident. (The iron where the scene has it.)"""
+    too and takes it where clearly more confident. (The iron where the scene has it.)
+    Tracked half turned and tilted 25 degrees (tier 2 run i25t2: the iron standing on
+    the table), the look tries it levelled and levelled half turned."""
     clock = SimClock()
     world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
     model = oracle_model(world)
@@ -264,11 +266,15 @@ def test_a_close_look_finds_an_object_tracked_half_turned(half_turn):
     half[:3, :3] = exp_so3(np.array([0.0, 0.0, math.pi]))
     centre = tracker._centre(g, T)
     half[:3, 3] = centre - half[:3, :3] @ centre
-    tr.T_world_obj = tr.T_prev = half @ T
+    tilt = np.eye(4)
+    tilt[:3, :3] = exp_so3(np.array([math.radians(tilt_deg), 0.0, 0.0]))
+    tilt[:3, 3] = centre - tilt[:3, :3] @ centre
+    tr.T_world_obj = tr.T_prev = tilt @ half @ T
     found = tracker.refine(_wrist_look_at(world, tracker, "clothes_iron"), ["clothes_iron"])
     dt, dr = pose_error(tr.T_world_obj, truth()["clothes_iron"])
     if half_turn:
         assert found["clothes_iron"] and tracker.half_turns_found == 1
+        assert tracker.levelled_found == (1 if tilt_deg else 0)
         assert dt < 0.02 and math.degrees(dr) < 10, (dt, math.degrees(dr))
     else:  # the refinement alone stays where it started
         assert math.degrees(dr) > 150, math.degrees(dr)

@@ -172,6 +172,8 @@ class TrackerConfig:
     # much more confident (see Tracker._half_turn_check)
     refine_half_turn: bool = True
     half_turn_margin: float = 0.03
+    half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
+    half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
     # appearance as evidence (see Tracker._unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
@@ -304,6 +306,7 @@ class Tracker:
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
         self.half_turns_found = 0  # close looks that found an object half turned
+        self.levelled_found = 0  # close looks that stood a tilted estimate up
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._start_source = ""  # the camera the tracker started on (see _same_view)
@@ -380,15 +383,17 @@ class Tracker:
         depth: np.ndarray,
         t: float | None = None,
         exclude: np.ndarray | None = None,
+        width: int | None = None,
     ) -> Observation:
         """Prepare a StereoFrame (and its depth) at the tracking resolution.
 
         ``exclude``: pixels (frame resolution) that show no object, e.g. the robot
         itself; they carry no evidence (no depth, no features, not foreground).
+        ``width``: another resolution than the tracking one (a close look's).
         """
         K = frame.intrinsics
         stride = getattr(self.model.encoder(), "stride", 4)
-        w = self.cfg.width
+        w = width or self.cfg.width
         h = round(K.height * w / K.width)
         rgb = frame.left.astype(np.float32) / 255.0 if frame.left.dtype == np.uint8 else frame.left
         if stride <= 4:  # cheap encoders run at the tracking size times their stride
@@ -613,9 +618,11 @@ class Tracker:
         poses: list[np.ndarray],
         moving: list[int],
         iterations: int,
+        standing: tuple[int, ...] = (),
     ) -> tuple[list[np.ndarray], float]:
         """Adam on each moving object's pose update (rotation vector and translation in
-        the object's frame) from ``poses``; the others are held."""
+        the object's frame) from ``poses``; the others are held. Objects in ``standing``
+        only turn about their scanned up axis (their tilt is kept)."""
         c = self.cfg
         # the pose updates, their gradient's last steps and Adam live on the host in
         # numpy (see pose_update); the device gets two small tensors an iteration
@@ -627,6 +634,7 @@ class Tracker:
         keep[moving] = 1.0
         loss = torch.zeros(())
         frame = self._pose_frame(poses)
+        up = {g: poses[g][:3, :3].T @ self.T0[g][:3, 2] for g in standing}
         for _ in range(iterations):
             motion = object_motion(frame, x[:, :3], x[:, 3:])
             placement = self._placement(motion, grad=True)
@@ -635,6 +643,8 @@ class Tracker:
                 break
             loss.backward()
             adam.step(x, motion.backward(*self._placement_grad(placement)) * keep)
+            for g, u in up.items():  # a turn about up alone keeps the tilt
+                x[g, :3] = (x[g, :3] @ u) * u
         out = []
         for g, P in enumerate(poses):
             if g not in moving:
@@ -902,9 +912,14 @@ class Tracker:
         c = self.cfg
         if np.linalg.norm(T[:3, 3] - last[:3, 3]) >= c.rest_motion:
             return T
-        R0 = self.T0[g][:3, :3]
-        if float(T[:3, 2] @ R0[:, 2]) < math.cos(math.radians(c.upright_snap_deg)):
+        if float(T[:3, 2] @ self.T0[g][:3, 2]) < math.cos(math.radians(c.upright_snap_deg)):
             return T
+        return self._levelled(g, T)
+
+    def _levelled(self, g: int, T: np.ndarray) -> np.ndarray:
+        """Object g at pose T with its scanned tilt put back about its centre, its yaw
+        kept: how it stands at rest."""
+        R0 = self.T0[g][:3, :3]
         R = rot_z(yaw_of(T) - yaw_of(self.T0[g])) @ R0
         centre = self._local_centre[g]
         out = np.eye(4)
@@ -1362,28 +1377,70 @@ class Tracker:
         refined: list[np.ndarray],
         evidence: list[dict[str, float]],
     ) -> None:
-        """A close look also tries the object turned half round about its centre (from
-        its estimate, refined the same way) and takes it where clearly more confident
-        (``half_turn_margin``). Updates ``refined[g]`` and ``evidence[g]`` in place.
+        """A close look also tries the object turned half round about its centre and
+        takes it where clearly more confident (``half_turn_margin``) and at least as
+        alike in appearance (its feature gain no more than ``half_turn_feature_slack``
+        under the estimate's). Updates ``refined[g]`` and ``evidence[g]`` in place.
 
         From the static camera a near-symmetric object half turned fits about as well
-        as the truth, and better where it shows the sides the scan saw best: in the
-        missions the iron and the jigsaw were tracked half turned 27-38% of the time
-        (runs i23, j21), and a grasp planned on such an estimate records the object half
-        turned in the hand. Close up from the wrist camera (42 cm above, a colour_texture
-        model), the truth was the more confident in 9 of 10 turns of the two objects
-        (by 0.05-0.19 where the static camera preferred the half turn); the tenth by
-        -0.013. An object held (hinted) or not standing as scanned is left alone."""
+        as the truth: in the missions the iron and the jigsaw were tracked half turned
+        27-38% of the time (runs i23, j21), the shoe 18-24% (s30, s31b), and a grasp
+        planned on a half-turned shoe closes on air or holds it 8 cm from where it is
+        believed. Replayed close looks (the wrist camera 42 cm over the estimate, the
+        world at the recorded truth; 26 shoe, 20 iron and 8 jigsaw looks of runs s30,
+        s31b, i24, j22):
+
+        * the turned candidate is refined ``half_turn_iterations`` (40), twice the
+          estimate's: it starts off by the shape's asymmetry (a shoe turned about its
+          centre lies 1-6 cm off the truth). With 20, 2 of the 6 half-turned shoes were
+          found; with 40, all 6;
+        * the iron or jigsaw half turned 2 cm off scores above the right estimate from
+          some views (4 of 16 right iron estimates would flip). Its texture then fits a
+          little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
+          well or better: with the appearance rule none of the 16 flips, 3 of the 4
+          half-turned irons and 5 of the 6 shoes are found;
+        * an estimate tilted out of its scanned stance (``upright_deg``) is stood up
+          (levelled about its centre), and its half turn too, both refined turning about
+          up alone; the better of the two by the rules above is taken where at least as
+          confident as the tilted estimate. The human sets things down standing, and a
+          half-turned iron was tracked tilted 22-27 degrees on the table: the check was
+          skipped, the grasp tilted it 24 degrees in the fingers and both places on the
+          shelf touched down early (tier 2 run i25t2). Replayed, the standing half turn
+          (the truth) scored 0.69 against 0.59 tilted; refined freely, it tilted again.
+
+        An object held (hinted) is left alone."""
         tr = self.tracks[g]
-        if tr.name in self._hinted or not self._upright(g, refined[g]):
+        if tr.name in self._hinted:
             return
-        trial = list(refined)
-        trial[g] = turn_about(self._centre(g, poses[g]), rot_z(math.pi)) @ poses[g]
-        turned, _ = self._optimise(obs, trial, [g], self.cfg.relocalize_iterations)
-        ev = self._assess(obs, turned)[g]
-        if ev["confidence"] > evidence[g]["confidence"] + self.cfg.half_turn_margin:
-            refined[g], evidence[g] = turned[g], ev
-            self.half_turns_found += 1
+        c = self.cfg
+
+        def refined_from(T: np.ndarray, standing: bool) -> tuple[np.ndarray, dict[str, float]]:
+            trial = list(refined)
+            trial[g] = T
+            out, _ = self._optimise(
+                obs, trial, [g], c.half_turn_iterations, (g,) if standing else ()
+            )
+            return out[g], self._assess(obs, out)[g]
+
+        if self._upright(g, poses[g]):
+            start, standing = poses[g], False
+            base = refined[g], evidence[g]
+        else:  # the estimate stood up, and its half turn, both kept standing
+            start, standing = self._levelled(g, poses[g]), True
+            base = refined_from(start, standing)
+        half = turn_about(self._centre(g, start), rot_z(math.pi)) @ start
+        T, ev = refined_from(half, standing)
+        if (
+            ev["confidence"] > base[1]["confidence"] + c.half_turn_margin
+            and ev["features"] >= base[1]["features"] - c.half_turn_feature_slack
+        ):
+            choice, turned = (T, ev), True
+        else:
+            choice, turned = base, False
+        if (turned or standing) and choice[1]["confidence"] >= evidence[g]["confidence"]:
+            refined[g], evidence[g] = choice
+            self.half_turns_found += turned
+            self.levelled_found += standing
 
     def _best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
         """The cheap score's best xy shift of hypothesis T (``relocalize_shift``): the
