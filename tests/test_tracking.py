@@ -700,6 +700,29 @@ def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
     assert np.allclose(tracker._settled(g, fallen, fallen), fallen)  # on its side: as fitted
 
 
+def test_an_object_refined_standing_turns_about_up_and_keeps_its_tilt(setup):
+    """``_optimise(..., standing=(g,))``: the close look's stood-up candidates are fitted
+    turning about the scanned up axis alone (refined freely, a half-turned iron stood up
+    tilted 16 degrees again, run i25t2 replayed); the fit still moves and turns it."""
+    clock, world, model = setup
+    tracker = Tracker(model)
+    tracker.start(_frame(clock, world, tracker))
+    g = [t.name for t in tracker.tracks].index("clothes_iron")
+    truth = sim_truth_fn(model, world)()["clothes_iron"]
+    start = truth.copy()
+    start[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(12)])) @ truth[:3, :3]
+    start[:2, 3] += [0.015, -0.01]
+    poses = [t.T_world_obj.copy() for t in tracker.tracks]
+    poses[g] = start
+    obs = _frame(clock, world, tracker)
+    out, _ = tracker._optimise(obs, poses, [g], 30, standing=(g,))
+    up0, up = start[:3, :3] @ np.array([0, 0, 1.0]), out[g][:3, :3] @ np.array([0, 0, 1.0])
+    assert float(up0 @ up) > math.cos(math.radians(0.01))  # the tilt is kept
+    yaw_moved = abs(math.degrees(yaw_of(out[g]) - yaw_of(start)))
+    assert yaw_moved > 2.0 or pose_error(out[g], start)[0] > 0.005  # and it was fitted
+    assert pose_error(out[g], truth)[0] < pose_error(start, truth)[0]
+
+
 def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
     """Once the shoe is in the hand again (hinted), its old place in the rack is no
     longer its own: a search must not put it back there on the rest memory (seen: a

@@ -174,6 +174,7 @@ class TrackerConfig:
     half_turn_margin: float = 0.03
     half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
     half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
+    half_turn_level_tilted: bool = True  # a tilted estimate: stood up first (else left alone)
     # appearance as evidence (see Tracker._unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
@@ -1425,6 +1426,8 @@ class Tracker:
         if self._upright(g, poses[g]):
             start, standing = poses[g], False
             base = refined[g], evidence[g]
+        elif not c.half_turn_level_tilted:
+            return
         else:  # the estimate stood up, and its half turn, both kept standing
             start, standing = self._levelled(g, poses[g]), True
             base = refined_from(start, standing)

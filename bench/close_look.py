@@ -1,0 +1,142 @@
+"""The pre-grasp close look replayed for every grasp of a finished run, under several
+close-look rules side by side: how often is an object left half turned?
+
+From the static camera a near-symmetric object half turned fits about as well as the
+truth, so the grasp's look (the wrist camera over the object, :meth:`Tracker.refine`)
+also tries the half turn. For each grasp job of the run the simulator is set to the
+truth recorded when the job started, a fresh tracker to the estimates recorded then, the
+arm to the look's joints over the estimate; then the look is refined under each rule:
+
+* ``none``: no half-turn check (``refine_half_turn=False``);
+* ``before``: the previous check: the turned candidate refined as long as the estimate
+  (20 iterations), taken where 0.03 more confident, tilted estimates left alone;
+* ``now``: the current ``TrackerConfig`` (see ``Tracker._half_turn_check``).
+
+Printed per look: the estimate's error before and after each rule; then per rule the
+looks left half turned (over 150 degrees from the truth) and the right estimates it
+turned wrong::
+
+    python bench/close_look.py RUN MODEL OBJECT [--distance 0.42]
+
+e.g. ``python bench/close_look.py runs/s31b runs/s30/model shoe``. Needs a run with the
+simulator's truth in ``tracking.jsonl`` (a simulated run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from replay import first_records, observe, records_at, scene_of, world_at
+
+from pogs_bt.perception.scan_plan import look_down_joints
+from pogs_bt.perception.scene_model import SceneModel
+from pogs_bt.perception.tracking.se3 import pose_error
+from pogs_bt.perception.tracking.tracker import Tracker, TrackerConfig
+
+HALF_TURNED_DEG = 150.0
+
+
+def rules() -> dict[str, TrackerConfig]:
+    now = TrackerConfig()
+    return {
+        "none": dataclasses.replace(now, refine_half_turn=False),
+        "before": dataclasses.replace(
+            now,
+            half_turn_iterations=now.relocalize_iterations,
+            half_turn_feature_slack=math.inf,
+            half_turn_level_tilted=False,
+        ),
+        "now": now,
+    }
+
+
+def grasp_starts(run: Path) -> list[float]:
+    """When each grasp job of the run started (its look follows)."""
+    out = []
+    with open(run / "events.jsonl") as fh:
+        for line in fh:
+            e = json.loads(line)
+            if e.get("event") == "job_started" and str(e.get("job", "")).startswith("grasp "):
+                out.append(float(e["t"]))
+    return out
+
+
+def look(
+    model: SceneModel, scene: str, run: Path, name: str, t: float, cfg: TrackerConfig, dist: float
+) -> tuple[float, float, float, float] | None:
+    """(error before: cm, deg; after: cm, deg) of one replayed look, or None where the
+    object has no record then or no look is reachable."""
+    recs = records_at(run, t)
+    if name not in recs:
+        return None
+    world = world_at(model, scene, recs)
+    tracker = Tracker(model, cfg)
+    tracker.start(observe(tracker, world, "static", t))
+    first = first_records(run)
+    for tr in tracker.tracks:
+        r = recs[tr.name]
+        tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
+        tr.state, tr.confidence = r["state"], r["confidence"]
+        if first[tr.name]["state"] == "tracking":
+            tr.reference = first[tr.name]["confidence"]
+    g = [tr.name for tr in tracker.tracks].index(name)
+    T_true = np.asarray(recs[name]["T_true"])
+    before = pose_error(tracker.tracks[g].T_world_obj, T_true)
+    planner = world.robot_settings.planner(world.robot.kin)
+    centre = tracker._centre(g, tracker.tracks[g].T_world_obj)
+    q = look_down_joints(
+        world.robot.kin, world.robot.q, planner.limits, planner.finger_half_width, centre, dist
+    )
+    if q is None:
+        return None
+    world.robot.q = q
+    world.clock.advance(0.2)
+    tracker.refine(observe(tracker, world, "wrist", t), [name])
+    after = pose_error(tracker.tracks[g].T_world_obj, T_true)
+    return 100 * before[0], math.degrees(before[1]), 100 * after[0], math.degrees(after[1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("model", type=Path)
+    ap.add_argument("object")
+    ap.add_argument("--distance", type=float, default=0.42, help="look distance, m")
+    ap.add_argument("--scene", help="default: the run's mission's world.scene")
+    a = ap.parse_args()
+    model = SceneModel.load(a.model)
+    scene = a.scene or scene_of(a.run)
+    configs = rules()
+    rows = []
+    print(f"{a.run}: {a.object}, close looks replayed (error from the truth: cm / deg)")
+    print(f"{'t, s':>7} {'before':>12}" + "".join(f" {k:>12}" for k in configs))
+    for t in grasp_starts(a.run):
+        res = {k: look(model, scene, a.run, a.object, t, c, a.distance) for k, c in configs.items()}
+        if any(v is None for v in res.values()):
+            continue
+        b = next(iter(res.values()))
+        rows.append((b[1], {k: v[3] for k, v in res.items()}))
+        cells = "".join(f" {v[2]:5.1f} / {v[3]:4.0f}" for v in res.values())
+        print(f"{t:7.1f} {b[0]:5.1f} / {b[1]:4.0f}{cells}", flush=True)
+    if not rows:
+        raise SystemExit("no grasp looks to replay")
+    half = [r[0] > HALF_TURNED_DEG for r in rows]
+    print(f"\n{len(rows)} looks; half turned before the look: {sum(half)}")
+    for k in configs:
+        left = sum(1 for h, r in zip(half, rows, strict=True) if h and r[1][k] > HALF_TURNED_DEG)
+        wrong = sum(
+            1 for h, r in zip(half, rows, strict=True) if not h and r[1][k] > HALF_TURNED_DEG
+        )
+        print(f"  {k:>7}: half turned left {left}/{sum(half)}, right ones turned wrong {wrong}")
+
+
+if __name__ == "__main__":
+    main()
