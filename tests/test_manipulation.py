@@ -134,6 +134,19 @@ def test_section_grasps_take_a_curved_heel_across_its_width_from_above():
     assert max(ys) - min(ys) > 0.05
 
 
+def test_a_footprint_centre_is_the_middle_of_the_object_not_its_densest_part():
+    """A place centres the held object's middle over the target's middle: a frame origin
+    at the Gaussians' mean sits towards the parts the scan saw most (a shoe's heel), and
+    a shoe in its rack has 2 cm to spare at either end."""
+    from pogs_bt.behaviors.manipulation import footprint_centre
+
+    pts, _ = _box(size=(0.28, 0.10, 0.06), n=6000)
+    heel = pts[pts[:, 0] < -0.07]
+    dense = np.vstack([pts, heel, heel, heel]) + np.array([0.02, -0.01, 0.0])
+    assert np.linalg.norm(dense[:, :2].mean(0) - [0.02, -0.01]) > 0.02  # the mean is pulled
+    assert np.allclose(footprint_centre(dense), [0.02, -0.01], atol=0.004)
+
+
 def test_section_grasps_respect_neighbours():
     """A wall of another object's Gaussians where a finger would go: no grasp there."""
     pts, nrm = _heel()

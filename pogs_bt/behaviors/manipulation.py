@@ -792,6 +792,17 @@ class Grasp(JobBehaviour):
 # --- place ------------------------------------------------------------------------------
 
 
+def footprint_centre(points_local: np.ndarray) -> np.ndarray:
+    """The middle of an object's footprint in its own frame (x, y halfway between the
+    2nd and 98th percentiles of its Gaussians): what a place centres over the middle of
+    the target's. An object's frame origin is where its Gaussians are densest, not its
+    middle (a trained shoe's sits 1.6 cm towards the heel, the rack's 0.7 cm off), and a
+    28 cm shoe in a 32 cm rack has 2 cm to spare at either end: centred on the origins,
+    one place in the rack touched down on its wall twice (run s32, 3.7 cm off)."""
+    lo, hi = np.percentile(points_local[:, :2], [2.0, 98.0], axis=0)
+    return (lo + hi) / 2
+
+
 def support_height(points: np.ndarray, xy: np.ndarray, radius: float = 0.03) -> float | None:
     """Top of the target's Gaussians in a column around ``xy`` (a shelf's top, or the
     floor inside a container), or None when the column is empty."""
@@ -945,7 +956,8 @@ class Place(JobBehaviour):
                 raise JobFailed(str(exc).strip('"')) from None
             pts, _ = object_points(self.rt, p.onto)
             self._T_target = T_target.copy()
-            xy = T_target[:2, 3]
+            middle = footprint_centre((pts - T_target[:3, 3]) @ T_target[:3, :3])
+            xy = T_target[:2, :2] @ middle + T_target[:2, 3]
             support = support_height(pts, xy)
             if support is None:
                 support = float(pts[:, 2].max())
@@ -961,6 +973,9 @@ class Place(JobBehaviour):
         self._goals: list[np.ndarray] = []
         self._spot_taken = ""  # why a touch-down found this job's table spot taken
         q_now = robot.state().q
+        # on a target the held object's middle goes over the target's (on the table the
+        # spot search places its frame)
+        own_middle = footprint_centre(local) if p.onto != "table" else np.zeros(2)
 
         def goal_at(xy: np.ndarray, turn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             """(object goal, TCP goal, pre-place) at ``xy`` turned by ``turn``; raises
@@ -969,6 +984,7 @@ class Place(JobBehaviour):
             c, s = math.cos(yaw + turn), math.sin(yaw + turn)
             T_goal[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
             T_goal[:3, 3] = [xy[0], xy[1], support - bottom + (0.0 if p.guarded else p.drop)]
+            T_goal[:2, 3] -= T_goal[:2, :2] @ own_middle
             T_tcp = T_goal @ np.linalg.inv(T_tcp_obj)
             pre = _offset(T_tcp, dz_world=p.approach)
             deepest = _offset(T_tcp, dz_world=-p.guard_below) if p.guarded else T_tcp
