@@ -70,38 +70,55 @@ def grasp_starts(run: Path) -> list[float]:
 
 
 def look(
-    model: SceneModel, scene: str, run: Path, name: str, t: float, cfg: TrackerConfig, dist: float
-) -> tuple[float, float, float, float] | None:
-    """(error before: cm, deg; after: cm, deg) of one replayed look, or None where the
-    object has no record then or no look is reachable."""
+    model: SceneModel,
+    scene: str,
+    run: Path,
+    name: str,
+    t: float,
+    configs: dict[str, TrackerConfig],
+    dist: float,
+) -> tuple[float, float, dict[str, tuple[float, float]]] | None:
+    """One replayed look: the error before (cm, deg) and after each rule's refinement of
+    the same wrist frame from the same estimates; None where the object has no record
+    then or no look is reachable."""
     recs = records_at(run, t)
     if name not in recs:
         return None
     world = world_at(model, scene, recs)
-    tracker = Tracker(model, cfg)
+    tracker = Tracker(model, next(iter(configs.values())))
     tracker.start(observe(tracker, world, "static", t))
     first = first_records(run)
-    for tr in tracker.tracks:
-        r = recs[tr.name]
-        tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
-        tr.state, tr.confidence = r["state"], r["confidence"]
-        if first[tr.name]["state"] == "tracking":
-            tr.reference = first[tr.name]["confidence"]
     g = [tr.name for tr in tracker.tracks].index(name)
     T_true = np.asarray(recs[name]["T_true"])
-    before = pose_error(tracker.tracks[g].T_world_obj, T_true)
+    T_rec = np.asarray(recs[name]["T_world_obj"])
     planner = world.robot_settings.planner(world.robot.kin)
-    centre = tracker._centre(g, tracker.tracks[g].T_world_obj)
     q = look_down_joints(
-        world.robot.kin, world.robot.q, planner.limits, planner.finger_half_width, centre, dist
+        world.robot.kin,
+        world.robot.q,
+        planner.limits,
+        planner.finger_half_width,
+        tracker._centre(g, T_rec),
+        dist,
     )
     if q is None:
         return None
     world.robot.q = q
     world.clock.advance(0.2)
-    tracker.refine(observe(tracker, world, "wrist", t), [name])
-    after = pose_error(tracker.tracks[g].T_world_obj, T_true)
-    return 100 * before[0], math.degrees(before[1]), 100 * after[0], math.degrees(after[1])
+    obs = observe(tracker, world, "wrist", t)
+    after = {}
+    for key, cfg in configs.items():  # the rules only differ in what refine reads
+        tracker.cfg = cfg
+        for tr in tracker.tracks:
+            r = recs[tr.name]
+            tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
+            tr.state, tr.confidence = r["state"], r["confidence"]
+            if first[tr.name]["state"] == "tracking":
+                tr.reference = first[tr.name]["confidence"]
+        tracker.refine(obs, [name])
+        e = pose_error(tracker.tracks[g].T_world_obj, T_true)
+        after[key] = (100 * e[0], math.degrees(e[1]))
+    before = pose_error(T_rec, T_true)
+    return 100 * before[0], math.degrees(before[1]), after
 
 
 def main() -> None:
@@ -119,13 +136,12 @@ def main() -> None:
     print(f"{a.run}: {a.object}, close looks replayed (error from the truth: cm / deg)")
     print(f"{'t, s':>7} {'before':>12}" + "".join(f" {k:>12}" for k in configs))
     for t in grasp_starts(a.run):
-        res = {k: look(model, scene, a.run, a.object, t, c, a.distance) for k, c in configs.items()}
-        if any(v is None for v in res.values()):
+        res = look(model, scene, a.run, a.object, t, configs, a.distance)
+        if res is None:
             continue
-        b = next(iter(res.values()))
-        rows.append((b[1], {k: v[3] for k, v in res.items()}))
-        cells = "".join(f" {v[2]:5.1f} / {v[3]:4.0f}" for v in res.values())
-        print(f"{t:7.1f} {b[0]:5.1f} / {b[1]:4.0f}{cells}", flush=True)
+        rows.append((res[1], {k: v[1] for k, v in res[2].items()}))
+        cells = "".join(f" {v[0]:5.1f} / {v[1]:4.0f}" for v in res[2].values())
+        print(f"{t:7.1f} {res[0]:5.1f} / {res[1]:4.0f}{cells}", flush=True)
     if not rows:
         raise SystemExit("no grasp looks to replay")
     half = [r[0] > HALF_TURNED_DEG for r in rows]

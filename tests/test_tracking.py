@@ -280,6 +280,32 @@ def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, tilt_deg):
         assert math.degrees(dr) > 150, math.degrees(dr)
 
 
+@pytest.mark.parametrize(("dz", "taken"), [(0.005, True), (-0.033, False)])
+def test_a_half_turn_that_sank_or_rose_is_not_taken(setup, dz, taken):
+    """A turn about up keeps an object's height: a half-turned candidate that fits
+    better only after sinking 3.3 cm (a shoe in its rack, into the rack's floor, run s33)
+    is not the object. The fit and its evidence are stubbed: this is the rule alone."""
+    _clock, _world, model = setup
+    tracker = Tracker(model)
+    g = [t.name for t in tracker.tracks].index("clothes_iron")
+    poses = [t.T_world_obj.copy() for t in tracker.tracks]
+
+    def fit(obs, trial, moving, iterations, standing=()):
+        out = [T.copy() for T in trial]
+        out[g][2, 3] += dz
+        return out, 0.0
+
+    def evidence(obs, poses):
+        return [{"confidence": 0.9, "features": 0.7, "visible": 1.0}] * tracker.G
+
+    tracker._optimise, tracker._assess = fit, evidence
+    refined = [T.copy() for T in poses]
+    ev = [{"confidence": 0.5, "features": 0.7, "visible": 1.0} for _ in poses]
+    tracker._half_turn_check(None, g, poses, refined, ev)
+    assert (tracker.half_turns_found == 1) == taken
+    assert (math.degrees(pose_error(refined[g], poses[g])[1]) > 170) == taken
+
+
 def _turned_in_the_fingers(with_axis: bool) -> tuple[float, int]:
     """The drill lifted (its motion the hint), then turned 30 degrees about its grip axis
     in one frame and held there: the rotation error (degrees) after four more frames,

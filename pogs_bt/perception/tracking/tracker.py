@@ -175,6 +175,7 @@ class TrackerConfig:
     half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
     half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
     half_turn_level_tilted: bool = True  # a tilted estimate: stood up first (else left alone)
+    half_turn_max_dz: float = 0.02  # m: a half turn about up stands as high as the estimate
     # appearance as evidence (see Tracker._unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
@@ -1402,6 +1403,9 @@ class Tracker:
           little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
           well or better: with the appearance rule none of the 16 flips, 3 of the 4
           half-turned irons and 5 of the 6 shoes are found;
+        * a turn about up keeps the height: a candidate that sank or rose more than
+          ``half_turn_max_dz`` is not the object (a shoe in its rack, refined half
+          turned, sank 3.3 cm into the rack's floor and won; run s33);
         * an estimate tilted out of its scanned stance (``upright_deg``) is stood up
           (levelled about its centre), and its half turn too, both refined turning about
           up alone; the better of the two by the rules above is taken where at least as
@@ -1438,6 +1442,7 @@ class Tracker:
         if (
             ev["confidence"] > base[1]["confidence"] + c.half_turn_margin
             and ev["features"] >= base[1]["features"] - c.half_turn_feature_slack
+            and abs(T[2, 3] - base[0][2, 3]) <= c.half_turn_max_dz
         ):
             choice, turned = (T, ev), True
         else:
