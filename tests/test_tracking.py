@@ -348,47 +348,6 @@ def test_a_tool_turned_in_the_fingers_is_found_by_the_turn_search():
     assert searched < plain, (searched, plain)
 
 
-def _left_off_in_the_fingers(chronic_below: float) -> tuple[float, int]:
-    """The drill held still, its estimate 20 degrees off about the grip axis, its recent
-    level sunk with it (no sudden drop to call a search): the rotation error after six
-    frames, and the turns found."""
-    clock = SimClock()
-    world = SimWorld(RobotSettings(), clock, SimSettings(scene="drill_servo"), seed=0)
-    model = oracle_model(world)
-    truth = sim_truth_fn(model, world)
-    tracker = Tracker(model, TrackerConfig(chronic_below=chronic_below))
-    tracker.start(_frame(clock, world, tracker))
-    drill = world.object("drill")
-    lift = np.eye(4)
-    lift[2, 3] = 0.05
-    drill.T_world_obj = lift @ drill.T_world_obj
-    track = tracker.track("drill")
-    T = truth()["drill"]
-    pivot, axis = T[:3, 3] + [0.0, 0.0, 0.03], T[:3, 1].copy()
-    off = np.eye(4)
-    off[:3, :3] = exp_so3(axis * math.radians(20.0))
-    off[:3, 3] = pivot - off[:3, :3] @ pivot
-    track.T_world_obj = track.T_prev = off @ T
-    track.reference = 1.0  # what it scored before, well above the off pose's fit
-    for _ in range(6):
-        track.recent, track.steady = 0.0, 5  # the level followed it down
-        last = track.T_world_obj.copy()
-        tracker.step(_frame(clock, world, tracker), {"drill": Hint(last, pivot=pivot, axis=axis)})
-    _, rot = pose_error(track.T_world_obj, truth()["drill"])
-    return math.degrees(rot), tracker.turns_found
-
-
-def test_a_tool_left_off_in_the_fingers_is_searched_again_while_its_fit_stays_low():
-    """Servo 15 deg, seed 1: after a turn the drill was followed 10-16 degrees off for
-    8 s at 0.41-0.45 against a reference of 0.66; its recent level sank with it, so no
-    sudden drop called the turn search. A fit long under ``chronic_below`` of the
-    reference is searched every ``chronic_every`` frames, a tool about its grip axis."""
-    searched, found = _left_off_in_the_fingers(chronic_below=0.7)
-    plain, none_found = _left_off_in_the_fingers(chronic_below=0.0)
-    assert found >= 1 and none_found == 0
-    assert searched < 8.0 and searched < plain, (searched, plain)
-
-
 def test_a_refuted_place_is_not_searched_again():
     """A grasp closed on air where the iron was tracked: it is lost, and a search may not
     put it back there (here the place is its true one, so the search must look past the

@@ -964,19 +964,17 @@ class Tracker:
         level = min(tr.reference, tr.recent) if tr.steady > 1 else tr.reference
         sudden = ev["confidence"] < c.turn_search_below * level
         # long below its reference (a quick turn left it at a wrong yaw it then followed:
-        # seen 90-170 degrees off at 0.45 against a reference of 0.8): searched again
-        # every few frames, an object on the table over the whole circle. A tool in the
-        # fingers slips by a few tens of degrees only: its usual turns (servo 15 deg,
-        # seed 1: the drill followed 10-16 deg off at 0.41-0.45 against 0.66 for 8 s
-        # after a turn, its level sunk with it, so no sudden drop called a search)
+        # seen 90-170 degrees off at 0.45 against a reference of 0.8): the whole circle,
+        # every few frames
         chronic = (
-            ev["confidence"] < c.chronic_below * tr.reference
+            whole_circle  # not for a tool in the fingers: it slips by a few tens of degrees
+            and ev["confidence"] < c.chronic_below * tr.reference
             and self._frames - tr.searched_at >= c.chronic_every
         )
         if not (sudden or chronic):
             return
         tr.searched_at = self._frames
-        angles = c.turn_search_deg + (c.chronic_deg if chronic and whole_circle else ())
+        angles = c.turn_search_deg + (c.chronic_deg if chronic else ())
         axis = np.asarray(hint.axis, float)
         axis = axis / (np.linalg.norm(axis) + 1e-12)
         pivot = np.asarray(hint.pivot if hint.pivot is not None else poses[g][:3, 3], float)
