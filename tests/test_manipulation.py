@@ -481,12 +481,13 @@ def test_a_put_back_spot_taken_by_another_object_moves_to_the_nearest_clear_one(
 
 
 @pytest.mark.parametrize(
-    ("dz", "said"), [(0.06, "touched something"), (-0.05, "no contact down to 3 cm")]
+    ("dz", "said"), [(0.06, "touched something"), (-0.08, "no contact down to 6 cm")]
 )
 def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, write, tmp_path):
     """The hand believes the iron 6 cm higher than it is: contact comes 6 cm above where
-    the surface should be (as if something stood under it); believed 5 cm lower: no
-    contact down to 3 cm under the surface. Either way the place fails and keeps it."""
+    the surface should be (as if something stood under it); believed 8 cm lower: no
+    contact down to 3 cm under the surface, then (the next candidates) down to 6 cm.
+    Either way the place fails and keeps it."""
     run, result, metrics, _events = _iron_run(
         write,
         tmp_path,
@@ -502,6 +503,25 @@ def test_a_touch_down_far_from_the_believed_surface_is_not_released(dz, said, wr
     assert run.world.held is not None and run.world.held.label == "clothes iron"
     if dz < 0:  # (believed 6 cm too high, the fast part of the lowering meets the table)
         assert metrics["simulator"]["held_object_in_table"] == 0
+
+
+def test_after_a_touch_down_that_met_nothing_the_next_goes_deeper(write, tmp_path):
+    """Believed 5 cm lower in the hand than it is (a shoe 3.7 cm, run s34): the first
+    touch-down meets nothing down to 3 cm under the surface; the next candidate goes on
+    to 6 cm, still force-guarded, touches the table there and releases."""
+    run, result, metrics, events = _iron_run(
+        write,
+        tmp_path,
+        """
+        - grasp: {object: clothes_iron, look: false}
+        - bias_held_for_test: {dz: -0.05}
+        - place: {onto: table}
+        """,
+    )
+    assert result.exit_code == 0, result.message
+    (placed,) = [e for e in events if e["event"] == "placed"]
+    assert placed["contact_dz_m"] == pytest.approx(-0.05, abs=0.006), placed
+    assert run.world.held is None and metrics["simulator"]["held_object_in_table"] == 0
 
 
 def test_a_place_found_taken_by_touch_is_avoided_by_the_next_put_back(write, tmp_path):

@@ -885,6 +885,14 @@ class Place(JobBehaviour):
             0.04, ge=0, le=0.1, description="Slow and guarded from this high, m."
         )
         guard_below: float = Field(0.03, ge=0, le=0.1, description="At most this far under, m.")
+        guard_below_max: float = Field(
+            0.06,
+            ge=0,
+            le=0.15,
+            description="After a touch-down met nothing, the next candidate goes this much "
+            "further under each time, up to this (m): the object sits higher in the hand "
+            "than believed (a shoe 3.7 cm, run s34), and the move is force-guarded.",
+        )
         contact_force: float = Field(10.0, gt=0, le=100, description="Contact at this, N.")
         max_early_contact: float = Field(
             0.04,
@@ -972,6 +980,7 @@ class Place(JobBehaviour):
         self._local, self._support = local, support
         self._goals: list[np.ndarray] = []
         self._spot_taken = ""  # why a touch-down found this job's table spot taken
+        self._below = p.guard_below  # how far under the believed surface a touch-down goes
         q_now = robot.state().q
         # on a target the held object's middle goes over the target's (on the table the
         # spot search places its frame)
@@ -1089,10 +1098,12 @@ class Place(JobBehaviour):
                         return why
                     self._touched_at = early
                     return None
-                return (
-                    f"no contact down to {100 * p.guard_below:.0f} cm under the believed "
+                why = (
+                    f"no contact down to {100 * self._below:.0f} cm under the believed "
                     "surface: the object is not where the hand believes it, not released"
                 )
+                self._below = min(self._below + p.guard_below, p.guard_below_max)
+                return why
 
             lowering = [
                 (
@@ -1110,7 +1121,7 @@ class Place(JobBehaviour):
                     guarded(
                         "down",
                         lambda: slow.linear_move(
-                            robot.state().q, _offset(T_tcp, dz_world=-p.guard_below)
+                            robot.state().q, _offset(T_tcp, dz_world=-self._below)
                         ),
                         "touch down",
                     ),
