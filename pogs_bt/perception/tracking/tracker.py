@@ -385,17 +385,15 @@ class Tracker:
         depth: np.ndarray,
         t: float | None = None,
         exclude: np.ndarray | None = None,
-        width: int | None = None,
     ) -> Observation:
         """Prepare a StereoFrame (and its depth) at the tracking resolution.
 
         ``exclude``: pixels (frame resolution) that show no object, e.g. the robot
         itself; they carry no evidence (no depth, no features, not foreground).
-        ``width``: another resolution than the tracking one (a close look's).
         """
         K = frame.intrinsics
         stride = getattr(self.model.encoder(), "stride", 4)
-        w = width or self.cfg.width
+        w = self.cfg.width
         h = round(K.height * w / K.width)
         rgb = frame.left.astype(np.float32) / 255.0 if frame.left.dtype == np.uint8 else frame.left
         if stride <= 4:  # cheap encoders run at the tracking size times their stride
