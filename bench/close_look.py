@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from replay import first_records, observe, records_at, scene_of, world_at
+from replay import first_records, observe, records_at, scene_of, set_to_records, world_at
 
 from pogs_bt.perception.scan_plan import look_down_joints
 from pogs_bt.perception.scene_model import SceneModel
@@ -108,12 +108,7 @@ def look(
     after = {}
     for key, cfg in configs.items():  # the rules only differ in what refine reads
         tracker.cfg = cfg
-        for tr in tracker.tracks:
-            r = recs[tr.name]
-            tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
-            tr.state, tr.confidence = r["state"], r["confidence"]
-            if first[tr.name]["state"] == "tracking":
-                tr.reference = first[tr.name]["confidence"]
+        set_to_records(tracker, recs, first)
         tracker.refine(obs, [name])
         e = pose_error(tracker.tracks[g].T_world_obj, T_true)
         after[key] = (100 * e[0], math.degrees(e[1]))

@@ -110,6 +110,17 @@ def observe(tracker: Tracker, world: SimWorld, camera: str, t: float):
     return tracker.observe(frame, frame.depth, t=t, exclude=robot)
 
 
+def set_to_records(tracker: Tracker, recs: dict[str, dict], first: dict[str, dict]) -> None:
+    """The tracker's estimates, states and confidences as recorded (``recs``), and each
+    object's reference confidence as the run's tracker set it at its start (``first``)."""
+    for tr in tracker.tracks:
+        r = recs[tr.name]
+        tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
+        tr.state, tr.confidence = r["state"], r["confidence"]
+        if first[tr.name]["state"] == "tracking":
+            tr.reference = first[tr.name]["confidence"]
+
+
 def describe(tag: str, T: np.ndarray, T_true: np.ndarray, conf: float | None = None) -> str:
     e = pose_error(T, T_true)
     c = "" if conf is None else f"  confidence {conf:.2f}"
@@ -181,12 +192,7 @@ def main() -> None:
     for mode in modes:
         tracker = Tracker(model, TrackerConfig(iterations=a.iterations, width=a.width))
         tracker.start(observe(tracker, world, "static", a.t))
-        for tr in tracker.tracks:
-            r = recs[tr.name]
-            tr.T_world_obj = tr.T_prev = np.asarray(r["T_world_obj"])
-            tr.state, tr.confidence = r["state"], r["confidence"]
-            if first[tr.name]["state"] == "tracking":
-                tr.reference = first[tr.name]["confidence"]
+        set_to_records(tracker, recs, first)
         if a.refuted:
             for e in refutations_until(a.run, a.t):
                 T_ref = np.asarray(e["T_world_obj"])
