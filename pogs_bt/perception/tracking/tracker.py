@@ -1397,8 +1397,10 @@ class Tracker:
         * the iron or jigsaw half turned 2 cm off scores above the right estimate from
           some views (4 of 16 right iron estimates would flip). Its texture then fits a
           little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
-          well or better: with the appearance rule none of the 16 flips, 3 of the 4
-          half-turned irons and 5 of the 6 shoes are found;
+          well or better, hence the appearance rule. Over every look of four runs
+          (``bench/close_look.py``, a fresh tracker each): 3 of 6 half-turned shoes found
+          (none before), no right one turned; the iron no better than before (3 of 7
+          found, 3 of 25 right ones turned, either way);
         * a turn about up keeps the height: a candidate that sank or rose more than
           ``half_turn_max_dz`` is not the object (a shoe in its rack, refined half
           turned, sank 3.3 cm into the rack's floor and won; run s33);
