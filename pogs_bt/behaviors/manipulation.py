@@ -72,6 +72,14 @@ def forget_placements(rt: Any, name: str | None = None) -> None:
         placed.pop(name, None)
 
 
+def surface_indices(model: Any, obj: Any) -> np.ndarray:
+    """The object's Gaussians that show a surface: opacity 0.1 or more (all of them where
+    fewer than 30 are)."""
+    idx = obj.indices
+    opac = 1 / (1 + np.exp(-model.splat.params["opacities"].detach().cpu().numpy()[idx]))
+    return idx[opac > 0.1] if (opac > 0.1).sum() >= 30 else idx
+
+
 def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     """The object's Gaussian means and surface normals, moved to its current pose (world).
 
@@ -81,10 +89,7 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     model = rt.services["scene_model"]
     obj = model.object(name)
     p = model.splat.params
-    idx = obj.indices
-    opac = 1 / (1 + np.exp(-p["opacities"].detach().cpu().numpy()[idx]))
-    if (opac > 0.1).sum() >= 30:
-        idx = idx[opac > 0.1]
+    idx = surface_indices(model, obj)
     means = p["means"].detach().cpu().numpy()[idx]
     normals = surface_normals(means)
     # where a Gaussian is clearly flat its shortest axis is the surface normal, sharper
@@ -982,9 +987,14 @@ class Place(JobBehaviour):
         self._spot_taken = ""  # why a touch-down found this job's table spot taken
         self._below = p.guard_below  # how far under the believed surface a touch-down goes
         q_now = robot.state().q
-        # on a target the held object's middle goes over the target's (on the table the
-        # spot search places its frame)
-        own_middle = footprint_centre(local) if p.onto != "table" else np.zeros(2)
+        own_middle = np.zeros(2)  # on the table the spot search places the object's frame
+        if p.onto != "table":  # on a target its middle goes over the target's (both of
+            # the Gaussians that show a surface)
+            surface = model.splat.params["means"].detach().cpu().numpy()
+            surface = surface[surface_indices(model, obj)]
+            own_middle = footprint_centre(
+                (surface - obj.T_world_obj[:3, 3]) @ obj.T_world_obj[:3, :3]
+            )
 
         def goal_at(xy: np.ndarray, turn: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             """(object goal, TCP goal, pre-place) at ``xy`` turned by ``turn``; raises
