@@ -62,7 +62,10 @@ tree:
                     attempts: 2
                     child: {place: {name: place, onto: "{place_obj.name}"}}
                 - move_joints: {name: clear_view, pose: home}
-                - verify: {name: check_place, tolerance: 0.04}
+                - force_success:  # unconfirmed there, verify judges on the static camera
+                    name: look_placed
+                    child: {look: {name: look_close, object: "{pick_obj.name}"}}
+                - verify: {name: check_place, settle_s: 0, tolerance: 0.04}
                 - subtree: {file: reset_object, name: reset, args: {object: "{pick_obj.name}"}}
                 - move_joints: {name: home_again, pose: home}
                 - set: {name: count, key: resets_done, value: 1, mode: add}

@@ -38,7 +38,10 @@ tree:
                 - query: {name: find_shelf, text: the shelf, result: "{dest}"}
                 - place: {name: place, onto: "{dest.name}"}
                 - move_joints: {name: clear_view, pose: home}
-                - verify: {name: check, tolerance: 0.05}
+                - force_success:  # unconfirmed there, verify judges on the static camera
+                    name: look_placed
+                    child: {look: {name: look_close, object: "{pick.name}"}}
+                - verify: {name: check, settle_s: 0, tolerance: 0.05}
                 - subtree: {file: reset_object, name: put_back, args: {object: "{pick.name}"}}
                 - move_joints: {name: home_again, pose: home}
       - track: {name: stop_tracking, action: stop}

@@ -296,6 +296,44 @@ def test_look_around_finds_a_lost_object_from_wrist_views(write, tmp_path):
     assert truth["frames"] > 5
 
 
+@pytest.mark.parametrize("moved_away", [False, True])
+def test_a_close_look_corrects_an_estimate_or_says_it_is_not_there(write, tmp_path, moved_away):
+    """``look``: the arm takes the wrist camera over the iron's estimate (moved 4 cm and
+    20 degrees off it) and the search there puts it back on the iron. The iron
+    carried 50 cm away from its estimate: the view does not confirm it, a FAILURE."""
+    away = (
+        "- teleport_for_test: {label: clothes iron, xy: [0.05, 0.62], yaw: 0.3}"
+        if moved_away
+        else "- wait: {duration: 0.1}"
+    )
+    run, result, metrics, events = _iron_run(
+        write,
+        tmp_path,
+        f"""
+        - track: {{rate_hz: 0.1, iterations: 4, auto_relocalize: false}}
+        - wait: {{duration: 2.5}}
+        - misplace_estimate_for_test: {{object: clothes_iron, dxy: [0.04, 0.0], dyaw: 0.35}}
+        {away}
+        - look: {{object: clothes_iron}}
+        """,
+    )
+    (looked,) = [e for e in events if e["event"] == "looked"]
+    assert looked["searched"]  # the estimate was doubtful (0.3): the view was searched
+    svc = run.runtime.services["tracking"]
+    assert "wrist" in set(svc.reloc_cameras.values())
+    if moved_away:
+        assert result.exit_code != 0
+        assert not looked["found"]
+        return
+    assert result.exit_code == 0, result.message
+    assert looked["found"] and looked["moved_m"] > 0.03, looked
+    T = svc.tracker.track("clothes_iron").T_world_obj
+    true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
+    dt = float(np.linalg.norm(T[:3, 3] - true[:3, 3]))
+    assert dt < 0.015, dt
+    assert metrics["looks"] == [{k: looked[k] for k in metrics["looks"][0]}]
+
+
 def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path):
     """Before the first candidate, the arm takes the wrist camera above the iron; the
     tracker refines the iron's pose in that frame and the grasp follows the correction

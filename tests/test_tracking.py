@@ -749,6 +749,37 @@ def test_an_object_refined_standing_turns_about_up_and_keeps_its_tilt(setup):
     assert pose_error(out[g], truth)[0] < pose_error(start, truth)[0]
 
 
+@pytest.mark.parametrize("standing", [True, False])
+def test_a_close_look_refines_an_object_at_rest_standing(standing):
+    """The close look (refine) stands an estimate tilted within ``upright_snap_deg`` as
+    it was scanned and fits it turning about up alone, as tracking at rest does: refined
+    freely from the wrist camera, a trained shoe came out 4-11 degrees tilted (replayed
+    looks of runs s35, s31b). Off (``refine_standing=False``) the tilt is fitted."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="shoe_rack"), seed=0)
+    model = oracle_model(world)
+    tracker = Tracker(model, TrackerConfig(refine_standing=standing, refine_half_turn=False))
+    tracker.start(_frame(clock, world, tracker))
+    truth = sim_truth_fn(model, world)()["shoe"]
+    g = [t.name for t in tracker.tracks].index("shoe")
+    tr = tracker.tracks[g]
+    centre = tracker._centre(g, truth)
+    tilt = np.eye(4)
+    tilt[:3, :3] = exp_so3(np.array([math.radians(10.0), 0.0, math.radians(6.0)]))
+    tilt[:3, 3] = centre - tilt[:3, :3] @ centre + [0.01, -0.008, 0.0]
+    tr.T_world_obj = tr.T_prev = tilt @ truth
+    found = tracker.refine(_wrist_look_at(world, tracker, "shoe"), ["shoe"])
+    assert found["shoe"]
+    T = tr.T_world_obj
+    tilt_left = math.degrees(math.acos(min(1.0, float(T[:3, 2] @ truth[:3, 2]))))
+    if standing:
+        assert tilt_left < 0.1, tilt_left
+        dt, dr = pose_error(T, truth)
+        assert dt < 0.01 and math.degrees(dr) < 4, (dt, math.degrees(dr))
+    else:
+        assert tilt_left > 0.5, tilt_left
+
+
 def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
     """Once the shoe is in the hand again (hinted), its old place in the rack is no
     longer its own: a search must not put it back there on the rest memory (seen: a

@@ -620,7 +620,9 @@ class Grasp(JobBehaviour):
         shoe tracked 1-2 cm and 10-15 degrees off from the static camera closed the
         fingers on air eleven times; the heel leaves a centimetre either side."""
         svc = self.rt.services.get("tracking")
-        cameras = self.rt.services.get("cameras") or getattr(self.rt.world, "cameras", {}) or {}
+        from pogs_bt.behaviors.tracking import arm_cameras
+
+        cameras = arm_cameras(self.rt)
         if svc is None or not svc.started or p.look_camera not in cameras:
             return None
         robot, name = self.rt.service("robot"), p.object

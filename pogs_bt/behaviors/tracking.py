@@ -1,5 +1,5 @@
 """Tracking behaviours: ``track`` (start/stop the service), ``tracking_ok``, ``relocalize``,
-``look_around`` (search from wrist-camera views).
+``look_around`` (search from wrist-camera views), ``look`` (a close look at one object).
 
 The service (:mod:`pogs_bt.perception.tracking.service`) runs beside the tree and
 publishes ``/tracking/<object>`` = {pose, xyz, yaw, t, confidence, state}; these
@@ -508,10 +508,15 @@ def arm_camera_frame(camera: Any, robot: Any) -> Any:
     return dataclasses.replace(frame, T_world_camera=robot.kin.fk_camera(robot.state().q))
 
 
-def service_of_rt(rt: Any) -> Any:
+def arm_cameras(rt: Any) -> dict[str, Any]:
+    """The run's cameras by name (the service, else the world's)."""
+    return rt.services.get("cameras") or getattr(rt.world, "cameras", {}) or {}
+
+
+def service_of_rt(rt: Any, what: str = "look around") -> Any:
     svc = rt.services.get("tracking")
     if svc is None or not svc.started:
-        raise JobFailed("look around needs tracking (start it with 'track')")
+        raise JobFailed(f"{what} needs tracking (start it with 'track')")
     return svc
 
 
@@ -541,4 +546,159 @@ class LookAround(JobBehaviour):
 
     def on_success(self, result: Any) -> Status:
         self.emit("looked_around", **result)
+        return Status.SUCCESS
+
+
+class CloseLookJob(SteppedJob):
+    """Take the arm's camera over one object, looking down from ``distance``, and refine
+    its pose in that view (or search it, where it is not confidently tracked); the
+    result says whether the view confirmed it and how far it moved the estimate.
+
+    The grasp's pre-grasp look does the same before closing (see ``grasp``); this is
+    the look alone, for checks: the static camera 1 m away tracked a placed shoe 4.1 cm
+    from where it was put (1.0 cm in truth, run s37_seed1) and another 0.9 cm where it
+    was 5.3 cm off (s36t2). From 42 cm above the object fills the view."""
+
+    def __init__(self, rt: Any, name: str, settings: dict[str, Any]) -> None:
+        super().__init__(f"look at {name}")
+        self.rt, self.name, self.s = rt, name, settings
+        self.robot = rt.service("robot")
+        self.svc = service_of_rt(rt, "look")
+        self.stage = "move"
+        self.sub: Job | None = None
+        self.settle_until = 0.0
+        self.before: np.ndarray | None = None
+        self.searched = False
+
+    def _look_q(self) -> np.ndarray:
+        from pogs_bt.behaviors.manipulation import object_points
+        from pogs_bt.perception.scan_plan import look_down_joints
+
+        centre = object_points(self.rt, self.name)[0].mean(0)
+        planner = self.robot.planner
+        q = look_down_joints(
+            self.robot.kin,
+            self.robot.state().q,
+            planner.limits,
+            planner.finger_half_width,
+            centre,
+            self.s["distance"],
+        )
+        if q is None:
+            raise JobFailed(
+                f"look at {self.name}: no reachable view {self.s['distance']:.2f} m above it"
+            )
+        return q
+
+    def step(self, now: float) -> bool:
+        if self.stage == "move":
+            if self.sub is None:
+                try:
+                    traj = self.robot.planner.joint_move(self.robot.state().q, self._look_q())
+                except (PlanningError, SafetyViolation) as exc:
+                    raise JobFailed(f"look at {self.name}: {exc}") from None
+                self.sub = self.robot.execute(traj, name=f"look at {self.name}")
+                self.rt.jobs.add(self.sub)
+                self.sub.start()
+            state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
+            if state is JobState.FAILED:
+                raise JobFailed(f"look at {self.name}: {self.sub.message}")
+            if state is not JobState.SUCCEEDED:
+                self.message = "to the view"
+                return False
+            self.sub, self.stage = None, "settle"
+            self.settle_until = now + self.s["settle_s"]
+        if self.stage == "settle":
+            if now < self.settle_until:
+                return False
+            tr = self.svc.tracker.track(self.name)
+            self.before = tr.T_world_obj.copy()
+            # the grasp look's rule: refine a confident estimate, search a doubtful one
+            self.searched = tr.state != "tracking" or (
+                tr.confidence < self.s["search_below"] * tr.reference
+            )
+            camera = arm_cameras(self.rt)[self.s["camera"]]
+            self.sub = ViewSearch(
+                self.svc,
+                [self.name],
+                lambda: arm_camera_frame(camera, self.robot),
+                self.s["camera"],
+                refine=not self.searched,
+            )
+            self.sub.start()
+            self.stage = "look"
+            self.message = "looking"
+        assert self.sub is not None
+        if self.sub.poll_at(now) is not JobState.SUCCEEDED:
+            return False
+        from pogs_bt.perception.tracking.se3 import pose_error
+
+        found = bool(self.sub.result.get(self.name, False))
+        after = self.svc.tracker.track(self.name).T_world_obj
+        moved, turned = pose_error(after, self.before)
+        self.result = {
+            "object": self.name,
+            "found": found,
+            "searched": self.searched,
+            "moved_m": round(float(moved), 4) if found else 0.0,
+            "turned_deg": round(math.degrees(float(turned)), 1) if found else 0.0,
+        }
+        return True
+
+    def cancel(self) -> None:
+        if self.sub is not None and not self.sub.state.done:
+            self.sub.cancel()
+        super().cancel()
+
+
+@behavior
+class Look(JobBehaviour):
+    type_name = "look"
+    summary = (
+        "Look at one object with the arm's camera from above (the arm moves) and refine "
+        "its tracked pose there; fails where that view does not confirm it."
+    )
+
+    class Params(NodeParams):
+        object: str = Field(description="Object name, e.g. '{pick_obj.name}'.")
+        camera: str = Field("wrist", description="The camera the arm carries.")
+        distance: float = Field(
+            0.42,
+            gt=0.15,
+            le=0.8,
+            description="Camera to object, m (the grasp's look distance: stereo from the "
+            "6 cm wrist pair is biased closer than about 35 cm).",
+        )
+        search_below: float = Field(
+            0.8,
+            ge=0,
+            le=1,
+            description="Not 'tracking', or under this fraction of its reference "
+            "confidence: the view is searched instead of the estimate refined.",
+        )
+        settle_s: float = Field(0.2, ge=0, description="Wait at the view before looking, s.")
+
+    def make_job(self) -> Job:
+        p = self.params()
+        svc = service_of_rt(self.rt, "look")
+        try:
+            svc.tracker.track(p.object)
+        except KeyError as exc:
+            raise JobFailed(str(exc).strip('"')) from None
+        if p.camera not in arm_cameras(self.rt):
+            raise JobFailed(f"look: no camera {p.camera!r} on this robot")
+        return CloseLookJob(self.rt, p.object, p.model_dump())
+
+    def on_success(self, result: Any) -> Status:
+        self.emit("looked", **result)
+        self.rt.metrics.setdefault("looks", []).append(result)
+        if not result["found"]:
+            self.feedback_message = (
+                f"the {self.params().camera} camera did not confirm {result['object']}"
+            )
+            return Status.FAILURE
+        self.feedback_message = (
+            f"{result['object']}: moved {100 * result['moved_m']:.1f} cm, "
+            f"turned {result['turned_deg']:.0f} deg"
+        )
         return Status.SUCCESS

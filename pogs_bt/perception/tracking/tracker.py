@@ -171,6 +171,9 @@ class TrackerConfig:
     # a close look (refine) also tries each object turned half round, taken where this
     # much more confident (see Tracker._half_turn_check)
     refine_half_turn: bool = True
+    # a close look refines an object standing within upright_snap_deg of its scanned stance
+    # as standing: levelled first, turned about up alone (see Tracker.refine)
+    refine_standing: bool = True
     half_turn_margin: float = 0.03
     half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
     half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
@@ -1350,11 +1353,13 @@ class Tracker:
         c = self.cfg
         gs = [g for g, tr in enumerate(self.tracks) if tr.name in names]
         poses = [t.T_world_obj for t in self.tracks]
-        refined, _ = self._optimise(obs, poses, gs, c.relocalize_iterations)
+        standing = self._standing(gs, poses) if c.refine_standing else ()
+        start = [self._levelled(g, P) if g in standing else P for g, P in enumerate(poses)]
+        refined, _ = self._optimise(obs, start, gs, c.relocalize_iterations, standing)
         evidence = self._assess(obs, refined)
         if c.refine_half_turn:
             for g in gs:
-                self._half_turn_check(obs, g, poses, refined, evidence)
+                self._half_turn_check(obs, g, poses, refined, evidence, g in standing)
         out = {}
         for g in gs:
             tr, ev = self.tracks[g], evidence[g]
@@ -1369,6 +1374,21 @@ class Tracker:
                 tr.state, tr.low_frames = TRACKING, 0
         return out
 
+    def _standing(self, gs: list[int], poses: list[np.ndarray]) -> tuple[int, ...]:
+        """Of objects ``gs``, those a close look refines standing: not held, and tilted
+        less than ``upright_snap_deg`` from their scanned stance, as tracking at rest
+        stands them (:meth:`_settled`). Refined freely from the wrist camera 42 cm above,
+        a trained shoe came out 4-11 degrees tilted, from the truth too (replayed looks
+        of runs s35 and s31b; its yaw within 1-4): seen from above, a tilt changes the
+        picture little, and the grasp at its heel moved with it."""
+        cos = math.cos(math.radians(self.cfg.upright_snap_deg))
+        return tuple(
+            g
+            for g in gs
+            if self.tracks[g].name not in self._hinted
+            and float(poses[g][:3, 2] @ self.T0[g][:3, 2]) >= cos
+        )
+
     def _half_turn_check(
         self,
         obs: Observation,
@@ -1376,6 +1396,7 @@ class Tracker:
         poses: list[np.ndarray],
         refined: list[np.ndarray],
         evidence: list[dict[str, float]],
+        refined_standing: bool = False,
     ) -> None:
         """A close look also tries the object turned half round about its centre and
         takes it where clearly more confident (``half_turn_margin``) and at least as
@@ -1427,7 +1448,10 @@ class Tracker:
             )
             return out[g], self._assess(obs, out)[g]
 
-        if self._upright(g, poses[g]):
+        if refined_standing:  # refined standing already: its half turn stands too
+            start, standing = self._levelled(g, poses[g]), True
+            base = refined[g], evidence[g]
+        elif self._upright(g, poses[g]):
             start, standing = poses[g], False
             base = refined[g], evidence[g]
         elif not c.half_turn_level_tilted:
@@ -1448,7 +1472,7 @@ class Tracker:
         if (turned or standing) and choice[1]["confidence"] >= evidence[g]["confidence"]:
             refined[g], evidence[g] = choice
             self.half_turns_found += turned
-            self.levelled_found += standing
+            self.levelled_found += standing and not self._upright(g, poses[g])
 
     def _best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
         """The cheap score's best xy shift of hypothesis T (``relocalize_shift``): the
