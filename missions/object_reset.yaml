@@ -3,8 +3,8 @@ description: >
   The paper's sequential object reset (Table I): scan and train once, then loop until
   a step fails or N resets are done: the human perturbs the scene (tier from a
   parameter), the robot waits until nothing moves, finds the pick object by language,
-  grasps it, finds the place object, places it there aligned, verifies the placement
-  from tracking, and puts the object back on the table. Tasks: jigsaw -> shelf (scene
+  grasps it, finds the place object, places it there aligned, looks at it
+  with the wrist camera, verifies the placement from tracking, and puts the object back on the table. Tasks: jigsaw -> shelf (scene
   jigsaw_shelf), clothes iron -> shelf (iron_shelf), shoe -> shoe rack (shoe_rack).
 params:
   scene: jigsaw_shelf
