@@ -7,10 +7,14 @@ also tries the half turn. For each grasp job of the run the simulator is set to 
 truth recorded when the job started, a fresh tracker to the estimates recorded then, the
 arm to the look's joints over the estimate; then the look is refined under each rule:
 
-* ``none``: no half-turn check (``refine_half_turn=False``);
-* ``before``: the previous check: the turned candidate refined as long as the estimate
-  (20 iterations), taken where 0.03 more confident, tilted estimates left alone;
-* ``now``: the current ``TrackerConfig`` (see ``Tracker._half_turn_check``).
+* ``none``: no half-turn check (``refine_half_turn=False``), the estimate refined freely;
+* ``ninth``: the ninth session's check (the turned candidate refined 40 iterations from
+  where it was turned, taken where 0.03 more confident and alike in appearance, tilted
+  estimates stood up first), the estimate refined freely;
+* ``standing``: an estimate at rest refined standing (``refine_standing``), the
+  turned candidate not shifted;
+* ``now``: the current ``TrackerConfig``: also the turned candidate shifted to the cheap
+  score's best first (``half_turn_shift``; see ``Tracker._half_turn_check``).
 
 Printed per look: the estimate's error before and after each rule; then per rule the
 looks left half turned (over 150 degrees from the truth) and the right estimates it
@@ -46,14 +50,11 @@ HALF_TURNED_DEG = 150.0
 
 def rules() -> dict[str, TrackerConfig]:
     now = TrackerConfig()
+    ninth = dataclasses.replace(now, refine_standing=False, half_turn_shift=False)
     return {
-        "none": dataclasses.replace(now, refine_half_turn=False),
-        "before": dataclasses.replace(
-            now,
-            half_turn_iterations=now.relocalize_iterations,
-            half_turn_feature_slack=math.inf,
-            half_turn_level_tilted=False,
-        ),
+        "none": dataclasses.replace(ninth, refine_half_turn=False),
+        "ninth": ninth,
+        "standing": dataclasses.replace(now, half_turn_shift=False),
         "now": now,
     }
 
@@ -127,7 +128,7 @@ def main() -> None:
     model = SceneModel.load(a.model)
     scene = a.scene or scene_of(a.run)
     configs = rules()
-    rows = []
+    rows, errors = [], []
     print(f"{a.run}: {a.object}, close looks replayed (error from the truth: cm / deg)")
     print(f"{'t, s':>7} {'before':>12}" + "".join(f" {k:>12}" for k in configs))
     for t in grasp_starts(a.run):
@@ -135,6 +136,7 @@ def main() -> None:
         if res is None:
             continue
         rows.append((res[1], {k: v[1] for k, v in res[2].items()}))
+        errors.append(res[2])
         cells = "".join(f" {v[0]:5.1f} / {v[1]:4.0f}" for v in res[2].values())
         print(f"{t:7.1f} {res[0]:5.1f} / {res[1]:4.0f}{cells}", flush=True)
     if not rows:
@@ -146,7 +148,12 @@ def main() -> None:
         wrong = sum(
             1 for h, r in zip(half, rows, strict=True) if not h and r[1][k] > HALF_TURNED_DEG
         )
-        print(f"  {k:>7}: half turned left {left}/{sum(half)}, right ones turned wrong {wrong}")
+        cm = np.median([e[k][0] for e in errors])
+        deg = np.median([e[k][1] for e in errors])
+        print(
+            f"  {k:>9}: half turned left {left}/{sum(half)}, right ones turned wrong {wrong};"
+            f" median error {cm:.1f} cm / {deg:.0f} deg"
+        )
 
 
 if __name__ == "__main__":

@@ -212,6 +212,11 @@ def test_a_missed_grasp_moves_on_to_the_next_candidate(write, tmp_path):
     (grasp,) = metrics["grasps"]
     assert grasp["ok"] and grasp["attempt"] >= 2, grasp
     assert grasp["true_object_held"] == "clothes iron" and grasp["true_object_right"]
+    # the fingers stopped on the iron about as wide as the grasp planned it there
+    assert (
+        grasp["closed_width_mm"] > 0
+        and abs(grasp["closed_width_mm"] - grasp["planned_width_mm"]) < 10
+    ), grasp
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "grasped" and e["attempt"] >= 2 for e in events)
     # the iron really is on the shelf now (simulator truth)
@@ -445,7 +450,10 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
     """The iron's estimate is put 10 cm and 60 degrees off (uncertain): the wrist look
     searches its view instead of refining the wrong pose (refined from 11 cm / 50 deg, a
     shoe was taken 9.7 cm off; searched, 1.1 cm), finds the iron far from where the grasps
-    were planned, ends the grasp before any close, and the pick's retry grasps the iron."""
+    were planned, ends the grasp before any close, and the pick's retry grasps the iron.
+    (The search finds it half turned and tilted 9 degrees, 0.8 cm off; the retry's look
+    stands it and turns it right, 0.5 cm / 2 deg, which moves that retry's grasps 30
+    degrees: it too ends to replan, and the third attempt grasps.)"""
     _run, result, metrics, events = _iron_run(
         write,
         tmp_path,
@@ -453,7 +461,7 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
         - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
         - wait: {duration: 1.0}
         - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.07, -0.07], dyaw: 1.05}
-        - subtree: {file: pick, args: {object: clothes_iron, candidates: 2, attempts: 2}}
+        - subtree: {file: pick, args: {object: clothes_iron, candidates: 2, attempts: 3}}
         """,
         max_s=200,
     )

@@ -700,7 +700,12 @@ class Grasp(JobBehaviour):
     def on_success(self, result: Any) -> Status:
         name = self.params().object
         rec: dict[str, Any] = {"object": name, "ok": True, "attempt": result["attempt"] + 1}
-        rec["source"] = self._chosen[result["attempt"]][0].source  # which sampler's grasp
+        g = self._chosen[result["attempt"]][0]
+        rec["source"] = g.source  # which sampler's grasp
+        # the object's width where the fingers closed, planned and felt: a grasp that
+        # closed elsewhere on the object than planned may show it here
+        rec["planned_width_mm"] = round(1000 * float(g.width), 1)
+        rec["closed_width_mm"] = round(1000 * float(self.rt.service("gripper").width()), 1)
         truly = self._truly_held()
         if truly is not None:  # simulation: what the fingers really hold, kept apart
             rec["true_object_held"] = truly["held"]

@@ -179,6 +179,7 @@ class TrackerConfig:
     half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
     half_turn_level_tilted: bool = True  # a tilted estimate: stood up first (else left alone)
     half_turn_max_dz: float = 0.02  # m: a half turn about up stands as high as the estimate
+    half_turn_shift: bool = True  # the turned candidate starts at the cheap score's best shift
     # appearance as evidence (see Tracker._unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
@@ -1414,7 +1415,11 @@ class Tracker:
         * the turned candidate is refined ``half_turn_iterations`` (40), twice the
           estimate's: it starts off by the shape's asymmetry (a shoe turned about its
           centre lies 1-6 cm off the truth). With 20, 2 of the 6 half-turned shoes were
-          found; with 40, all 6;
+          found; with 40, all 6. It starts at the cheap score's best xy shift
+          (``half_turn_shift``, :meth:`_best_shift`): a shoe tracked half turned 7.8 cm
+          off (run s38b) turned about its estimate's centre needed 80 iterations to
+          reach the truth and lost at 40 (0.41 against 0.50); shifted first, 40 gave
+          0.3 cm / 4 deg at 0.69;
         * the iron or jigsaw half turned 2 cm off scores above the right estimate from
           some views (4 of 16 right iron estimates would flip). Its texture then fits a
           little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
@@ -1460,6 +1465,8 @@ class Tracker:
             start, standing = self._levelled(g, poses[g]), True
             base = refined_from(start, standing)
         half = turn_about(self._centre(g, start), rot_z(math.pi)) @ start
+        if c.half_turn_shift:
+            half = self._best_shift(obs, g, half)[1]
         T, ev = refined_from(half, standing)
         if (
             ev["confidence"] > base[1]["confidence"] + c.half_turn_margin
