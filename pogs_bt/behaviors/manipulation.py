@@ -84,10 +84,14 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     """The object's Gaussian means and surface normals, moved to its current pose (world).
 
     Faint Gaussians (opacity < 0.1) are left out: they do not show a surface."""
+    model = rt.services["scene_model"]
+    return model_points(model, model.object(name), object_pose(rt, name))
+
+
+def model_points(model: Any, obj: Any, T_world_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`object_points` of object ``obj`` of ``model`` at pose ``T_world_obj``."""
     from pogs_bt.perception.grasping.antipodal import gaussian_normals, surface_normals
 
-    model = rt.services["scene_model"]
-    obj = model.object(name)
     p = model.splat.params
     idx = surface_indices(model, obj)
     means = p["means"].detach().cpu().numpy()[idx]
@@ -100,8 +104,52 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     if flat.any():
         own = gaussian_normals(p["quats"].detach().cpu().numpy()[idx], log_s)
         normals[flat] = own[flat]
-    T = object_pose(rt, name) @ np.linalg.inv(obj.T_world_obj)
+    T = T_world_obj @ np.linalg.inv(obj.T_world_obj)
     return means @ T[:3, :3].T + T[:3, 3], normals @ T[:3, :3].T
+
+
+def grasp_candidates(
+    pts: np.ndarray,
+    normals: np.ndarray,
+    obstacles: np.ndarray,
+    table_z: float,
+    stroke: float,
+    want: int,
+    cone_deg: float,
+    wider_cone_deg: float,
+    sections: bool,
+    seed: int,
+) -> list[Any]:
+    """The grasps ``grasp`` tries, best first: antipodal pairs within ``cone_deg``; where
+    fewer than ``want``, with ``sections``, top-down grasps across the narrow side slice
+    by slice, then pairs within ``wider_cone_deg``.
+
+    Sections before the wider cone: on a trained shoe at its true place the simulator
+    held 100% of the section grasps and 50% of the 35-degree pairs (``bench/grasp_hold.py``;
+    with the planning pose 1 cm off, 92% and 43%)."""
+    from pogs_bt.perception.grasping.antipodal import (
+        GripperGeometry,
+        sample_grasps,
+        section_grasps,
+    )
+
+    geometry = GripperGeometry(stroke=stroke)
+
+    def sample(cone: float) -> list[Any]:
+        return sample_grasps(
+            pts, normals, obstacles, table_z, geometry, cone_deg=cone, seed=seed, keep=want * 2
+        )
+
+    grasps = sample(cone_deg)
+    if len(grasps) < want and sections:
+        found = section_grasps(pts, normals, obstacles, table_z, geometry)
+        grasps += [g for g in found if not _duplicate(g, grasps)]
+    if len(grasps) < want and wider_cone_deg > cone_deg:
+        wider = [g for g in sample(wider_cone_deg) if not _duplicate(g, grasps)]
+        for g in wider:
+            g.source = f"antipodal {wider_cone_deg:g} deg"
+        grasps += wider
+    return grasps
 
 
 def others_points(rt: Any, name: str, centre: np.ndarray, radius: float = 0.2) -> np.ndarray:
@@ -298,15 +346,17 @@ class Grasp(JobBehaviour):
             35.0,
             gt=0,
             lt=90,
-            description="Where the cone gives fewer than 'candidates' grasps, also those "
-            "within this, ranked after: normals from a splat are a few degrees off, and a "
-            "shoe's curved heel gave one grasp at 25 degrees, twelve at 35 (two of them held).",
+            description="Where the cone and the sections give fewer than 'candidates' "
+            "grasps, also those within this, ranked after: normals from a splat are a few "
+            "degrees off, and a shoe's curved heel gave one grasp at 25 degrees, twelve at "
+            "35 (half of them held in the simulator, bench/grasp_hold.py).",
         )
 
         sections: bool = Field(
             True,
-            description="Where still fewer than 'candidates': top-down grasps across the "
-            "object's narrow side, slice by slice (a shoe by its heel).",
+            description="Where the cone gives fewer than 'candidates': top-down grasps "
+            "across the object's narrow side, slice by slice (a shoe by its heel; all of "
+            "them held on a trained shoe at its true place), ranked before the wider cone.",
         )
         look: bool = Field(
             True,
@@ -357,7 +407,6 @@ class Grasp(JobBehaviour):
         from pogs_bt.perception.grasping.antipodal import (
             GripperGeometry,
             sample_grasps,
-            section_grasps,
         )
 
         p = self.params()
@@ -381,34 +430,23 @@ class Grasp(JobBehaviour):
         obstacles = others_points(self.rt, p.object, centre)
         stroke = getattr(gripper, "stroke", 0.085)
 
-        def sample(cone_deg: float) -> list[Any]:
-            return sample_grasps(
-                pts,
-                normals,
-                obstacles,
-                model.table_z,
-                GripperGeometry(stroke=stroke),
-                cone_deg=cone_deg,
-                seed=int(self.rt.clock.now() * 1000) % 2**31,
-                keep=p.candidates * 2,
-            )
-
         look = self._look_job(p) if p.look else None
         look_q = self._look_q(p, centre) if look is not None else None
         self._correction = np.eye(4)  # from the look, for every candidate after it
         self._looked = False
 
-        grasps = sample(p.cone_deg)
-        if len(grasps) < p.candidates and p.wider_cone_deg > p.cone_deg:
-            wider = [g for g in sample(p.wider_cone_deg) if not _duplicate(g, grasps)]
-            for g in wider:
-                g.source = f"antipodal {p.wider_cone_deg:g} deg"
-            grasps += wider
-        if len(grasps) < p.candidates and p.sections:
-            found = section_grasps(
-                pts, normals, obstacles, model.table_z, GripperGeometry(stroke=stroke)
-            )
-            grasps += [g for g in found if not _duplicate(g, grasps)]
+        grasps = grasp_candidates(
+            pts,
+            normals,
+            obstacles,
+            model.table_z,
+            stroke,
+            p.candidates,
+            p.cone_deg,
+            p.wider_cone_deg,
+            p.sections,
+            seed=int(self.rt.clock.now() * 1000) % 2**31,
+        )
         if not grasps:
             if _interpenetrates(pts, obstacles) and sample_grasps(
                 pts, normals, np.zeros((0, 3)), model.table_z, GripperGeometry(stroke=stroke)

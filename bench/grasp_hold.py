@@ -1,0 +1,118 @@
+"""How often the grasps ``grasp`` plans hold, in the simulator, as the pose they are
+planned on is off by a known error.
+
+The shoe runs close the fingers on air often (held on the 3rd or 4th candidate, and
+four misses end a grasp) although the wrist look leaves the shoe 0.3-1 cm off. This
+takes the object at its true place in a scene, plans the grasps (``grasp_candidates``,
+what ``grasp`` tries, best first) on the trained model's Gaussians at the truth moved by
+an error (a horizontal shift of the given size in a random direction and a turn about
+the object's centre of the given size, either way), and asks the simulator's grasp
+contact (pad rays and the friction cone, :func:`pogs_bt.sim.physics.grasp_contact`)
+whether each candidate, executed where planned, would hold the true object::
+
+    python bench/grasp_hold.py SCENE MODEL OBJECT [--errors 0,0.01,0.02] [--turns 0,5]
+
+e.g. ``python bench/grasp_hold.py shoe_rack runs/s30/model shoe``. Reachability is left
+out (``grasp`` skips unreachable candidates). Printed per error: the first candidate's
+hold rate, how often one of the first four holds (``max_empty_closes``), and per sampler
+(``source``) the hold rate of its candidates among the first six.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from pogs_bt.behaviors.manipulation import Grasp, grasp_candidates, model_points
+from pogs_bt.behaviors.tracking import sim_truth_fn
+from pogs_bt.clock import SimClock
+from pogs_bt.motion.config import RobotSettings
+from pogs_bt.perception.scene_model import SceneModel
+from pogs_bt.perception.tracking.se3 import rot_z, turn_about
+from pogs_bt.sim import physics
+from pogs_bt.sim.world import SimSettings, SimWorld
+
+
+def perturbed(T: np.ndarray, centre: np.ndarray, shift: float, turn_deg: float, rng) -> np.ndarray:
+    """T shifted ``shift`` m horizontally in a random direction and turned ``turn_deg``
+    (either way) about world up through ``centre``."""
+    a = rng.uniform(0, 2 * math.pi)
+    sign = rng.choice([-1.0, 1.0])
+    out = turn_about(centre, rot_z(sign * math.radians(turn_deg))) @ T
+    out[:2, 3] += shift * np.array([math.cos(a), math.sin(a)])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("scene")
+    ap.add_argument("model", type=Path)
+    ap.add_argument("object")
+    ap.add_argument("--errors", default="0,0.01,0.02", help="shifts, m")
+    ap.add_argument("--turns", default="0,5", help="turns, deg")
+    ap.add_argument("--trials", type=int, default=12, help="random errors per setting")
+    a = ap.parse_args()
+    world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=a.scene), seed=0)
+    model = SceneModel.load(a.model)
+    truth = sim_truth_fn(model, world)()
+    label = model.meta["sim_truth"][a.object]["label"]
+    target = world.object(label)
+    movable = [o for o in world.objects if o.movable]
+    obj = model.object(a.object)
+    settings = Grasp.Params(object=a.object)  # the defaults grasp runs with
+    T_true = truth[a.object]
+    pts_true, _ = model_points(model, obj, T_true)
+    centre = pts_true.mean(0)
+    others = [
+        model_points(model, o, truth[o.name])[0]
+        for o in model.objects
+        if o.name in truth and o.name != a.object
+    ]
+    obstacles = np.concatenate(others) if others else np.zeros((0, 3))
+    obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - centre[:2], axis=1) < 0.2]
+    print(f"{a.scene} {a.object}: grasps planned on the model at the truth moved by an error")
+    print(f"{'shift cm':>8} {'turn':>5} {'1st holds':>10} {'one of 4':>9}  per sampler (first 6)")
+    for shift in (float(x) for x in a.errors.split(",")):
+        for turn in (float(x) for x in a.turns.split(",")):
+            rng = np.random.default_rng(0)
+            first, any4, by_source = [], [], defaultdict(list)
+            for trial in range(a.trials):
+                T_est = perturbed(T_true, centre, shift, turn, rng)
+                pts, nrm = model_points(model, obj, T_est)
+                grasps = grasp_candidates(
+                    pts,
+                    nrm,
+                    obstacles,
+                    model.table_z,
+                    0.085,
+                    settings.candidates,
+                    settings.cone_deg,
+                    settings.wider_cone_deg,
+                    settings.sections,
+                    seed=trial,
+                )[: settings.candidates]
+                held = []
+                for g in grasps:
+                    c = physics.grasp_contact(
+                        movable, g.T_world_tcp, 0.085, world.settings.friction
+                    )
+                    held.append(c is not None and c.obj is target)
+                    by_source[g.source].append(held[-1])
+                first.append(bool(held[:1]) and held[0])
+                any4.append(any(held[:4]))
+            cells = "  ".join(
+                f"{k} {100 * np.mean(v):.0f}% of {len(v)}" for k, v in sorted(by_source.items())
+            )
+            print(
+                f"{100 * shift:8.1f} {turn:5.0f} {100 * np.mean(first):9.0f}% "
+                f"{100 * np.mean(any4):8.0f}%  {cells}",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
