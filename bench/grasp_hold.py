@@ -32,7 +32,7 @@ from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.scene_model import SceneModel
-from pogs_bt.perception.tracking.se3 import rot_z, turn_about
+from pogs_bt.perception.tracking.se3 import exp_so3, rot_z, turn_about
 from pogs_bt.sim import physics
 from pogs_bt.sim.world import SimSettings, SimWorld
 
@@ -47,6 +47,15 @@ def perturbed(T: np.ndarray, centre: np.ndarray, shift: float, turn_deg: float, 
     return out
 
 
+def tilted(T: np.ndarray, centre: np.ndarray, tilt_deg: float, rng) -> np.ndarray:
+    """T tilted ``tilt_deg`` about a random level axis through ``centre``."""
+    if tilt_deg == 0:
+        return T.copy()
+    a = rng.uniform(0, 2 * math.pi)
+    axis = np.array([math.cos(a), math.sin(a), 0.0])
+    return turn_about(centre, exp_so3(axis * math.radians(tilt_deg))) @ T
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("scene")
@@ -55,6 +64,14 @@ def main() -> None:
     ap.add_argument("--errors", default="0,0.01,0.02", help="shifts, m")
     ap.add_argument("--turns", default="0,5", help="turns, deg")
     ap.add_argument("--trials", type=int, default=12, help="random errors per setting")
+    ap.add_argument(
+        "--tilt",
+        type=float,
+        default=0.0,
+        help="plan on the estimate tilted this much (deg, about a random level axis "
+        "through its centre) and move the grasps by the correction that stands it up: "
+        "how the grasp's look corrects grasps planned before it",
+    )
     a = ap.parse_args()
     world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=a.scene), seed=0)
     model = SceneModel.load(a.model)
@@ -74,7 +91,10 @@ def main() -> None:
     ]
     obstacles = np.concatenate(others) if others else np.zeros((0, 3))
     obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - centre[:2], axis=1) < 0.2]
-    print(f"{a.scene} {a.object}: grasps planned on the model at the truth moved by an error")
+    print(
+        f"{a.scene} {a.object}: grasps planned on the model at the truth moved by an error"
+        + (f", planned tilted {a.tilt:g} deg and stood up" if a.tilt else "")
+    )
     print(f"{'shift cm':>8} {'turn':>5} {'1st holds':>10} {'one of 4':>9}  per sampler (first 6)")
     for shift in (float(x) for x in a.errors.split(",")):
         for turn in (float(x) for x in a.turns.split(",")):
@@ -82,7 +102,8 @@ def main() -> None:
             first, any4, by_source = [], [], defaultdict(list)
             for trial in range(a.trials):
                 T_est = perturbed(T_true, centre, shift, turn, rng)
-                pts, nrm = model_points(model, obj, T_est)
+                T_plan = tilted(T_est, pts_true.mean(0), a.tilt, rng)
+                pts, nrm = model_points(model, obj, T_plan)
                 grasps = grasp_candidates(
                     pts,
                     nrm,
@@ -96,9 +117,10 @@ def main() -> None:
                     seed=trial,
                 )[: settings.candidates]
                 held = []
+                D = T_est @ np.linalg.inv(T_plan)  # the look's correction: stood up
                 for g in grasps:
                     c = physics.grasp_contact(
-                        movable, g.T_world_tcp, 0.085, world.settings.friction
+                        movable, D @ g.T_world_tcp, 0.085, world.settings.friction
                     )
                     held.append(c is not None and c.obj is target)
                     by_source[g.source].append(held[-1])

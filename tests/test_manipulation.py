@@ -339,25 +339,27 @@ def test_a_close_look_corrects_an_estimate_or_says_it_is_not_there(write, tmp_pa
     assert metrics["looks"] == [{k: looked[k] for k in metrics["looks"][0]}]
 
 
-def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path):
+@pytest.mark.parametrize("replan", [True, False])
+def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path, replan):
     """Before the first candidate, the arm takes the wrist camera above the iron; the
-    tracker refines the iron's pose in that frame and the grasp follows the correction
-    (small here: the static camera tracks an oracle iron well) and holds the iron."""
+    tracker refines the iron's pose in that frame and the grasps are planned again on it
+    (``replan_after_look``), or, off, follow the correction (small here: the static
+    camera tracks an oracle iron well); either holds the iron."""
     path = write(
         "look_grasp.yaml",
-        """
+        f"""
         mission: look_grasp
-        world: {backend: sim, scene: iron_shelf}
-        executive: {rate_hz: 20, max_duration_s: 120}
+        world: {{backend: sim, scene: iron_shelf}}
+        executive: {{rate_hz: 20, max_duration_s: 120}}
         tree:
           sequence:
             children:
-              - gripper: {action: open}
-              - move_joints: {pose: home}
-              - oracle_model: {}
-              - track: {rate_hz: 2, iterations: 4}
-              - wait: {duration: 1.0}
-              - grasp: {object: clothes_iron}
+              - gripper: {{action: open}}
+              - move_joints: {{pose: home}}
+              - oracle_model: {{}}
+              - track: {{rate_hz: 2, iterations: 4}}
+              - wait: {{duration: 1.0}}
+              - grasp: {{object: clothes_iron, replan_after_look: {str(replan).lower()}}}
         """,
     )
     run = prepare(load(path), tmp_path / "run")
@@ -366,6 +368,7 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     (look,) = [e for e in events if e["event"] == "grasp_look"]
     assert look["found"] and look["used"] and look["moved_m"] < 0.03, look
+    assert look["replanned"] == replan, look
     svc = run.runtime.services["tracking"]
     assert "wrist" in svc.reloc_cameras.values()
     (grasp,) = metrics["grasps"]

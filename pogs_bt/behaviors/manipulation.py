@@ -402,6 +402,13 @@ class Grasp(JobBehaviour):
             "instead of refining the estimate (a shoe 11 cm and 50 deg off: refined 9.7 cm "
             "off and taken; searched, 1.1 cm).",
         )
+        replan_after_look: bool = Field(
+            True,
+            description="Plan the grasps again on the pose the look saw (else the grasps "
+            "planned before it are moved with its correction): grasps planned on a shoe "
+            "tracked 9 degrees tilted, moved with the look that stood it up, held 38% of "
+            "the time, planned on it standing 100% (bench/grasp_hold.py).",
+        )
 
     def make_job(self) -> Job:
         from pogs_bt.perception.grasping.antipodal import (
@@ -415,6 +422,7 @@ class Grasp(JobBehaviour):
         self._replan: str | None = None  # the look found it away from the grasps' plan
         self._planned_on = np.eye(4)
         self._look_grip: np.ndarray | None = None  # the TCP pose planned when the look ran
+        self._look_used = False  # the look's pose was taken (the grasps moved or replanned)
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
         model = self.rt.services["scene_model"]
@@ -424,10 +432,10 @@ class Grasp(JobBehaviour):
             raise JobFailed(str(exc).strip('"')) from None
         robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
         planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
-        pts, normals = object_points(self.rt, p.object)
         self._planned_on = object_pose(self.rt, p.object)  # where the grasps are aimed
+        plan = self._plan(p, self._planned_on)
+        pts, normals, obstacles, grasps, chosen = plan
         centre = pts.mean(0)
-        obstacles = others_points(self.rt, p.object, centre)
         stroke = getattr(gripper, "stroke", 0.085)
 
         look = self._look_job(p) if p.look else None
@@ -435,18 +443,6 @@ class Grasp(JobBehaviour):
         self._correction = np.eye(4)  # from the look, for every candidate after it
         self._looked = False
 
-        grasps = grasp_candidates(
-            pts,
-            normals,
-            obstacles,
-            model.table_z,
-            stroke,
-            p.candidates,
-            p.cone_deg,
-            p.wider_cone_deg,
-            p.sections,
-            seed=int(self.rt.clock.now() * 1000) % 2**31,
-        )
         if not grasps:
             if _interpenetrates(pts, obstacles) and sample_grasps(
                 pts, normals, np.zeros((0, 3)), model.table_z, GripperGeometry(stroke=stroke)
@@ -462,56 +458,28 @@ class Grasp(JobBehaviour):
             return self._look_before_giving_up(
                 p, look, look_q, planner, f"no antipodal grasp found on {p.object}"
             )
-        kin = robot.kin
-
-        def reachable(T: np.ndarray) -> np.ndarray | None:
-            q = robot.state().q
-            best = None
-            for cand in (T, _flip(T)):
-                try:
-                    sol = kin.ik_nearest(cand, q)
-                except Exception:
-                    continue
-                cost = float(np.abs(sol - q).sum())
-                if best is None or cost < best[0]:
-                    best = (cost, cand)
-            return None if best is None else best[1]
-
-        def above_table(T: np.ndarray, margin: float = 0.02) -> bool:
-            """The TCP and both open fingertips (half the stroke out along the closing
-            axis, as the motion safety check models them) clear the table."""
-            tips_z = T[2, 3] + np.array([0.0, 1.0, -1.0]) * (stroke / 2) * T[2, 1]
-            return bool((tips_z >= model.table_z + margin).all())
-
-        chosen = []
-        for g in grasps:
-            T = reachable(g.T_world_tcp)
-            if T is None:
-                continue
-            pre = _offset(T, dz_tool=-p.pre_grasp)
-            # a grasp approached from below starts its pre-grasp under the table
-            if above_table(pre) and reachable(pre) is not None:
-                chosen.append((g, T))
-            if len(chosen) >= p.candidates:
-                break
         if not chosen:
             return self._look_before_giving_up(
                 p, look, look_q, planner, f"none of {len(grasps)} grasps on {p.object} is reachable"
             )
         self._chosen = chosen
         name = p.object
+        kin = robot.kin
 
-        def attempt(g: Any, T_planned: np.ndarray) -> Callable[[], list[Step]]:
+        def attempt(k: int) -> Callable[[], list[Step]]:
             def steps() -> list[Step]:
                 job = self.job
 
+                def planned() -> np.ndarray:  # read when used: the look may replan
+                    return self._chosen[k][1]
+
                 def corrected() -> np.ndarray:
-                    return same_grip_nearest(self._correction @ T_planned, T_planned)
+                    return same_grip_nearest(self._correction @ planned(), planned())
 
                 looking: list[Step] = []
                 if look is not None and look_q is not None and not self._looked:
                     self._looked = True
-                    self._look_grip = T_planned
+                    self._look_grip = planned()
                     looking = [
                         (
                             "to look",
@@ -571,6 +539,8 @@ class Grasp(JobBehaviour):
 
             return steps
 
+        self._attempt = attempt
+
         def recover() -> list[Step]:
             return [
                 ("open", lambda: gripper.open()),
@@ -585,13 +555,86 @@ class Grasp(JobBehaviour):
                 ),
             ]
 
+        self._attempts = [attempt(k) for k in range(len(chosen))]
         return StepsJob(
             f"grasp {name}",
-            [attempt(g, T) for g, T in chosen],
+            self._attempts,  # the look's replan changes it in place
             self.rt.jobs,
             recover,
             abandon=self._abandon,
         )
+
+    def _plan(self, p: Any, T_world_obj: np.ndarray) -> tuple[Any, ...]:
+        """Grasps on the object at ``T_world_obj``: its points, normals and neighbours'
+        points there, every candidate (best first) and the reachable ones with the TCP
+        pose to use (at most ``candidates``; a grasp or its half turn about the approach,
+        whichever the arm reaches with less joint motion from where it is now)."""
+        model = self.rt.services["scene_model"]
+        robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
+        pts, normals = model_points(model, model.object(p.object), T_world_obj)
+        obstacles = others_points(self.rt, p.object, pts.mean(0))
+        stroke = getattr(gripper, "stroke", 0.085)
+        grasps = grasp_candidates(
+            pts,
+            normals,
+            obstacles,
+            model.table_z,
+            stroke,
+            p.candidates,
+            p.cone_deg,
+            p.wider_cone_deg,
+            p.sections,
+            seed=int(self.rt.clock.now() * 1000) % 2**31,
+        )
+        kin = robot.kin
+
+        def reachable(T: np.ndarray) -> np.ndarray | None:
+            q = robot.state().q
+            best = None
+            for cand in (T, _flip(T)):
+                try:
+                    sol = kin.ik_nearest(cand, q)
+                except Exception:
+                    continue
+                cost = float(np.abs(sol - q).sum())
+                if best is None or cost < best[0]:
+                    best = (cost, cand)
+            return None if best is None else best[1]
+
+        def above_table(T: np.ndarray, margin: float = 0.02) -> bool:
+            """The TCP and both open fingertips (half the stroke out along the closing
+            axis, as the motion safety check models them) clear the table."""
+            tips_z = T[2, 3] + np.array([0.0, 1.0, -1.0]) * (stroke / 2) * T[2, 1]
+            return bool((tips_z >= model.table_z + margin).all())
+
+        chosen = []
+        for g in grasps:
+            T = reachable(g.T_world_tcp)
+            if T is None:
+                continue
+            pre = _offset(T, dz_tool=-p.pre_grasp)
+            # a grasp approached from below starts its pre-grasp under the table
+            if above_table(pre) and reachable(pre) is not None:
+                chosen.append((g, T))
+            if len(chosen) >= p.candidates:
+                break
+        return pts, normals, obstacles, grasps, chosen
+
+    def _replan_on(self, p: Any, seen: np.ndarray) -> bool:
+        """Plan the grasps again on the pose the look saw (the candidates not yet tried,
+        the one under way included, are replaced). Grasps planned on an estimate tilted
+        9 degrees and moved with the look that stood it up held a trained shoe 38% of the
+        time in the simulator, planned on it standing 100% (``bench/grasp_hold.py
+        --tilt 9``): the sampler's choices (top-down, level slices) depend on how the
+        estimate stands. False where no reachable grasp is found there (the plan before
+        is kept, moved with the correction)."""
+        *_, chosen = self._plan(p, seen)
+        if not chosen:
+            return False
+        self._chosen = chosen
+        self._attempts[:] = [self._attempt(k) for k in range(len(chosen))]
+        self._planned_on, self._correction = seen.copy(), np.eye(4)
+        return True
 
     def _look_before_giving_up(
         self,
@@ -625,8 +668,8 @@ class Grasp(JobBehaviour):
         return StepsJob(f"look at {p.object}", [steps], self.rt.jobs, abandon=self._abandon)
 
     def _look_corrected(self) -> bool:
-        """Did the wrist look move the grasps (its correction taken)?"""
-        return self._looked and not np.allclose(self._correction, np.eye(4))
+        """Was the wrist look's pose taken (the grasps moved with it or planned on it)?"""
+        return self._looked and self._look_used
 
     def _abandon(self) -> str | None:
         """Why no candidate planned on this pose is worth trying now, or None: the look
@@ -690,8 +733,11 @@ class Grasp(JobBehaviour):
                 moved, turn = pose_error(seen, self._planned_on)
                 moved, turned = float(moved), float(np.degrees(turn))
             ok = moved <= p.max_correction and turned <= p.max_turn_deg
+            replanned = False
             if ok:
-                self._correction = D
+                self._correction, self._look_used = D, True
+                if p.replan_after_look and self._look_grip is not None:
+                    replanned = self._replan_on(p, seen)
             else:
                 self._replan = (
                     f"the wrist camera saw {name} {100 * moved:.1f} cm and {turned:.0f} deg "
@@ -705,6 +751,7 @@ class Grasp(JobBehaviour):
                 moved_m=round(moved, 4),
                 turned_deg=round(turned, 1),
                 used=ok,
+                replanned=replanned,
             )
 
         from pogs_bt.behaviors.tracking import ViewSearch
