@@ -1423,10 +1423,11 @@ class Tracker:
         * the iron or jigsaw half turned 2 cm off scores above the right estimate from
           some views (4 of 16 right iron estimates would flip). Its texture then fits a
           little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
-          well or better, hence the appearance rule. Over every look of four runs
-          (``bench/close_look.py``, a fresh tracker each): 3 of 6 half-turned shoes found
-          (none before), no right one turned; the iron no better than before (3 of 7
-          found, 3 of 25 right ones turned, either way);
+          well or better, hence the appearance rule. Over every look of three runs
+          (``bench/close_look.py``, a fresh tracker each), with the standing refinement
+          and the shifted start: of run i24's 4 half-turned irons all found and none of
+          its 16 right ones turned (without them 2 found, 2 turned); of the shoe's 4
+          (s31b, s38b) 3 found, none of 14 right ones turned;
         * a turn about up keeps the height: a candidate that sank or rose more than
           ``half_turn_max_dz`` is not the object (a shoe in its rack, refined half
           turned, sank 3.3 cm into the rack's floor and won; run s33);
