@@ -299,6 +299,7 @@ def test_a_half_turn_that_sank_or_rose_is_not_taken(setup, dz, taken):
         return [{"confidence": 0.9, "features": 0.7, "visible": 1.0}] * tracker.G
 
     tracker._optimise, tracker._assess = fit, evidence
+    tracker._best_shift = lambda obs, g, T: (0.0, T)  # the start's shift: none here
     refined = [T.copy() for T in poses]
     ev = [{"confidence": 0.5, "features": 0.7, "visible": 1.0} for _ in poses]
     tracker._half_turn_check(None, g, poses, refined, ev)
