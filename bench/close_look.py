@@ -13,8 +13,10 @@ arm to the look's joints over the estimate; then the look is refined under each 
   estimates stood up first), the estimate refined freely;
 * ``standing``: an estimate at rest refined standing (``refine_standing``), the
   turned candidate not shifted;
-* ``now``: the current ``TrackerConfig``: also the turned candidate shifted to the cheap
-  score's best first (``half_turn_shift``; see ``Tracker._half_turn_check``).
+* ``shifted``: the current ``TrackerConfig``: also the turned candidate shifted to the
+  cheap score's best first (``half_turn_shift``; see ``Tracker._half_turn_check``);
+* ``now``: that, and a look whose refined fit is not taken or stays under 0.8 of the
+  reference searches the frame too (``grasp``'s look, ``CloseLook``).
 
 Printed per look: the estimate's error before and after each rule; then per rule the
 looks left half turned (over 150 degrees from the truth) and the right estimates it
@@ -55,8 +57,15 @@ def rules() -> dict[str, TrackerConfig]:
         "none": dataclasses.replace(ninth, refine_half_turn=False),
         "ninth": ninth,
         "standing": dataclasses.replace(now, half_turn_shift=False),
+        "shifted": now,
         "now": now,
     }
+
+
+# rules whose look, refined and still under LOOK_SEARCH_BELOW of the reference (or not
+# taken), also searches the frame (what ``grasp``'s look does, see CloseLook)
+SEARCHED_AFTER = {"now"}
+LOOK_SEARCH_BELOW = 0.8
 
 
 def grasp_starts(run: Path) -> list[float]:
@@ -110,7 +119,12 @@ def look(
     for key, cfg in configs.items():  # the rules only differ in what refine reads
         tracker.cfg = cfg
         set_to_records(tracker, recs, first)
-        tracker.refine(obs, [name])
+        found = tracker.refine(obs, [name])[name]
+        tr = tracker.tracks[g]
+        if key in SEARCHED_AFTER and (
+            not found or tr.confidence < LOOK_SEARCH_BELOW * tr.reference
+        ):
+            tracker.relocalize(obs, [name])
         e = pose_error(tracker.tracks[g].T_world_obj, T_true)
         after[key] = (100 * e[0], math.degrees(e[1]))
     before = pose_error(T_rec, T_true)

@@ -384,9 +384,10 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
 @pytest.mark.parametrize("look", [True, False])
 def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, write, tmp_path):
     """The person moves the iron while the arm reaches for it: the wrist look before the
-    first candidate does not find it where planned (or, without it, four candidates close
-    on air and the two left are not tried), grasp tells the tracker the iron is not
-    there, and the pick subtree's retries grasp it where it is now."""
+    first candidate does not find it where planned, searches its view and sees it 20 cm
+    away, and the grasp ends before any close (without the look, four candidates close
+    on air, the two left are not tried and grasp tells the tracker the iron is not
+    there); the pick subtree's retries grasp it where it is now."""
     path = write(
         "air.yaml",
         """
@@ -420,10 +421,14 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
     assert result.exit_code == 0, result.message
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     refuted = [e for e in events if e["event"] == "tracking_refuted"]
-    assert refuted
-    if look:  # the wrist look says the iron is not where planned, before any close
-        assert refuted[0]["why"] == "the wrist camera did not see it there", refuted
+    if look:  # not where planned: the look searched its view and saw it elsewhere
+        first = next(e for e in events if e["event"] == "grasp_look")
+        assert first["found"] and first["searched"] and not first["used"], first
+        assert first["moved_m"] > 0.05, first
+        assert "a retry plans on that" in metrics["grasps"][0]["why"]
+        assert "closed" not in metrics["grasps"][0]["why"]  # ended before any close
     else:  # four candidates closed on air, and the other two (same pose) were not tried
+        assert refuted
         assert refuted[0]["empty_closes"] == 4, refuted
         why = metrics["grasps"][0]["why"]
         assert why.endswith("4 candidates closed on air: the pose is off"), why

@@ -400,7 +400,9 @@ class Grasp(JobBehaviour):
             description="An object not 'tracking', or at a confidence under this fraction "
             "of its reference: the look searches the wrist view (its estimate competing) "
             "instead of refining the estimate (a shoe 11 cm and 50 deg off: refined 9.7 cm "
-            "off and taken; searched, 1.1 cm).",
+            "off and taken; searched, 1.1 cm); one refined and still under it is searched "
+            "too (a shoe 7 cm / 21 deg off refined to 155 deg off at 0.48 of 0.63; "
+            "searched, 1.1 cm / 5 deg).",
         )
         replan_after_look: bool = Field(
             True,
@@ -754,18 +756,22 @@ class Grasp(JobBehaviour):
                 replanned=replanned,
             )
 
-        from pogs_bt.behaviors.tracking import ViewSearch
+        from pogs_bt.behaviors.tracking import CloseLook
 
         searched = [False]
+        job: list[CloseLook] = []
+
+        def finished(result: dict[str, bool]) -> None:
+            searched[0] = job[0].searched
+            done(result)
 
         def look() -> Job:
             tr = svc.tracker.track(name)
-            searched[0] = tr.state != "tracking" or (
-                tr.confidence < p.look_search_below * tr.reference
-            )
-            return ViewSearch(
-                svc, [name], frame, p.look_camera, refine=not searched[0], on_result=done
-            )
+            first = tr.state != "tracking" or tr.confidence < p.look_search_below * tr.reference
+            job[:] = [
+                CloseLook(svc, name, frame, p.look_camera, p.look_search_below, first, finished)
+            ]
+            return job[0]
 
         return look
 

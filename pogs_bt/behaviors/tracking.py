@@ -403,6 +403,62 @@ class ViewSearch(SteppedJob):
         return False
 
 
+class CloseLook(SteppedJob):
+    """A close look at one object in another camera's frame: refine its estimate there,
+    or search that frame where it is doubtful (``search_first``); and where the refined
+    fit is still doubtful (not taken, or under ``search_below`` of the object's reference
+    confidence), search the frame as well. ``result`` is {name: found}; ``searched``
+    says whether a search ran.
+
+    Refinement only reaches what is near the estimate: a shoe tracked 7 cm / 21 deg off
+    at 0.55 (over the threshold, so refined) drifted to 9 cm / 28 deg and its half turn
+    was taken, 155 deg off, at 0.48 against a reference of 0.63 (run s41); the same
+    wrist frame searched found it 1.1 cm / 5 deg off at 0.69."""
+
+    def __init__(
+        self,
+        svc: Any,
+        name: str,
+        frame: Any,
+        camera: str,
+        search_below: float,
+        search_first: bool,
+        on_result: Any = None,
+    ) -> None:
+        super().__init__(f"close look at {name}")
+        self.svc, self.name, self.frame, self.camera = svc, name, frame, camera
+        self.search_below, self.on_result = search_below, on_result
+        self.searched = search_first
+        self.sub: ViewSearch | None = None
+
+    def _ask(self, refine: bool) -> None:
+        self.sub = ViewSearch(self.svc, [self.name], self.frame, self.camera, refine=refine)
+        self.sub.start()
+
+    def step(self, now: float) -> bool:
+        if self.sub is None:
+            self._ask(refine=not self.searched)
+        assert self.sub is not None
+        if self.sub.poll_at(now) is not JobState.SUCCEEDED:
+            return False
+        result = self.sub.result
+        if not self.searched and not self.svc.stopped:
+            tr = self.svc.tracker.track(self.name)
+            if not result.get(self.name) or tr.confidence < self.search_below * tr.reference:
+                self.searched = True
+                self._ask(refine=False)
+                return False
+        self.result = result
+        if self.on_result is not None:
+            self.on_result(result)
+        return True
+
+    def cancel(self) -> None:
+        if self.sub is not None and not self.sub.state.done:
+            self.sub.cancel()
+        super().cancel()
+
+
 class LookAroundJob(SteppedJob):
     """Take the wrist camera to a few views over the table and search each for the
     objects, until all are found or the views run out.
@@ -614,16 +670,16 @@ class CloseLookJob(SteppedJob):
             tr = self.svc.tracker.track(self.name)
             self.before = tr.T_world_obj.copy()
             # the grasp look's rule: refine a confident estimate, search a doubtful one
-            self.searched = tr.state != "tracking" or (
-                tr.confidence < self.s["search_below"] * tr.reference
-            )
+            # (and one still doubtful once refined)
             camera = arm_cameras(self.rt)[self.s["camera"]]
-            self.sub = ViewSearch(
+            self.sub = CloseLook(
                 self.svc,
-                [self.name],
+                self.name,
                 lambda: arm_camera_frame(camera, self.robot),
                 self.s["camera"],
-                refine=not self.searched,
+                self.s["search_below"],
+                search_first=tr.state != "tracking"
+                or tr.confidence < self.s["search_below"] * tr.reference,
             )
             self.sub.start()
             self.stage = "look"
@@ -633,6 +689,7 @@ class CloseLookJob(SteppedJob):
             return False
         from pogs_bt.perception.tracking.se3 import pose_error
 
+        self.searched = self.sub.searched
         found = bool(self.sub.result.get(self.name, False))
         after = self.svc.tracker.track(self.name).T_world_obj
         moved, turned = pose_error(after, self.before)
