@@ -459,6 +459,27 @@ class CloseLook(SteppedJob):
         super().cancel()
 
 
+def arm_move_step(job: Any, q: Any, what: str, now: float) -> bool:
+    """One tick of a job's arm move to the joints ``q()`` (planned on the first tick, run
+    as ``job.sub``; ``job`` has ``robot`` and ``rt``): True once the arm is there. Raises
+    JobFailed naming ``what`` where the move cannot be planned or fails."""
+    if job.sub is None:
+        try:
+            traj = job.robot.planner.joint_move(job.robot.state().q, q())
+        except (PlanningError, SafetyViolation) as exc:
+            raise JobFailed(f"{what}: {exc}") from None
+        job.sub = job.robot.execute(traj, name=what)
+        job.rt.jobs.add(job.sub)
+        job.sub.start()
+    state = job.sub.poll_at(now) if isinstance(job.sub, SteppedJob) else job.sub.poll()
+    if state is JobState.FAILED:
+        raise JobFailed(f"{what}: {job.sub.message}")
+    if state is not JobState.SUCCEEDED:
+        return False
+    job.sub = None
+    return True
+
+
 class LookAroundJob(SteppedJob):
     """Take the wrist camera to a few views over the table and search each for the
     objects, until all are found or the views run out.
@@ -503,23 +524,13 @@ class LookAroundJob(SteppedJob):
                 raise JobFailed("look around: no reachable view")
             self.views = plan.views
         if self.stage == "move":
-            if self.sub is None:
-                try:
-                    traj = self.robot.planner.joint_move(
-                        self.robot.state().q, self.views[self.index].q
-                    )
-                except (PlanningError, SafetyViolation) as exc:
-                    raise JobFailed(f"look around, view {self.index + 1}: {exc}") from None
-                self.sub = self.robot.execute(traj, name=f"look view {self.index + 1}")
-                self.rt.jobs.add(self.sub)
-                self.sub.start()
-            state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
-            if state is JobState.FAILED:
-                raise JobFailed(f"look around, view {self.index + 1}: {self.sub.message}")
-            if state is not JobState.SUCCEEDED:
-                self.message = f"to view {self.index + 1}/{len(self.views)}"
+            views = self.views
+            if not arm_move_step(
+                self, lambda: views[self.index].q, f"look around, view {self.index + 1}", now
+            ):
+                self.message = f"to view {self.index + 1}/{len(views)}"
                 return False
-            self.sub, self.stage = None, "settle"
+            self.stage = "settle"
             self.settle_until = now + self.s["settle_s"]
         if self.stage == "settle":
             if now < self.settle_until:
@@ -648,21 +659,10 @@ class CloseLookJob(SteppedJob):
 
     def step(self, now: float) -> bool:
         if self.stage == "move":
-            if self.sub is None:
-                try:
-                    traj = self.robot.planner.joint_move(self.robot.state().q, self._look_q())
-                except (PlanningError, SafetyViolation) as exc:
-                    raise JobFailed(f"look at {self.name}: {exc}") from None
-                self.sub = self.robot.execute(traj, name=f"look at {self.name}")
-                self.rt.jobs.add(self.sub)
-                self.sub.start()
-            state = self.sub.poll_at(now) if isinstance(self.sub, SteppedJob) else self.sub.poll()
-            if state is JobState.FAILED:
-                raise JobFailed(f"look at {self.name}: {self.sub.message}")
-            if state is not JobState.SUCCEEDED:
+            if not arm_move_step(self, self._look_q, f"look at {self.name}", now):
                 self.message = "to the view"
                 return False
-            self.sub, self.stage = None, "settle"
+            self.stage = "settle"
             self.settle_until = now + self.s["settle_s"]
         if self.stage == "settle":
             if now < self.settle_until:
