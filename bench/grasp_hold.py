@@ -12,7 +12,9 @@ whether each candidate, executed where planned, would hold the true object::
 
     python bench/grasp_hold.py SCENE MODEL OBJECT [--errors 0,0.01,0.02] [--turns 0,5]
 
-e.g. ``python bench/grasp_hold.py shoe_rack runs/s30/model shoe``. Reachability is left
+e.g. ``python bench/grasp_hold.py shoe_rack runs/s30/model shoe``; ``--run RUN --at T,..``
+takes the layouts a mission's truth had at those times instead (the shoe in its rack,
+where the regrasps start). Reachability is left
 out (``grasp`` skips unreachable candidates). Printed per error: the first candidate's
 hold rate, how often one of the first four holds (``max_empty_closes``), and per sampler
 (``source``) the hold rate of its candidates among the first six.
@@ -72,9 +74,31 @@ def main() -> None:
         "through its centre) and move the grasps by the correction that stands it up: "
         "how the grasp's look corrects grasps planned before it",
     )
+    ap.add_argument(
+        "--run",
+        type=Path,
+        help="a mission's output folder: take the layouts its truth had at --at times "
+        "(e.g. the shoe in its rack, where regrasps start) instead of the scene's own",
+    )
+    ap.add_argument("--at", default="", help="times in --run, s, comma separated")
     a = ap.parse_args()
-    world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=a.scene), seed=0)
     model = SceneModel.load(a.model)
+    if a.run is None:
+        world = SimWorld(RobotSettings(), SimClock(), SimSettings(scene=a.scene), seed=0)
+        layouts = [("the scene's layout", world)]
+    else:
+        from replay import records_at, world_at
+
+        layouts = [
+            (f"{a.run.name} at {t:g} s", world_at(model, a.scene, records_at(a.run, t)))
+            for t in (float(x) for x in a.at.split(",") if x)
+        ]
+    for where, world in layouts:
+        hold_rates(world, model, a, where)
+
+
+def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where: str) -> None:
+    """The table for one layout of the scene."""
     truth = sim_truth_fn(model, world)()
     label = model.meta["sim_truth"][a.object]["label"]
     target = world.object(label)
@@ -92,8 +116,8 @@ def main() -> None:
     obstacles = np.concatenate(others) if others else np.zeros((0, 3))
     obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - centre[:2], axis=1) < 0.2]
     print(
-        f"{a.scene} {a.object}: grasps planned on the model at the truth moved by an error"
-        + (f", planned tilted {a.tilt:g} deg and stood up" if a.tilt else "")
+        f"{a.scene} {a.object} ({where}): grasps planned on the model at the truth moved "
+        "by an error" + (f", planned tilted {a.tilt:g} deg and stood up" if a.tilt else "")
     )
     print(f"{'shift cm':>8} {'turn':>5} {'1st holds':>10} {'one of 4':>9}  per sampler (first 6)")
     for shift in (float(x) for x in a.errors.split(",")):

@@ -381,13 +381,17 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     assert np.linalg.norm(believed[:3, 3] - true[:3, 3]) < 0.015
 
 
-@pytest.mark.parametrize("look", [True, False])
-def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, write, tmp_path):
+@pytest.mark.parametrize("look,relooks", [(True, 1), (True, 0), (False, 0)])
+def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(
+    look, relooks, write, tmp_path
+):
     """The person moves the iron while the arm reaches for it: the wrist look before the
     first candidate does not find it where planned, searches its view and sees it 20 cm
-    away, and the grasp ends before any close (without the look, four candidates close
-    on air, the two left are not tried and grasp tells the tracker the iron is not
-    there); the pick subtree's retries grasp it where it is now."""
+    away; the grasps are planned there and the camera looks again from above it, and the
+    first grasp holds (``relooks`` 0: the grasp ends before any close and the pick's
+    retry plans there). Without the look, four candidates close on air, the two left are
+    not tried and grasp tells the tracker the iron is not there; the pick subtree's
+    retries grasp it where it is now."""
     path = write(
         "air.yaml",
         """
@@ -407,12 +411,13 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
                     - subtree:
                         file: pick
                         name: pick
-                        args: {object: clothes_iron, candidates: 6, attempts: 3, look: LOOK}
+                        args: {object: clothes_iron,
+                               candidates: 6, attempts: 3, look: LOOK, relooks: RL}
                     - sequence:
                         children:
                           - wait: {duration: 1.0}
                           - teleport_for_test: {label: clothes iron, xy: [-0.40, 0.28], yaw: 2.0}
-        """.replace("LOOK", str(look).lower()),
+        """.replace("LOOK", str(look).lower()).replace("RL", str(relooks)),
     )
     from support_teleport import register  # noqa: F401  (a test-only behaviour)
 
@@ -421,10 +426,19 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
     assert result.exit_code == 0, result.message
     events = [json.loads(x) for x in (tmp_path / "run/events.jsonl").read_text().splitlines()]
     refuted = [e for e in events if e["event"] == "tracking_refuted"]
+    looks = [e for e in events if e["event"] == "grasp_look"]
     if look:  # not where planned: the look searched its view and saw it elsewhere
-        first = next(e for e in events if e["event"] == "grasp_look")
+        first = looks[0]
         assert first["found"] and first["searched"] and not first["used"], first
         assert first["moved_m"] > 0.05, first
+        assert first["relooked"] == (relooks > 0), first
+    if look and relooks:  # planned where seen, looked at again there, and held
+        assert looks[1]["used"] and not looks[1]["relooked"], looks
+        assert looks[1]["moved_m"] < 0.02, looks
+        assert looks[1]["true_error_cm"] < 2.0, looks  # the simulator's truth, kept apart
+        assert metrics["grasps"][0]["ok"], metrics["grasps"]
+        assert not refuted
+    elif look:
         assert "a retry plans on that" in metrics["grasps"][0]["why"]
         assert "closed" not in metrics["grasps"][0]["why"]  # ended before any close
     else:  # four candidates closed on air, and the other two (same pose) were not tried
@@ -435,7 +449,8 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(look, 
     oks = [g["ok"] for g in metrics["grasps"]]
     # the first plan was made before the move; a retry holds it (the tracker's yaw on the
     # iron can drift while the arm reaches, so one more retry is allowed)
-    assert oks[0] is False and oks[-1] is True and len(oks) <= 3, oks
+    if not (look and relooks):
+        assert oks[0] is False and oks[-1] is True and len(oks) <= 3, oks
     assert run.world.held is not None and run.world.held.label == "clothes iron"
 
 
@@ -452,8 +467,9 @@ def test_an_estimate_inside_a_neighbour_is_told_from_one_beside_it():
     assert not _interpenetrates(pts, np.zeros((0, 3)))
 
 
+@pytest.mark.parametrize("relooks", [1, 0])
 def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_what_it_saw(
-    write, tmp_path
+    relooks, write, tmp_path
 ):
     """The iron's estimate is put 10 cm and 60 degrees off (uncertain): the wrist look
     searches its view instead of refining the wrong pose (refined from 11 cm / 50 deg, a
@@ -461,7 +477,9 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
     were planned, ends the grasp before any close, and the pick's retry grasps the iron.
     (The search finds it half turned and tilted 9 degrees, 0.8 cm off; the retry's look
     stands it and turns it right, 0.5 cm / 2 deg, which moves that retry's grasps 30
-    degrees: it too ends to replan, and the third attempt grasps.)"""
+    degrees: it too ends to replan, and the third attempt grasps.) With ``relooks`` 1 the
+    grasp plans where the search saw it and looks again there itself, the first attempt
+    holding."""
     _run, result, metrics, events = _iron_run(
         write,
         tmp_path,
@@ -469,17 +487,21 @@ def test_a_look_at_an_object_tracked_far_off_searches_and_the_retry_plans_on_wha
         - track: {rate_hz: 2, iterations: 4, auto_relocalize: false}
         - wait: {duration: 1.0}
         - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.07, -0.07], dyaw: 1.05}
-        - subtree: {file: pick, args: {object: clothes_iron, candidates: 2, attempts: 3}}
-        """,
+        - subtree: {file: pick, args: {object: clothes_iron, candidates: 2, relooks: RELOOKS}}
+        """.replace("RELOOKS", str(relooks)),
         max_s=200,
     )
     assert result.exit_code == 0, result.message
     looks = [e for e in events if e["event"] == "grasp_look"]
     assert looks[0]["searched"] and looks[0]["found"], looks
     assert looks[0]["moved_m"] > 0.05 and not looks[0]["used"], looks
+    assert looks[0]["relooked"] == bool(relooks), looks
     grasps = metrics["grasps"]
-    assert not grasps[0]["ok"] and "a retry plans on that" in grasps[0]["why"], grasps
-    assert "closed" not in grasps[0]["why"]  # ended before any close
+    if relooks:
+        assert looks[1]["found"] and not looks[1]["searched"], looks
+    else:
+        assert not grasps[0]["ok"] and "a retry plans on that" in grasps[0]["why"], grasps
+        assert "closed" not in grasps[0]["why"]  # ended before any close
     assert grasps[-1]["ok"] and grasps[-1]["true_object_right"], grasps
     assert not [e for e in events if e["event"] == "tracking_refuted"]
 

@@ -404,6 +404,16 @@ class Grasp(JobBehaviour):
             "too (a shoe 7 cm / 21 deg off refined to 155 deg off at 0.48 of 0.63; "
             "searched, 1.1 cm / 5 deg).",
         )
+        relooks: int = Field(
+            1,
+            ge=0,
+            le=3,
+            description="Where the look sees the object farther than 'max_correction' or "
+            "'max_turn_deg' from the plan, the grasps are planned there and the wrist camera "
+            "looks again from above the new place, this many times, before the grasp ends to "
+            "let a retry plan (which did the same at the cost of a pick attempt: in run s41 "
+            "two of the three attempts of the reset that failed went so).",
+        )
         replan_after_look: bool = Field(
             True,
             description="Plan the grasps again on the pose the look saw (else the grasps "
@@ -425,6 +435,7 @@ class Grasp(JobBehaviour):
         self._planned_on = np.eye(4)
         self._look_grip: np.ndarray | None = None  # the TCP pose planned when the look ran
         self._look_used = False  # the look's pose was taken (the grasps moved or replanned)
+        self._relooks_left = p.relooks  # looks again from above where the object was seen
         if "scene_model" not in self.rt.services:
             raise JobFailed("no scene model yet: run 'train' or 'load_model' first")
         model = self.rt.services["scene_model"]
@@ -434,6 +445,7 @@ class Grasp(JobBehaviour):
             raise JobFailed(str(exc).strip('"')) from None
         robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
         planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
+        self._planner = planner
         self._planned_on = object_pose(self.rt, p.object)  # where the grasps are aimed
         plan = self._plan(p, self._planned_on)
         pts, normals, obstacles, grasps, chosen = plan
@@ -444,6 +456,7 @@ class Grasp(JobBehaviour):
         look_q = self._look_q(p, centre) if look is not None else None
         self._correction = np.eye(4)  # from the look, for every candidate after it
         self._looked = False
+        self._look = look
 
         if not grasps:
             if _interpenetrates(pts, obstacles) and sample_grasps(
@@ -622,20 +635,49 @@ class Grasp(JobBehaviour):
                 break
         return pts, normals, obstacles, grasps, chosen
 
-    def _replan_on(self, p: Any, seen: np.ndarray) -> bool:
+    def _replan_on(self, p: Any, seen: np.ndarray) -> np.ndarray | None:
         """Plan the grasps again on the pose the look saw (the candidates not yet tried,
         the one under way included, are replaced). Grasps planned on an estimate tilted
         9 degrees and moved with the look that stood it up held a trained shoe 38% of the
         time in the simulator, planned on it standing 100% (``bench/grasp_hold.py
         --tilt 9``): the sampler's choices (top-down, level slices) depend on how the
-        estimate stands. False where no reachable grasp is found there (the plan before
-        is kept, moved with the correction)."""
-        *_, chosen = self._plan(p, seen)
+        estimate stands. Returns the new plan's centre (its object points' mean), or None
+        where no reachable grasp is found there (the plan before is kept, moved with the
+        correction)."""
+        pts, *_, chosen = self._plan(p, seen)
         if not chosen:
-            return False
-        self._chosen = chosen
-        self._attempts[:] = [self._attempt(k) for k in range(len(chosen))]
+            return None
+        # the candidate under way reads its grasp by index: the new plan starts there
+        done = max(getattr(self.job, "attempt", 0), 0)
+        self._chosen = self._chosen[:done] + chosen
+        self._attempts[:] = [self._attempt(k) for k in range(len(self._chosen))]
         self._planned_on, self._correction = seen.copy(), np.eye(4)
+        return pts.mean(0)
+
+    def _look_again(self, p: Any, seen: np.ndarray) -> bool:
+        """The look saw the object beyond what a grasp may be moved by: plan on what it
+        saw and look again from above that place before any close (put at the head of
+        the candidate under way). The second look judges the new plan as the first did
+        the old. False where no grasp or no look pose is found there."""
+        job = self.job
+        if not isinstance(job, StepsJob) or self._look is None:
+            return False
+        centre = self._replan_on(p, seen)
+        if centre is None:
+            return False
+        q = self._look_q(p, centre)
+        if q is None:
+            return False
+        self._relooks_left -= 1
+        self._look_grip = self._chosen[max(job.attempt, 0)][1]
+        robot, planner, look = self.rt.service("robot"), self._planner, self._look
+        job.steps[:0] = [
+            (
+                "to look again",
+                lambda: robot.execute(planner.joint_move(robot.state().q, q), "look"),
+            ),
+            ("look again", look),
+        ]
         return True
 
     def _look_before_giving_up(
@@ -735,12 +777,14 @@ class Grasp(JobBehaviour):
                 moved, turn = pose_error(seen, self._planned_on)
                 moved, turned = float(moved), float(np.degrees(turn))
             ok = moved <= p.max_correction and turned <= p.max_turn_deg
-            replanned = False
+            replanned = relooked = False
             if ok:
                 self._correction, self._look_used = D, True
                 if p.replan_after_look and self._look_grip is not None:
-                    replanned = self._replan_on(p, seen)
-            else:
+                    replanned = self._replan_on(p, seen) is not None
+            elif self._relooks_left > 0 and self._look_grip is not None:
+                relooked = replanned = self._look_again(p, seen)
+            if not ok and not relooked:
                 self._replan = (
                     f"the wrist camera saw {name} {100 * moved:.1f} cm and {turned:.0f} deg "
                     "from where the grasps were planned: a retry plans on that"
@@ -754,6 +798,8 @@ class Grasp(JobBehaviour):
                 turned_deg=round(turned, 1),
                 used=ok,
                 replanned=replanned,
+                relooked=relooked,
+                **self._true_look_error(name, seen),
             )
 
         from pogs_bt.behaviors.tracking import CloseLook
@@ -774,6 +820,21 @@ class Grasp(JobBehaviour):
             return job[0]
 
         return look
+
+    def _true_look_error(self, name: str, seen: np.ndarray) -> dict[str, float]:
+        """In simulation: how far what the look saw is from the truth (kept apart from
+        what the robot knows; tells a wrong look from a grasp that missed a right one)."""
+        from pogs_bt.behaviors.tracking import sim_truth_fn
+
+        truth = sim_truth_fn(self.rt.services["scene_model"], getattr(self.rt, "world", None))
+        true = truth().get(name) if truth is not None else None
+        if true is None:
+            return {}
+        moved, turn = pose_error(seen, true)
+        return {
+            "true_error_cm": round(100 * float(moved), 2),
+            "true_error_deg": round(float(np.degrees(turn)), 1),
+        }
 
     def _record_held(self, name: str, T_world_tcp: np.ndarray) -> None:
         """Where the object sits in the hand: the grasp as planned on it, moved with the

@@ -6,12 +6,13 @@ description: >
   (it is marked lost and that place is not searched again for a while), and the whole
   is tried again: the retry searches instead of grasping the same air twice. The grasp
   first looks with the wrist camera from above; not seeing the object there says the
-  same before any close.
+  same before any close, and seeing it far off plans the grasps there and looks again.
 params:
   object: {description: "Object name, e.g. the query result's name."}
   attempts: {default: 3, description: "Track-then-grasp attempts."}
   candidates: {default: 6, description: "Grasp candidates per attempt."}
   look: {default: true, description: "Look with the wrist camera before the first candidate."}
+  relooks: {default: 1, description: "Looks again from above where the first look saw it far off."}
 tree:
   retry:
     name: pick_attempts
@@ -21,4 +22,4 @@ tree:
         name: tracked_then_grasp
         children:
           - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
-          - grasp: {name: grasp, object: "${object}", candidates: "${candidates}", look: "${look}"}
+          - grasp: {name: grasp, object: "${object}", candidates: "${candidates}", look: "${look}", relooks: "${relooks}"}
