@@ -81,6 +81,13 @@ def main() -> None:
         "(e.g. the shoe in its rack, where regrasps start) instead of the scene's own",
     )
     ap.add_argument("--at", default="", help="times in --run, s, comma separated")
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a grasp parameter other than its default, e.g. rank_by=score",
+    )
     a = ap.parse_args()
     model = SceneModel.load(a.model)
     if a.run is None:
@@ -104,7 +111,10 @@ def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where:
     target = world.object(label)
     movable = [o for o in world.objects if o.movable]
     obj = model.object(a.object)
-    settings = Grasp.Params(object=a.object)  # the defaults grasp runs with
+    import yaml
+
+    overrides = {k: yaml.safe_load(v) for k, v in (x.split("=", 1) for x in a.param)}
+    settings = Grasp.Params(object=a.object, **overrides)  # what grasp runs with
     T_true = truth[a.object]
     pts_true, _ = model_points(model, obj, T_true)
     centre = pts_true.mean(0)
@@ -117,7 +127,9 @@ def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where:
     obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - centre[:2], axis=1) < 0.2]
     print(
         f"{a.scene} {a.object} ({where}): grasps planned on the model at the truth moved "
-        "by an error" + (f", planned tilted {a.tilt:g} deg and stood up" if a.tilt else "")
+        "by an error"
+        + (f", planned tilted {a.tilt:g} deg and stood up" if a.tilt else "")
+        + "".join(f", {x}" for x in a.param)
     )
     print(f"{'shift cm':>8} {'turn':>5} {'1st holds':>10} {'one of 4':>9}  per sampler (first 6)")
     for shift in (float(x) for x in a.errors.split(",")):
@@ -139,6 +151,7 @@ def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where:
                     settings.wider_cone_deg,
                     settings.sections,
                     seed=trial,
+                    rank_by=settings.rank_by,
                 )[: settings.candidates]
                 held = []
                 D = T_est @ np.linalg.inv(T_plan)  # the look's correction: stood up

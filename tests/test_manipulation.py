@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,74 @@ def test_a_footprint_centre_is_the_middle_of_the_object_not_its_densest_part():
     dense = np.vstack([pts, heel, heel, heel]) + np.array([0.02, -0.01, 0.0])
     assert np.linalg.norm(dense[:, :2].mean(0) - [0.02, -0.01]) > 0.02  # the mean is pulled
     assert np.allclose(footprint_centre(dense), [0.02, -0.01], atol=0.004)
+
+
+@pytest.mark.parametrize("rank_by", ["pad_alignment", "score"])
+def test_candidates_are_ranked_by_how_squarely_the_pads_meet_the_object(rank_by):
+    """Ranked by pad alignment, every sampler contributes (sections too, where pairs are
+    plenty) and the most squarely met come first; ranked by score, sections only fill
+    in where the pairs run short (none here)."""
+    from pogs_bt.behaviors.manipulation import grasp_candidates
+
+    pts, nrm = _box(size=(0.05, 0.14, 0.07), n=6000)
+    grasps = grasp_candidates(
+        pts, nrm, np.zeros((0, 3)), 0.0, 0.085, 6, 25.0, 35.0, True, 0, rank_by
+    )
+    sources = {g.source for g in grasps}
+    assert len(grasps) >= 6
+    if rank_by == "pad_alignment":
+        assert "section" in sources and "antipodal" in sources, sources
+        alignment = [g.terms["pad_alignment"] for g in grasps]
+        assert alignment == sorted(alignment, reverse=True)
+        assert alignment[0] > 0.95  # a box's flat faces, met square on
+    else:
+        assert "section" not in sources, sources
+    with pytest.raises(ValueError, match="rank_by"):
+        grasp_candidates(pts, nrm, np.zeros((0, 3)), 0.0, 0.085, 6, 25.0, 35.0, True, 0, "x")
+
+
+def _frustum(half_bottom=0.04, half_top=0.02, height=0.06, n=6000, seed=0):
+    """A square frustum on z = 0 (walls sloping inwards as they rise), exact normals."""
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(0.0, height, n)
+    half = half_bottom + (half_top - half_bottom) * z / height
+    u = rng.uniform(-1.0, 1.0, n)
+    side = rng.integers(0, 4, n)
+    slope = math.atan2(half_bottom - half_top, height)  # the walls' tilt off vertical
+    pts, nrm = np.zeros((n, 3)), np.zeros((n, 3))
+    for k, (ax, sign) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1)]):
+        m = side == k
+        pts[m, ax] = sign * half[m]
+        pts[m, 1 - ax] = u[m] * half[m]
+        pts[m, 2] = z[m]
+        nrm[m, ax] = sign * math.cos(slope)
+        nrm[m, 2] = math.sin(slope)
+    return pts, nrm, slope
+
+
+def test_a_pad_meets_a_sloped_wall_at_its_slope_and_a_square_one_square_on():
+    """What a pad touches first is the outermost part under it: on walls sloping 18
+    degrees inwards, the pad's lower edge on the slope (alignment cos 18 deg), on a box
+    the wall itself. A heel grasped at its middle stays square under a 1 cm / 4 deg pose
+    error; grasped near its narrow end the error turns the wall under the pad."""
+    from pogs_bt.perception.grasping.antipodal import GripperGeometry
+    from pogs_bt.perception.grasping.pad_contact import pad_alignment, robust_pad_alignment
+
+    g = GripperGeometry()
+    down = np.eye(4)
+    down[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # y = x
+    down[:3, 3] = [0.0, 0.0, 0.03]
+    pts, nrm, slope = _frustum()
+    assert pad_alignment(down, pts, nrm, g) == pytest.approx(math.cos(slope), abs=0.01)
+    box, box_n = _box(size=(0.06, 0.06, 0.06), n=6000)
+    assert pad_alignment(down, box, box_n, g) > 0.99
+    heel, heel_n = _heel(noise_deg=0.0)  # 7 cm across (x), 26 cm long (y)
+    middle, end = down.copy(), down.copy()
+    end[1, 3] = 0.115  # 1.5 cm from the narrow end
+    centre = heel.mean(0)
+    assert robust_pad_alignment(middle, heel, heel_n, g, centre) > 0.99
+    assert robust_pad_alignment(end, heel, heel_n, g, centre) < 0.93
+    assert pad_alignment(end, heel, heel_n, g) > robust_pad_alignment(end, heel, heel_n, g, centre)
 
 
 def test_section_grasps_respect_neighbours():

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from py_trees.common import Status
@@ -119,6 +119,7 @@ def grasp_candidates(
     wider_cone_deg: float,
     sections: bool,
     seed: int,
+    rank_by: str = "score",
 ) -> list[Any]:
     """The grasps ``grasp`` tries, best first: antipodal pairs within ``cone_deg``; where
     fewer than ``want``, with ``sections``, top-down grasps across the narrow side slice
@@ -126,7 +127,12 @@ def grasp_candidates(
 
     Sections before the wider cone: on a trained shoe at its true place the simulator
     held 100% of the section grasps and 50% of the 35-degree pairs (``bench/grasp_hold.py``;
-    with the planning pose 1 cm off, 92% and 43%)."""
+    with the planning pose 1 cm off, 92% and 43%).
+
+    ``rank_by`` "pad_alignment": every sampler's grasps (pairs within either cone,
+    sections) ranked by how squarely the pads would meet the object with its pose 1 cm
+    and 4 degrees off (:func:`~pogs_bt.perception.grasping.pad_contact.robust_pad_alignment`,
+    kept in each grasp's ``terms``); "score": as above."""
     from pogs_bt.perception.grasping.antipodal import (
         GripperGeometry,
         sample_grasps,
@@ -140,6 +146,12 @@ def grasp_candidates(
             pts, normals, obstacles, table_z, geometry, cone_deg=cone, seed=seed, keep=want * 2
         )
 
+    if rank_by == "pad_alignment":
+        return _ranked_by_pad_alignment(
+            pts, normals, obstacles, table_z, geometry, sample, cone_deg, wider_cone_deg, sections
+        )
+    if rank_by != "score":
+        raise ValueError(f"rank_by is 'pad_alignment' or 'score', not {rank_by!r}")
     grasps = sample(cone_deg)
     if len(grasps) < want and sections:
         found = section_grasps(pts, normals, obstacles, table_z, geometry)
@@ -150,6 +162,39 @@ def grasp_candidates(
             g.source = f"antipodal {wider_cone_deg:g} deg"
         grasps += wider
     return grasps
+
+
+def _ranked_by_pad_alignment(
+    pts: np.ndarray,
+    normals: np.ndarray,
+    obstacles: np.ndarray,
+    table_z: float,
+    geometry: Any,
+    sample: Callable[[float], list[Any]],
+    cone_deg: float,
+    wider_cone_deg: float,
+    sections: bool,
+) -> list[Any]:
+    """Every sampler's grasps, most squarely met by both pads (under a pose error) first;
+    the sampler's own order breaks ties."""
+    from pogs_bt.perception.grasping.antipodal import section_grasps
+    from pogs_bt.perception.grasping.pad_contact import robust_pad_alignment
+
+    pool = sample(cone_deg)
+    if sections:
+        found = section_grasps(pts, normals, obstacles, table_z, geometry)
+        pool += [g for g in found if not _duplicate(g, pool)]
+    if wider_cone_deg > cone_deg:
+        for g in sample(wider_cone_deg):
+            if not _duplicate(g, pool):
+                g.source = f"antipodal {wider_cone_deg:g} deg"
+                pool.append(g)
+    centre = pts.mean(0)
+    for g in pool:
+        g.terms["pad_alignment"] = robust_pad_alignment(
+            g.T_world_tcp, pts, normals, geometry, centre
+        )
+    return sorted(pool, key=lambda g: -g.terms["pad_alignment"])
 
 
 def others_points(rt: Any, name: str, centre: np.ndarray, radius: float = 0.2) -> np.ndarray:
@@ -357,6 +402,14 @@ class Grasp(JobBehaviour):
             description="Where the cone gives fewer than 'candidates': top-down grasps "
             "across the object's narrow side, slice by slice (a shoe by its heel; all of "
             "them held on a trained shoe at its true place), ranked before the wider cone.",
+        )
+        rank_by: Literal["pad_alignment", "score"] = Field(
+            "pad_alignment",
+            description="Order of the candidates: 'pad_alignment', every sampler's grasps "
+            "by how squarely both pads would meet the object with its pose 1 cm / 4 deg off "
+            "(pad_contact.py; the first close held a trained shoe 98% of the time in the "
+            "simulator, ranked by 'score' 50%); 'score', the samplers' own scores, sections "
+            "and the wider cone only filling in.",
         )
         look: bool = Field(
             True,
@@ -600,6 +653,7 @@ class Grasp(JobBehaviour):
             p.wider_cone_deg,
             p.sections,
             seed=int(self.rt.clock.now() * 1000) % 2**31,
+            rank_by=p.rank_by,
         )
         kin = robot.kin
 
