@@ -1263,7 +1263,25 @@ class Place(JobBehaviour):
         if not attempts:
             raise JobFailed(f"no reachable way to put {name} on {p.onto}")
         self._goal = self._goals[0]
-        return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs)
+
+        def rise() -> list[Step]:
+            """After a candidate that got down to the surface and kept the object: straight
+            up by the approach height before the next one's move. A joint move from down
+            there swung an iron held by a 42-degree tilted grasp 2.6 cm through the table."""
+            return [
+                (
+                    "rise",
+                    lambda: robot.execute(
+                        planner.linear_move(
+                            robot.state().q,
+                            _offset(robot.kin.fk(robot.state().q), dz_world=p.approach),
+                        ),
+                        "rise",
+                    ),
+                )
+            ]
+
+        return StepsJob(f"place {name} on {p.onto}", attempts, self.rt.jobs, rise)
 
     def _remember_taken(self, k: int, early: float, why: str) -> None:
         """A touch-down on the table met something well above it: that place is taken
@@ -1359,6 +1377,13 @@ class Place(JobBehaviour):
                 )
             ]
 
+        def near_surface() -> Job:
+            # from here a failed candidate rises before the next (StepsJob's recover)
+            job = self.job
+            if isinstance(job, StepsJob):
+                job.contact = True
+            return _Check("near the surface", lambda: None)
+
         def steps() -> list[Step]:
             self._goal = self._goals[k]
             self._touched_at = None
@@ -1367,6 +1392,7 @@ class Place(JobBehaviour):
                     "to pre-place",
                     lambda: robot.execute(planner.pose_move(robot.state().q, pre), "pre-place"),
                 ),
+                ("near the surface", near_surface),
                 *lowering,
                 ("release", lambda: gripper.open()),
                 (
