@@ -408,6 +408,30 @@ def test_a_close_look_corrects_an_estimate_or_says_it_is_not_there(write, tmp_pa
     assert metrics["looks"] == [{k: looked[k] for k in metrics["looks"][0]}]
 
 
+def test_a_look_that_would_turn_the_estimate_more_than_allowed_is_not_taken(write, tmp_path):
+    """``look`` with ``max_turn_deg``: the iron's estimate is put 4 cm and 20 degrees off;
+    the look would put it back on the iron, a turn over the 10 allowed: the estimate is
+    kept where it was and the look fails (a look at a placed shoe turned it 159 degrees
+    where the shoe stood right, run s45t2)."""
+    run, result, _metrics, events = _iron_run(
+        write,
+        tmp_path,
+        """
+        - track: {rate_hz: 0.1, iterations: 4, auto_relocalize: false}
+        - wait: {duration: 2.5}
+        - misplace_estimate_for_test: {object: clothes_iron, dxy: [0.04, 0.0], dyaw: 0.35}
+        - look: {object: clothes_iron, max_turn_deg: 10}
+        """,
+    )
+    assert result.exit_code != 0
+    (looked,) = [e for e in events if e["event"] == "looked"]
+    assert looked["found"] and looked["kept"] and looked["turned_deg"] > 10, looked
+    svc = run.runtime.services["tracking"]
+    T = svc.tracker.track("clothes_iron").T_world_obj
+    true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
+    assert float(np.linalg.norm(T[:2, 3] - true[:2, 3])) > 0.03  # still where it was put
+
+
 @pytest.mark.parametrize("replan", [True, False])
 def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path, replan):
     """Before the first candidate, the arm takes the wrist camera above the iron; the

@@ -8,6 +8,7 @@ behaviours start it, ask it questions and ask it to search.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -616,6 +617,10 @@ class LookAround(JobBehaviour):
         return Status.SUCCESS
 
 
+# what a look that is not taken puts back on the track (see CloseLookJob)
+_LOOK_RESTORES = ("T_world_obj", "T_prev", "confidence", "state", "low_frames", "evidence")
+
+
 class CloseLookJob(SteppedJob):
     """Take the arm's camera over one object, looking down from ``distance``, and refine
     its pose in that view (or search it, where it is not confidently tracked); the
@@ -635,6 +640,7 @@ class CloseLookJob(SteppedJob):
         self.sub: Job | None = None
         self.settle_until = 0.0
         self.before: np.ndarray | None = None
+        self.kept: dict[str, Any] = {}  # the track before the look, to put back
         self.searched = False
 
     def _look_q(self) -> np.ndarray:
@@ -669,6 +675,7 @@ class CloseLookJob(SteppedJob):
                 return False
             tr = self.svc.tracker.track(self.name)
             self.before = tr.T_world_obj.copy()
+            self.kept = {f: copy.deepcopy(getattr(tr, f)) for f in _LOOK_RESTORES}
             # the grasp look's rule: refine a confident estimate, search a doubtful one
             # (and one still doubtful once refined)
             camera = arm_cameras(self.rt)[self.s["camera"]]
@@ -700,6 +707,15 @@ class CloseLookJob(SteppedJob):
             "moved_m": round(float(moved), 4) if found else 0.0,
             "turned_deg": round(math.degrees(float(turned)), 1) if found else 0.0,
         }
+        limit_m, limit_deg = self.s.get("max_move"), self.s.get("max_turn_deg")
+        too_far = limit_m is not None and moved > limit_m
+        too_turned = limit_deg is not None and math.degrees(float(turned)) > limit_deg
+        if found and (too_far or too_turned):
+            # not what this object can have done: the estimate is put back as it was
+            tr = self.svc.tracker.track(self.name)
+            for f, value in self.kept.items():
+                setattr(tr, f, value)
+            self.result["kept"] = True
         return True
 
     def cancel(self) -> None:
@@ -734,6 +750,20 @@ class Look(JobBehaviour):
             "confidence: the view is searched instead of the estimate refined.",
         )
         settle_s: float = Field(0.2, ge=0, description="Wait at the view before looking, s.")
+        max_move: float | None = Field(
+            None,
+            gt=0,
+            description="A look that would move the estimate farther than this (m) is "
+            "not taken (the estimate is kept as it was) and the look fails.",
+        )
+        max_turn_deg: float | None = Field(
+            None,
+            gt=0,
+            description="The same for a look that would turn it more than this (deg): an "
+            "object the robot has just put down cannot have turned half round (a look at "
+            "a shoe in its rack turned its estimate 159 deg and 8.6 cm where it stood 1.5 "
+            "cm from its goal, run s45t2, and verify failed on that).",
+        )
 
     def make_job(self) -> Job:
         p = self.params()
@@ -752,6 +782,12 @@ class Look(JobBehaviour):
         if not result["found"]:
             self.feedback_message = (
                 f"the {self.params().camera} camera did not confirm {result['object']}"
+            )
+            return Status.FAILURE
+        if result.get("kept"):
+            self.feedback_message = (
+                f"{result['object']}: the look would move it {100 * result['moved_m']:.1f} cm "
+                f"and turn it {result['turned_deg']:.0f} deg, more than allowed: kept as it was"
             )
             return Status.FAILURE
         self.feedback_message = (
