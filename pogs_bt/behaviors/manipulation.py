@@ -548,15 +548,7 @@ class Grasp(JobBehaviour):
                 if look is not None and look_q is not None and not self._looked:
                     self._looked = True
                     self._look_grip = planned()
-                    looking = [
-                        (
-                            "to look",
-                            lambda: robot.execute(
-                                planner.joint_move(robot.state().q, look_q), "look"
-                            ),
-                        ),
-                        ("look", look),
-                    ]
+                    looking = self._look_steps(planner, look_q, look)
 
                 def close() -> Job:
                     if isinstance(job, StepsJob):
@@ -724,15 +716,22 @@ class Grasp(JobBehaviour):
             return False
         self._relooks_left -= 1
         self._look_grip = self._chosen[max(job.attempt, 0)][1]
-        robot, planner, look = self.rt.service("robot"), self._planner, self._look
-        job.steps[:0] = [
-            (
-                "to look again",
-                lambda: robot.execute(planner.joint_move(robot.state().q, q), "look"),
-            ),
-            ("look again", look),
-        ]
+        job.steps[:0] = self._look_steps(self._planner, q, self._look, " again")
         return True
+
+    def _look_steps(
+        self, planner: Any, look_q: np.ndarray, look: Callable[[], Job], label: str = ""
+    ) -> list[Step]:
+        """The arm to the look's joints, then the look (the grasp's first look, a look
+        again where it saw the object far off, the look before giving up)."""
+        robot = self.rt.service("robot")
+        return [
+            (
+                f"to look{label}",
+                lambda: robot.execute(planner.joint_move(robot.state().q, look_q), "look"),
+            ),
+            (f"look{label}", look),
+        ]
 
     def _look_before_giving_up(
         self,
@@ -750,16 +749,11 @@ class Grasp(JobBehaviour):
         if look is None or look_q is None:
             self._refute(p.object, why)
             raise JobFailed(f"{why}: its estimate is refuted, a retry searches")
-        robot = self.rt.service("robot")
         self._looked = True
 
         def steps() -> list[Step]:
             return [
-                (
-                    "to look",
-                    lambda: robot.execute(planner.joint_move(robot.state().q, look_q), "look"),
-                ),
-                ("look", look),
+                *self._look_steps(planner, look_q, look),
                 ("seen", lambda: _Check("seen", lambda: self._abandon() or why)),
             ]
 
