@@ -104,7 +104,8 @@ def test_grouping_then_clustering_recovers_the_objects(oracle):
         world.table_z,
         ClusterConfig(),
     )
-    assert len(set(found.tolist()) - {-1}) == len(model.objects)
+    sizes = np.bincount(found[found >= 0])
+    assert len(sizes) == len(model.objects), f"cluster sizes {sizes.tolist()}"
     # scored where the views give evidence: Gaussians some view shows, off the table
     # (an object's base face lies in the table plane and is, rightly, table)
     seen = np.zeros(len(truth), bool)

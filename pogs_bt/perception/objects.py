@@ -69,10 +69,20 @@ class ClusterConfig:
 
 
 def _hdbscan(x: np.ndarray, min_cluster_size: int) -> np.ndarray:
+    """HDBSCAN labels, the same every run: the ``hdbscan`` package's default approximate
+    spanning tree can differ between runs on the same data (scikit-learn-contrib/hdbscan
+    #326), and one CI run of the grouping test found 4 objects where every other run,
+    alone or after the same tests, found 3. The exact tree costs little at our sizes
+    (at most ``max_cluster_points``)."""
     try:
         import hdbscan
 
-        return hdbscan.HDBSCAN(min_cluster_size=min_cluster_size, min_samples=5).fit_predict(x)
+        return hdbscan.HDBSCAN(
+            min_cluster_size=min_cluster_size,
+            min_samples=5,
+            approx_min_span_tree=False,
+            core_dist_n_jobs=1,
+        ).fit_predict(x)
     except ImportError:
         from sklearn.cluster import HDBSCAN
 
