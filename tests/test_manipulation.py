@@ -472,6 +472,11 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
     believed = T_tcp @ held["T_tcp_obj"]
     assert np.linalg.norm(believed[:3, 3] - true[:3, 3]) < 0.015
+    # and the safety check plans every later motion with the iron under the fingers
+    payload = run.runtime.service("robot").planner.payload
+    assert payload.name == "clothes_iron" and len(payload.points_tcp) >= 8
+    lowest = float(np.min(T_tcp[2, :3] @ payload.points_tcp.T) + T_tcp[2, 3])
+    assert run.world.table_z < lowest < true[2, 3]  # lifted clear, its bottom under its centre
 
 
 @pytest.mark.parametrize("look,relooks", [(True, 1), (True, 0), (False, 0)])
@@ -691,6 +696,7 @@ def test_after_a_touch_down_that_met_nothing_the_next_goes_deeper(write, tmp_pat
     (placed,) = [e for e in events if e["event"] == "placed"]
     assert placed["contact_dz_m"] == pytest.approx(-0.05, abs=0.006), placed
     assert run.world.held is None and metrics["simulator"]["held_object_in_table"] == 0
+    assert not run.runtime.service("robot").planner.payload  # released with the iron
 
 
 def test_a_place_found_taken_by_touch_is_avoided_by_the_next_put_back(write, tmp_path):

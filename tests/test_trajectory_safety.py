@@ -149,3 +149,77 @@ def test_a_motion_starting_just_inside_the_keep_out_band_may_leave_it_not_go_dee
     down[2, 3] -= 0.01
     with pytest.raises(SafetyViolation, match="table keep-out plane"):
         planner().linear_move(q_low, down)
+
+
+def _hanging_tool(length: float = 0.12, half: float = 0.02) -> np.ndarray:
+    """Points of a bar held under the TCP, along the TCP's z (the approach, down here)."""
+    g = np.linspace(-half, half, 3)
+    z = np.linspace(0.0, length, 7)
+    return np.array([[x, y, d] for x in g for y in g for d in z])
+
+
+def _tcp_at(height: float) -> np.ndarray:
+    T = KIN.fk(HOME)
+    T[:3, 3] = [-0.5, 0.0, height]
+    return T
+
+
+def test_a_held_object_is_kept_out_of_the_table_where_the_fingers_alone_are_clear():
+    """The TCP 15 cm up with a 12 cm bar hanging under it; a move 6 cm down keeps the TCP
+    and finger tips well clear but takes the bar 3 cm into the table: refused with a
+    payload, allowed without. A force-guarded descent planned past the surface
+    (``into_contact``) may end there; a move that only backs out is always allowed."""
+    T = _tcp_at(0.15)
+    q = KIN.ik_nearest(T, HOME)
+    down = T.copy()
+    down[2, 3] -= 0.06
+    assert KIN.fk(q)[:3, 2] @ np.array([0, 0, -1.0]) > 0.99  # the bar hangs straight down
+    p = SETTINGS.planner(KIN)
+    p.linear_move(q, down)  # nothing held: the TCP stays 9 cm up
+    p.payload.hold("bar", _hanging_tool())
+    with pytest.raises(SafetyViolation, match="held bar height") as info:
+        p.linear_move(q, down)
+    assert info.value.value < 0.0  # the bar's lowest point under the table
+    p.linear_move(q, down, into_contact=True)  # guarded: stops at contact
+    low_q = KIN.ik_nearest(down, q)
+    up = down.copy()
+    up[2, 3] += 0.04
+    p.linear_move(low_q, up)  # starting in it, it may leave (not go deeper)
+    p.payload.release()
+    p.linear_move(q, down)
+
+
+def test_a_guarded_descent_may_end_in_contact_but_not_dip_lower_on_the_way():
+    """down and back up, checked as one motion into contact: the middle is lower than
+    where it ends, so it is refused."""
+    T = _tcp_at(0.15)
+    q = KIN.ik_nearest(T, HOME)
+    down = T.copy()
+    down[2, 3] -= 0.06
+    p = SETTINGS.planner(KIN)
+    d = p.linear_move(q, down)
+    t = np.concatenate([d.t, d.t[-1] + d.t[1:]])
+    qs = np.concatenate([d.q, d.q[::-1][1:]])
+    v = np.zeros_like(qs)
+    there_and_back = JointTrajectory(t, qs, v, v, "linear")
+    payload = type(p.payload)()
+    payload.hold("bar", _hanging_tool(0.10))  # starts and ends 5 cm up, dips 1 cm under
+    check_trajectory(there_and_back, KIN, SETTINGS.safety)
+    with pytest.raises(SafetyViolation, match="held bar height"):
+        check_trajectory(there_and_back, KIN, SETTINGS.safety, payload=payload, into_contact=True)
+
+
+def test_the_payload_is_shared_by_scaled_planners_and_kept_as_its_hull():
+    p = SETTINGS.planner(KIN)
+    slow = p.scaled(0.3)
+    assert slow.payload is p.payload and not p.payload
+    rng = np.random.default_rng(0)
+    cloud = rng.uniform(-0.05, 0.05, (500, 3))
+    p.payload.hold("box", cloud)
+    assert slow.payload and slow.payload.name == "box"
+    hull = slow.payload.points_tcp
+    assert len(hull) < 100  # the hull's vertices, not the cloud
+    for d in rng.normal(size=(20, 3)):  # the lowest point in any pose is on the hull
+        assert np.isclose(np.min(cloud @ d), np.min(hull @ d))
+    p.payload.release()
+    assert not slow.payload

@@ -22,6 +22,7 @@ from pydantic import Field
 
 from pogs_bt import blackboard
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
+from pogs_bt.behaviors.motion import drop_payload, robot_planner
 from pogs_bt.blackboard import declare_key
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
 from pogs_bt.motion.safety import SafetyViolation
@@ -61,6 +62,23 @@ def object_pose(rt: Any, name: str, moved_tolerance: float = 0.04) -> np.ndarray
     if tracked is not None:
         return tracked
     return rt.services["scene_model"].object(name).T_world_obj.copy()
+
+
+def hold_payload(rt: Any, name: str, T_tcp_obj: np.ndarray) -> None:
+    """Tell the safety check what the gripper now holds: the object's surface Gaussians
+    where the grasp put them in the hand, so no later motion swings them through the
+    table (:class:`~pogs_bt.motion.safety.Payload`)."""
+    planner, model = robot_planner(rt), rt.services.get("scene_model")
+    if planner is None or model is None:
+        return
+    points_tcp, _ = model_points(model, model.object(name), T_tcp_obj)
+    planner.payload.hold(name, points_tcp)
+
+
+def open_gripper(rt: Any, gripper: Any) -> Any:
+    """Open the gripper, and from now on plan without a payload."""
+    drop_payload(rt)
+    return gripper.open()
 
 
 def forget_placements(rt: Any, name: str | None = None) -> None:
@@ -566,7 +584,7 @@ class Grasp(JobBehaviour):
                     return self._abandon()
 
                 return [
-                    ("open", lambda: gripper.open()),
+                    ("open", lambda: open_gripper(self.rt, gripper)),
                     *looking,
                     ("seen", lambda: _Check("seen", seen)),
                     (
@@ -603,7 +621,7 @@ class Grasp(JobBehaviour):
 
         def recover() -> list[Step]:
             return [
-                ("open", lambda: gripper.open()),
+                ("open", lambda: open_gripper(self.rt, gripper)),
                 (
                     "back out",
                     lambda: robot.execute(
@@ -896,6 +914,7 @@ class Grasp(JobBehaviour):
         T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
         self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
         blackboard.write("/held", {"name": name, "T_tcp_obj": T_tcp_obj.tolist()})
+        hold_payload(self.rt, name, T_tcp_obj)
 
     def on_success(self, result: Any) -> Status:
         name = self.params().object
@@ -1346,7 +1365,9 @@ class Place(JobBehaviour):
                     guarded(
                         "lower",
                         lambda: planner.linear_move(
-                            robot.state().q, _offset(T_tcp, dz_world=p.guard_above)
+                            robot.state().q,
+                            _offset(T_tcp, dz_world=p.guard_above),
+                            into_contact=True,
                         ),
                         "lower",
                     ),
@@ -1356,7 +1377,9 @@ class Place(JobBehaviour):
                     guarded(
                         "down",
                         lambda: slow.linear_move(
-                            robot.state().q, _offset(T_tcp, dz_world=-self._below)
+                            robot.state().q,
+                            _offset(T_tcp, dz_world=-self._below),
+                            into_contact=True,
                         ),
                         "touch down",
                     ),
@@ -1388,7 +1411,7 @@ class Place(JobBehaviour):
                 ),
                 ("near the surface", near_surface),
                 *lowering,
-                ("release", lambda: gripper.open()),
+                ("release", lambda: open_gripper(self.rt, gripper)),
                 (
                     "retreat",
                     lambda: robot.execute(planner.linear_move(robot.state().q, pre), "retreat"),

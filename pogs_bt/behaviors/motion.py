@@ -169,6 +169,19 @@ class _GripperJob(SteppedJob):
         super().cancel()
 
 
+def robot_planner(rt: Any) -> Any:
+    """The robot's planner (a service, or the world's); None in a world without a robot."""
+    robot = rt.services.get("robot") or getattr(rt.world, "robot", None)
+    return getattr(robot, "planner", None)
+
+
+def drop_payload(rt: Any) -> None:
+    """The gripper opens: the safety check plans without a held object from now on."""
+    planner = robot_planner(rt)
+    if planner is not None:
+        planner.payload.release()
+
+
 @behavior
 class GripperAction(JobBehaviour):
     type_name = "gripper"
@@ -186,6 +199,8 @@ class GripperAction(JobBehaviour):
     def make_job(self) -> Job:
         p = self.params()
         gripper = self.rt.service("gripper")
+        if p.action == "open":  # nothing carried under the fingers any more
+            drop_payload(self.rt)
         inner = (
             gripper.open(p.speed, p.force)
             if p.action == "open"

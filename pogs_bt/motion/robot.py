@@ -150,7 +150,8 @@ class SimRobot(Robot):
                 f"{name}: trajectory starts {np.max(np.abs(traj.q[0] - self.q)):.3f} rad "
                 "away from the current joints; plan from the current state"
             )
-        self.planner.check(traj)
+        # checked again as sent: a force-guarded move may be planned into contact
+        self.planner.check(traj, into_contact=stop_at_force is not None)
         return TrajectoryJob(self, traj, name, stop_at_force)
 
     def stop(self) -> None:

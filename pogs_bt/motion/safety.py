@@ -57,6 +57,12 @@ class SafetyLimits(BaseModel):
     table_clearance: float = Field(
         0.003, ge=0, description="The TCP and finger tips stay this far above the table, m."
     )
+    payload_clearance: float = Field(
+        0.0,
+        ge=0,
+        description="A held object's lowest point stays this far above the table, m (0: it "
+        "may rest on it; only a motion planned into contact goes lower).",
+    )
     tolerance: float = Field(
         1e-6, ge=0, description="Relative slack for numerical noise in the checks."
     )
@@ -68,8 +74,52 @@ class SafetyLimits(BaseModel):
         return np.maximum(lo, hw_min), np.minimum(hi, hw_max)
 
 
-def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float = 0.0425) -> None:
-    """Raise :class:`SafetyViolation` for the earliest sample that breaks any limit."""
+class Payload:
+    """What the gripper holds, as the safety check sees it: the object's hull points in
+    the TCP frame (m), or nothing. One instance is shared by a planner and its scaled
+    copies, so a grasp that closes on an object changes what every later plan is checked
+    against, including the lift of the grasp that was planned before the close."""
+
+    def __init__(self) -> None:
+        self.name: str | None = None
+        self.points_tcp: np.ndarray | None = None
+
+    def hold(self, name: str, points_tcp: np.ndarray) -> None:
+        """Hold ``name``; ``points_tcp`` (N, 3) are reduced to their convex hull's
+        vertices (the lowest point of a rigid body in any pose is one of them)."""
+        pts = np.asarray(points_tcp, float).reshape(-1, 3)
+        if len(pts) >= 8:
+            try:
+                from scipy.spatial import ConvexHull
+
+                pts = pts[ConvexHull(pts).vertices]
+            except Exception:  # flat or degenerate: every point (still exact, only slower)
+                pass
+        self.name, self.points_tcp = name, pts
+
+    def release(self) -> None:
+        self.name, self.points_tcp = None, None
+
+    def __bool__(self) -> bool:
+        return self.points_tcp is not None and len(self.points_tcp) > 0
+
+
+def check_trajectory(
+    traj,
+    kin,
+    limits: SafetyLimits,
+    finger_half_width: float = 0.0425,
+    payload: Payload | None = None,
+    into_contact: bool = False,
+) -> None:
+    """Raise :class:`SafetyViolation` for the earliest sample that breaks any limit.
+
+    A held object (``payload``) stays above the table plane too: a joint move or a turn
+    of the wrist can swing what hangs under the fingers through the table while the TCP
+    and finger tips stay clear (a held iron went 2.6 cm in between two place candidates,
+    see ``place``). ``into_contact`` is a force-guarded move planned past the believed
+    surface (it stops on contact): its object may go as low as where the move ends,
+    never lower on the way."""
     q, qd, qdd, t = traj.q, traj.qd, traj.qdd, traj.t
     tol = 1.0 + limits.tolerance
     found: list[tuple[int, SafetyViolation]] = []
@@ -139,6 +189,27 @@ def check_trajectory(traj, kin, limits: SafetyLimits, finger_half_width: float =
                     i,
                     SafetyViolation(
                         f"{name} height (table keep-out plane)", t[i], pts[i, 2], floor, "m"
+                    ),
+                )
+            )
+    if payload:
+        pts = payload.points_tcp
+        low = np.min(T[:, 2, :3] @ pts.T, axis=1) + p[:, 2]  # lowest held point per sample
+        held_floor = limits.table_z + limits.payload_clearance
+        allowed = min(held_floor, float(low[0]))  # may back out of where it already is
+        if into_contact:
+            allowed = min(allowed, float(low[-1]))
+        i = first(low < allowed - 1e-9)
+        if i is not None:
+            found.append(
+                (
+                    i,
+                    SafetyViolation(
+                        f"held {payload.name or 'object'} height (table keep-out plane)",
+                        t[i],
+                        low[i],
+                        held_floor,
+                        "m",
                     ),
                 )
             )

@@ -24,7 +24,7 @@ from ruckig import (
 )
 
 from pogs_bt.motion.kinematics import UnreachableError, URKinematics
-from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
+from pogs_bt.motion.safety import Payload, SafetyLimits, SafetyViolation, check_trajectory
 
 
 class PlanningError(ValueError):
@@ -132,6 +132,7 @@ class MotionPlanner:
         sample_dt: float | None = None,
         finger_half_width: float = 0.0425,
         max_replans: int = 8,
+        payload: Payload | None = None,
     ) -> None:
         if not 0.0 < speed_scale <= 1.0:
             raise ValueError("speed_scale must be in (0, 1]")
@@ -141,6 +142,7 @@ class MotionPlanner:
         self.dt = sample_dt or 1.0 / kin.model.controller_hz
         self.finger_half_width = finger_half_width
         self.max_replans = max_replans
+        self.payload = payload if payload is not None else Payload()  # shared by scaled()
         self.v = np.minimum(
             np.asarray(limits.max_joint_velocity), np.asarray(kin.model.max_velocity)
         )
@@ -150,11 +152,19 @@ class MotionPlanner:
     def scaled(self, speed_scale: float) -> MotionPlanner:
         """The same planner at another speed scale (e.g. a slow approach)."""
         return MotionPlanner(
-            self.kin, self.limits, speed_scale, self.dt, self.finger_half_width, self.max_replans
+            self.kin,
+            self.limits,
+            speed_scale,
+            self.dt,
+            self.finger_half_width,
+            self.max_replans,
+            self.payload,
         )
 
-    def check(self, traj: JointTrajectory) -> JointTrajectory:
-        check_trajectory(traj, self.kin, self.limits, self.finger_half_width)
+    def check(self, traj: JointTrajectory, into_contact: bool = False) -> JointTrajectory:
+        check_trajectory(
+            traj, self.kin, self.limits, self.finger_half_width, self.payload, into_contact
+        )
         return traj
 
     def _online_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -204,13 +214,18 @@ class MotionPlanner:
 
     # --- straight lines ---------------------------------------------------------------
     def linear_move(
-        self, q0: np.ndarray, T_goal: np.ndarray, knot_spacing: float = 0.002
+        self,
+        q0: np.ndarray,
+        T_goal: np.ndarray,
+        knot_spacing: float = 0.002,
+        into_contact: bool = False,
     ) -> JointTrajectory:
         """Straight TCP line (and slerped orientation) from the current pose to ``T_goal``.
 
         The path s in [0, 1] is timed with ruckig under TCP linear/angular limits; joints
         come from IK at knots every ``knot_spacing`` m (or 0.5 degree), each nearest the
-        previous, so the arm never flips configuration on the way.
+        previous, so the arm never flips configuration on the way. ``into_contact``: a
+        force-guarded move planned past the surface (see :func:`check_trajectory`).
         """
         q0 = np.asarray(q0, float)
         T0 = self.kin.fk(q0)
@@ -220,7 +235,7 @@ class MotionPlanner:
         rotvec = _log_so3(R0.T @ R1)
         angle = float(np.linalg.norm(rotvec))
         if length < 1e-7 and angle < 1e-7:
-            return self.check(self._hold(q0, "linear"))
+            return self.check(self._hold(q0, "linear"), into_contact)
         n_knots = int(
             max(2, math.ceil(length / knot_spacing), math.ceil(angle / math.radians(0.5)))
         )
@@ -278,7 +293,7 @@ class MotionPlanner:
                 self._tcp_speed(q, t) / self.limits.max_tcp_speed,
             )
             if ratio <= 0.999:
-                return self.check(JointTrajectory(t, q, qd, qdd, "linear"))
+                return self.check(JointTrajectory(t, q, qd, qdd, "linear"), into_contact)
             scale *= 0.97 / ratio
         raise PlanningError("could not time the linear move within the joint limits")
 

@@ -214,7 +214,8 @@ class URRobot(Robot):
     def execute(
         self, traj: JointTrajectory, name: str = "move", stop_at_force: float | None = None
     ) -> _StreamJob:
-        self.planner.check(traj)
+        # checked again as sent: a force-guarded move may be planned into contact
+        self.planner.check(traj, into_contact=stop_at_force is not None)
         self.ensure_connected()
         faults = self.faults()
         if faults:
