@@ -64,7 +64,13 @@ tree:
                 - move_joints: {name: clear_view, pose: home}
                 - force_success:  # unconfirmed there, verify judges on the static camera
                     name: look_placed
-                    child: {look: {name: look_close, object: "{pick_obj.name}", max_move: 0.06, max_turn_deg: 30}}
+                    child:
+                      look:
+                        name: look_close
+                        object: "{pick_obj.name}"
+                        max_move: 0.06  # from where it was put down (limits_from), m
+                        max_turn_deg: 30
+                        limits_from: placed
                 - verify: {name: check_place, settle_s: 0, tolerance: 0.04}
                 - subtree: {file: reset_object, name: reset, args: {object: "{pick_obj.name}"}}
                 - move_joints: {name: home_again, pose: home}

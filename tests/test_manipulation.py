@@ -432,6 +432,40 @@ def test_a_look_that_would_turn_the_estimate_more_than_allowed_is_not_taken(writ
     assert float(np.linalg.norm(T[:2, 3] - true[:2, 3])) > 0.03  # still where it was put
 
 
+@pytest.mark.parametrize("limits_from", ["estimate", "placed"])
+def test_a_look_at_a_placed_object_is_judged_from_where_it_was_put_down(
+    limits_from, write, tmp_path
+):
+    """The robot put the iron down where it is; its estimate has drifted 7 cm since. A
+    look with ``max_move`` 6 cm would move the estimate 7 cm: refused, measured from the
+    estimate; taken, measured from where the iron was put down (``limits_from:
+    placed``), which the look lands within a centimetre of (run s47_pay: a placed shoe
+    tracked 5.3 cm off, seen 0.9 cm from its goal, refused by a limit from the estimate)."""
+    run, result, _metrics, events = _iron_run(
+        write,
+        tmp_path,
+        f"""
+        - track: {{rate_hz: 0.1, iterations: 4, auto_relocalize: false}}
+        - wait: {{duration: 2.5}}
+        - remember_placed_for_test: {{object: clothes_iron}}
+        - misplace_estimate_for_test: {{object: clothes_iron, dxy: [0.07, 0.0], dyaw: 0.1}}
+        - look: {{object: clothes_iron, max_move: 0.06, limits_from: {limits_from}}}
+        """,
+    )
+    (looked,) = [e for e in events if e["event"] == "looked"]
+    assert looked["found"] and looked["moved_m"] > 0.06, looked
+    T = run.runtime.services["tracking"].tracker.track("clothes_iron").T_world_obj
+    true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
+    off = float(np.linalg.norm(T[:2, 3] - true[:2, 3]))
+    if limits_from == "estimate":
+        assert result.exit_code != 0 and looked["kept"], looked
+        assert off > 0.06  # still where it drifted to
+    else:
+        assert result.exit_code == 0, result.message
+        assert "kept" not in looked and looked["from_placed_m"] < 0.015, looked
+        assert off < 0.015
+
+
 @pytest.mark.parametrize("replan", [True, False])
 def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, tmp_path, replan):
     """Before the first candidate, the arm takes the wrist camera above the iron; the

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from py_trees.common import Status
@@ -708,6 +708,14 @@ class CloseLookJob(SteppedJob):
             "turned_deg": round(math.degrees(float(turned)), 1) if found else 0.0,
         }
         limit_m, limit_deg = self.s.get("max_move"), self.s.get("max_turn_deg")
+        placed = self.rt.services.get("placed_at", {}).get(self.name)
+        if self.s.get("limits_from") == "placed" and placed is not None:
+            # judged from where the robot put it down, not from an estimate that drifted
+            # since: a placed shoe tracked 5.3 cm off was seen 0.9 cm from its goal, a
+            # move of 6.02 cm that a limit of 6 from the estimate refused (run s47_pay)
+            moved, turned = pose_error(after, placed[0])
+            self.result["from_placed_m"] = round(float(moved), 4) if found else 0.0
+            self.result["from_placed_deg"] = round(math.degrees(float(turned)), 1) if found else 0.0
         too_far = limit_m is not None and moved > limit_m
         too_turned = limit_deg is not None and math.degrees(float(turned)) > limit_deg
         if found and (too_far or too_turned):
@@ -764,6 +772,12 @@ class Look(JobBehaviour):
             "a shoe in its rack turned its estimate 159 deg and 8.6 cm where it stood 1.5 "
             "cm from its goal, run s45t2, and verify failed on that).",
         )
+        limits_from: Literal["estimate", "placed"] = Field(
+            "estimate",
+            description="What max_move / max_turn_deg are measured from: the estimate "
+            "before the look, or 'placed': where the robot last put the object down "
+            "(the estimate where it has not put it down since it last held it).",
+        )
 
     def make_job(self) -> Job:
         p = self.params()
@@ -785,9 +799,18 @@ class Look(JobBehaviour):
             )
             return Status.FAILURE
         if result.get("kept"):
+            if "from_placed_m" in result:
+                what = (
+                    f"put it {100 * result['from_placed_m']:.1f} cm and "
+                    f"{result['from_placed_deg']:.0f} deg from where it was put down"
+                )
+            else:
+                what = (
+                    f"move it {100 * result['moved_m']:.1f} cm and turn it "
+                    f"{result['turned_deg']:.0f} deg"
+                )
             self.feedback_message = (
-                f"{result['object']}: the look would move it {100 * result['moved_m']:.1f} cm "
-                f"and turn it {result['turned_deg']:.0f} deg, more than allowed: kept as it was"
+                f"{result['object']}: the look would {what}, more than allowed: kept as it was"
             )
             return Status.FAILURE
         self.feedback_message = (

@@ -85,3 +85,24 @@ class BiasHeldForTest(PogsBehaviour):
 
 
 register_bias = "bias_held_for_test" in REGISTRY.types or behavior(BiasHeldForTest)
+
+
+class RememberPlacedForTest(PogsBehaviour):
+    type_name = "remember_placed_for_test"
+    summary = "Tests only: the robot remembers putting an object down where it truly is."
+
+    class Params(NodeParams):
+        object: str = Field(description="Object name (the model's).")
+
+    def update(self) -> Status:
+        from pogs_bt.behaviors.tracking import sim_truth_fn
+
+        svc = self.rt.services["tracking"]
+        if svc.job is not None and not svc.job.state.done:
+            return Status.RUNNING
+        true = sim_truth_fn(self.rt.services["scene_model"], self.rt.world)()[self.params().object]
+        self.rt.services.setdefault("placed_at", {})[self.params().object] = (true, None)
+        return Status.SUCCESS
+
+
+register_placed = "remember_placed_for_test" in REGISTRY.types or behavior(RememberPlacedForTest)
