@@ -71,8 +71,7 @@ def hold_payload(rt: Any, name: str, T_tcp_obj: np.ndarray) -> None:
     planner, model = robot_planner(rt), rt.services.get("scene_model")
     if planner is None or model is None:
         return
-    points_tcp, _ = model_points(model, model.object(name), T_tcp_obj)
-    planner.payload.hold(name, points_tcp)
+    planner.payload.hold(name, model_means(model, model.object(name), T_tcp_obj))
 
 
 def open_gripper(rt: Any, gripper: Any) -> Any:
@@ -104,6 +103,15 @@ def object_points(rt: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     Faint Gaussians (opacity < 0.1) are left out: they do not show a surface."""
     model = rt.services["scene_model"]
     return model_points(model, model.object(name), object_pose(rt, name))
+
+
+def model_means(model: Any, obj: Any, T_world_obj: np.ndarray) -> np.ndarray:
+    """The object's surface Gaussian means (see :func:`surface_indices`) at ``T_world_obj``
+    (no normals: what a shape check needs)."""
+    idx = surface_indices(model, obj)
+    means = model.splat.params["means"].detach().cpu().numpy()[idx]
+    T = T_world_obj @ np.linalg.inv(obj.T_world_obj)
+    return means @ T[:3, :3].T + T[:3, 3]
 
 
 def model_points(model: Any, obj: Any, T_world_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

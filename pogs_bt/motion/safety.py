@@ -6,6 +6,7 @@ raised before the robot moves (the driver never sees an unchecked trajectory).
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -89,12 +90,10 @@ class Payload:
         vertices (the lowest point of a rigid body in any pose is one of them)."""
         pts = np.asarray(points_tcp, float).reshape(-1, 3)
         if len(pts) >= 8:
-            try:
-                from scipy.spatial import ConvexHull
+            from scipy.spatial import ConvexHull, QhullError
 
+            with contextlib.suppress(QhullError):  # flat or degenerate: every point is kept
                 pts = pts[ConvexHull(pts).vertices]
-            except Exception:  # flat or degenerate: every point (still exact, only slower)
-                pass
         self.name, self.points_tcp = name, pts
 
     def release(self) -> None:
