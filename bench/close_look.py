@@ -107,7 +107,7 @@ def look(
         world.robot.q,
         planner.limits,
         planner.finger_half_width,
-        tracker._centre(g, T_rec),
+        tracker.shapes.centre(g, T_rec),
         dist,
     )
     if q is None:

@@ -81,7 +81,7 @@ elif [ "$STAGE" = ab ]; then
   done
   timeout 70 python bench/tracking_gpu.py "$DATASET" --frames 12 --width 320 --iterations 8 \
     --phases > "$OUT/phases_full.txt" 2>&1
-  grep -E "phases|step total|_optimise|_assess|_hold|kernel launches" "$OUT/phases_full.txt" \
+  grep -E "phases|step total|optimise|assess|_hold|_turn|kernel launches" "$OUT/phases_full.txt" \
     | tee "$OUT/phases.txt"
   timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
     tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"

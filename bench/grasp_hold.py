@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pogs_bt.behaviors.manipulation import Grasp, grasp_candidates, model_points
+from pogs_bt.behaviors.grasp import Grasp, grasp_candidates
+from pogs_bt.behaviors.objects import model_points
 from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings

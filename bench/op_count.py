@@ -23,7 +23,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_leaves
 from tracking_gpu import look_at, synthetic_obs
 
-import pogs_bt.perception.tracking.tracker as tracker_module
+import pogs_bt.perception.tracking.pose_fit as pose_fit_module
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.perception.splat.rasterize import Render
 from pogs_bt.perception.tracking.se3 import rot_z
@@ -112,22 +112,30 @@ def opaque_placements(counter: OpCounter, real, calls: Counter):
     return rasterize_placements
 
 
-PHASES = ("_optimise", "_assess_sets", "_hold_still", "_turn_search", "_resolve_overlaps")
+def phases(tracker: Tracker) -> list[tuple[object, str, str]]:
+    """(owner, method, label) of the phases counted apart, outermost first to win."""
+    return [
+        (tracker.fit, "optimise", "optimise"),
+        (tracker.fit, "assess_sets", "assess_sets"),
+        (tracker, "_hold_still", "_hold_still"),
+        (tracker, "_turn_search", "_turn_search"),
+        (tracker, "_resolve_overlaps", "_resolve_overlaps"),
+    ]
 
 
 def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
     model = SceneModel.load(model_dir, "cpu")
     counter = OpCounter()
     calls: Counter[str] = Counter()
-    tracker_module.rasterize = opaque_rasterizer(counter, tracker_module.rasterize, calls)
-    tracker_module.rasterize_placements = opaque_placements(
-        counter, tracker_module.rasterize_placements, calls
+    pose_fit_module.rasterize = opaque_rasterizer(counter, pose_fit_module.rasterize, calls)
+    pose_fit_module.rasterize_placements = opaque_placements(
+        counter, pose_fit_module.rasterize_placements, calls
     )
     tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend="torch"))
-    for name in PHASES:  # outermost phase wins
-        fn = getattr(tracker, name)
+    for owner, name, label in phases(tracker):  # outermost phase wins
+        fn = getattr(owner, name)
 
-        def phased(*a, _fn=fn, _name=name, **kw):
+        def phased(*a, _fn=fn, _name=label, **kw):
             outer = counter.phase
             counter.phase = _name if outer == "other" else outer
             try:
@@ -135,7 +143,7 @@ def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
             finally:
                 counter.phase = outer
 
-        setattr(tracker, name, phased)
+        setattr(owner, name, phased)
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
     for k in range(frames + 1):

@@ -203,7 +203,7 @@ def main() -> None:
         g = [tr.name for tr in tracker.tracks].index(a.object)
         poses = [tr.T_world_obj for tr in tracker.tracks]
         poses[g] = T_true
-        at_truth = tracker._assess(obs, poses)[g]["confidence"]
+        at_truth = tracker.fit.assess(obs, poses)[g]["confidence"]
         t0 = time.perf_counter()
         run = tracker.relocalize if mode == "search" else tracker.refine
         found = run(obs, [a.object])[a.object]

@@ -40,7 +40,7 @@ def synthetic_obs(tracker: Tracker, poses, T_cam, width: int, t: float) -> Obser
     cam = Camera.from_pose(T_cam, K, width, h, tracker.device)
     probe = Observation(t, cam, None, None, None, None, T_cam)  # type: ignore[arg-type]
     with torch.no_grad():
-        r = tracker._render(probe, poses)
+        r = tracker.fit.render(probe, poses)
     depth = r["depth"] * (r["alpha_all"] > 0.5)
     above = r["alpha"] > 0.5
     return Observation(t, cam, r.get("features"), depth, above, np.zeros((h, width, 3)), T_cam)
@@ -96,13 +96,24 @@ def run(
     steady = times[3:] if len(times) > 5 else times  # (compiling happens in the first)
     return {
         "backend": backend + (f" + compile {compile}" if compile else ""),
-        "loss": tracker.loss_kind,
+        "loss": tracker.fit.loss_kind,
         "objects": tracker.G,
-        "gaussians": len(tracker.idx),
+        "gaussians": len(tracker.fit.idx),
         "step_ms": 1000 * float(np.median(steady)),
         "hz": 1.0 / float(np.median(steady)),
         "trans_err_mm": 1000 * float(np.mean(errs)),
     }
+
+
+def phases(tracker: Tracker) -> list[tuple[object, str]]:
+    """The parts of a step worth timing apart: the fitter's optimisation and batched
+    assessment, the tracker's turn search and overlap check."""
+    return [
+        (tracker.fit, "optimise"),
+        (tracker.fit, "assess_sets"),
+        (tracker, "_turn_search"),
+        (tracker, "_resolve_overlaps"),
+    ]
 
 
 def phase_breakdown(
@@ -121,10 +132,11 @@ def phase_breakdown(
     tracker = make_tracker(model, backend, width, iterations, compile, fused)
     sync = torch.cuda.synchronize if tracker.device.type == "cuda" else (lambda: None)
     spent: dict[str, list[float]] = {}
-    for name in ("_optimise", "_assess_sets", "_turn_search", "_resolve_overlaps"):
-        fn = getattr(tracker, name)
+    for owner, name in phases(tracker):
+        fn = getattr(owner, name)
+        label = ("fit." if owner is tracker.fit else "") + name
 
-        def timed(*a, _fn=fn, _name=name, **kw):
+        def timed(*a, _fn=fn, _name=label, **kw):
             sync()
             t0 = time.perf_counter()
             out = _fn(*a, **kw)
@@ -132,7 +144,7 @@ def phase_breakdown(
             spent.setdefault(_name, []).append(time.perf_counter() - t0)
             return out
 
-        setattr(tracker, name, timed)
+        setattr(owner, name, timed)
     T_cam = look_at(np.array([-1.25, 0.0, 0.6]), np.array([-0.55, 0.0, 0.0]))
     true = [t.T_world_obj.copy() for t in tracker.tracks]
     totals = []
@@ -151,7 +163,7 @@ def phase_breakdown(
         totals.append(time.perf_counter() - t0)
     label = backend + (f" + compile {compile}" if compile else "")
     print(
-        f"phases ({label}, loss {tracker.loss_kind}, {iterations} iterations, width {width}), "
+        f"phases ({label}, loss {tracker.fit.loss_kind}, {iterations} iterations, width {width}), "
         "median ms per step:"
     )
     print(f"  step total {1000 * np.median(totals):.2f}")

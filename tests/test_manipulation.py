@@ -139,7 +139,7 @@ def test_a_footprint_centre_is_the_middle_of_the_object_not_its_densest_part():
     """A place centres the held object's middle over the target's middle: a frame origin
     at the Gaussians' mean sits towards the parts the scan saw most (a shoe's heel), and
     a shoe in its rack has 2 cm to spare at either end."""
-    from pogs_bt.behaviors.manipulation import footprint_centre
+    from pogs_bt.behaviors.place import footprint_centre
 
     pts, _ = _box(size=(0.28, 0.10, 0.06), n=6000)
     heel = pts[pts[:, 0] < -0.07]
@@ -153,7 +153,7 @@ def test_candidates_are_ranked_by_how_squarely_the_pads_meet_the_object(rank_by)
     """Ranked by pad alignment, every sampler contributes (sections too, where pairs are
     plenty) and the most squarely met come first; ranked by score, sections only fill
     in where the pairs run short (none here)."""
-    from pogs_bt.behaviors.manipulation import grasp_candidates
+    from pogs_bt.behaviors.grasp import grasp_candidates
 
     pts, nrm = _box(size=(0.05, 0.14, 0.07), n=6000)
     grasps = grasp_candidates(
@@ -589,7 +589,7 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(
 def test_an_estimate_inside_a_neighbour_is_told_from_one_beside_it():
     """Refuting an estimate because all its grasps hit a neighbour is right when it is
     inside or under that neighbour, wrong when the object merely stands beside it."""
-    from pogs_bt.behaviors.manipulation import _interpenetrates
+    from pogs_bt.behaviors.grasp import _interpenetrates
 
     pts, _ = _box(size=(0.04, 0.10, 0.06))
     shelf, _ = _box(size=(0.30, 0.24, 0.12), n=6000)
@@ -671,7 +671,7 @@ def test_a_put_back_spot_taken_by_another_object_moves_to_the_nearest_clear_one(
     """The scan spot has another object on it now: the nearest spot clear of it by the
     clearance is chosen, inside the table; a free spot is kept as it is; a table with no
     room says so."""
-    from pogs_bt.behaviors.manipulation import free_spot
+    from pogs_bt.behaviors.place import free_spot
 
     footprint, _ = _box(size=(0.20, 0.08, 0.06))  # an iron-sized footprint, 20 x 8 cm
     bounds = (np.array([-0.5, -0.5]), np.array([0.5, 0.5]))
@@ -802,7 +802,7 @@ def test_a_correction_is_judged_by_the_grasp_it_moves_fingers_swapped_the_same()
     fingers swapped; about a grasp 5 cm off the middle it moves the grasp 10 cm."""
     import math
 
-    from pogs_bt.behaviors.manipulation import grasp_shift, same_grip_nearest
+    from pogs_bt.behaviors.grasp import grasp_shift, same_grip_nearest
     from pogs_bt.perception.tracking.se3 import rot_z
 
     down = np.diag([1.0, -1.0, -1.0])  # top-down: tool z along world -z

@@ -84,8 +84,8 @@ def test_confidence_separates_right_from_wrong_poses(setup):
     wrong = [T.copy() for T in right]
     for T in wrong:
         T[:3, 3] += [0.12, -0.1, 0.0]
-    good = [e["confidence"] for e in tracker._assess(obs, right)]
-    bad = [e["confidence"] for e in tracker._assess(obs, wrong)]
+    good = [e["confidence"] for e in tracker.fit.assess(obs, right)]
+    bad = [e["confidence"] for e in tracker.fit.assess(obs, wrong)]
     assert min(good) >= tracker.cfg.confident, good
     assert max(bad) < tracker.cfg.lost_below, bad
     assert all(0.0 <= c <= 1.0 for c in good + bad)
@@ -200,8 +200,8 @@ def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
     inside_shelf = [T.copy() for T in right]
     shelf = truth["shelf"]
     inside_shelf[g][:2, 3] = shelf[:2, 3] + [-0.08, -0.08]
-    ev_right = tracker._assess(obs, right)[g]
-    ev_wrong = tracker._assess(obs, inside_shelf)[g]
+    ev_right = tracker.fit.assess(obs, right)[g]
+    ev_wrong = tracker.fit.assess(obs, inside_shelf)[g]
     assert not tracker._unlike(tr, ev_right, obs), ev_right
     assert tracker._unlike(tr, ev_wrong, obs), ev_wrong
     # another camera's view: appearance differs by view, the references do not apply
@@ -230,7 +230,7 @@ def _wrist_look_at(world, tracker, name):
 
     g = next(i for i, t in enumerate(tracker.tracks) if t.name == name)
     planner = RobotSettings().planner(world.robot.kin)
-    centre = tracker._centre(g, tracker.tracks[g].T_world_obj)
+    centre = tracker.shapes.centre(g, tracker.tracks[g].T_world_obj)
     q0 = world.robot.q.copy()
     q = look_down_joints(
         world.robot.kin, q0, planner.limits, planner.finger_half_width, centre, 0.42
@@ -264,7 +264,7 @@ def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, tilt_deg):
     T = truth()["clothes_iron"]
     half = np.eye(4)
     half[:3, :3] = exp_so3(np.array([0.0, 0.0, math.pi]))
-    centre = tracker._centre(g, T)
+    centre = tracker.shapes.centre(g, T)
     half[:3, 3] = centre - half[:3, :3] @ centre
     tilt = np.eye(4)
     tilt[:3, :3] = exp_so3(np.array([math.radians(tilt_deg), 0.0, 0.0]))
@@ -298,7 +298,7 @@ def test_a_half_turn_that_sank_or_rose_is_not_taken(setup, dz, taken):
     def evidence(obs, poses):
         return [{"confidence": 0.9, "features": 0.7, "visible": 1.0}] * tracker.G
 
-    tracker._optimise, tracker._assess = fit, evidence
+    tracker.fit.optimise, tracker.fit.assess = fit, evidence
     tracker._best_shift = lambda obs, g, T: (0.0, T)  # the start's shift: none here
     refined = [T.copy() for T in poses]
     ev = [{"confidence": 0.5, "features": 0.7, "visible": 1.0} for _ in poses]
@@ -521,8 +521,8 @@ def test_a_searched_object_must_rest_on_the_table_or_on_another_object(setup):
         moved[2, 3] += dz
         assert not tracker._supported(g, moved), dz
     shelf = tracker.tracks[h].T_world_obj
-    shelf_top = float(np.percentile((tracker._local_points[h] @ shelf[:3, :3].T)[:, 2], 98))
-    iron_bottom = float(np.percentile((tracker._local_points[g] @ home[:3, :3].T)[:, 2], 2))
+    shelf_top = float(np.percentile((tracker.shapes.points[h] @ shelf[:3, :3].T)[:, 2], 98))
+    iron_bottom = float(np.percentile((tracker.shapes.points[g] @ home[:3, :3].T)[:, 2], 2))
     on_shelf = home.copy()
     on_shelf[:3, 3] = [shelf[0, 3], shelf[1, 3], shelf[2, 3] + shelf_top - iron_bottom]
     assert tracker._supported(g, on_shelf)
@@ -554,11 +554,11 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
     poses[g_shelf] = drifted
     poses[g_iron] = sim_truth_fn(model, world)()["clothes_iron"]
     held_poses = [t.T_world_obj for t in tracker.tracks]
-    evidence, held = tracker._assess_sets(obs, [poses, held_poses])
+    evidence, held = tracker.fit.assess_sets(obs, [poses, held_poses])
     # judged in one batch, each set as on its own
     for one, batched in (
-        (tracker._assess(obs, poses), evidence),
-        (tracker._assess(obs, held_poses), held),
+        (tracker.fit.assess(obs, poses), evidence),
+        (tracker.fit.assess(obs, held_poses), held),
     ):
         for a, b in zip(one, batched, strict=True):
             assert a == pytest.approx(b, abs=1e-6)
@@ -584,14 +584,14 @@ def test_a_search_result_is_checked_turned_half_round(monkeypatch):
     iron.T_world_obj = yaw_pose(T[0, 3] - 0.05, T[1, 3] + 0.08, T[2, 3], yaw_of(T) + 1.2)
     obs = _frame(clock, world, tracker)
     true_yaw = yaw_of(truth()["clothes_iron"])
-    real_score = tracker._score
+    real_score = tracker.fit.score
 
     def wrong_way_first(obs_, g, T_):
         s = real_score(obs_, g, T_)
         off = abs(math.remainder(yaw_of(T_) - true_yaw, 2 * math.pi))
         return s + (10.0 if off > math.radians(120) else 0.0)
 
-    monkeypatch.setattr(tracker, "_score", wrong_way_first)
+    monkeypatch.setattr(tracker.fit, "score", wrong_way_first)
     tr = tracker.track("clothes_iron")
     tr.state = LOST
     assert tracker.relocalize(obs, ["clothes_iron"]) == {"clothes_iron": True}
@@ -638,7 +638,7 @@ def test_a_hypothesis_off_its_objects_centre_is_scored_at_its_best_shift(setup):
     off = T_true.copy()
     off[:2, 3] += [0.04, -0.03]
     score, shifted = tracker._best_shift(obs, g, off)
-    assert score > tracker._score(obs, g, off)
+    assert score > tracker.fit.score(obs, g, off)
     assert np.linalg.norm(shifted[:2, 3] - T_true[:2, 3]) < 0.02
     assert np.allclose(shifted[:3, :3], off[:3, :3]) and shifted[2, 3] == off[2, 3]
 
@@ -715,7 +715,7 @@ def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
     tilted[:3, :3] = exp_so3(np.array([math.radians(12), 0.0, 0.0])) @ yawed[:3, :3]
     settled = tracker._settled(g, tilted, tilted)
     assert math.degrees(pose_error(settled, yawed)[1]) < 1.0  # upright, same yaw
-    centre = tracker._local_centre[g]
+    centre = tracker.shapes.middle[g]
     assert np.allclose(
         settled[:3, :3] @ centre + settled[:3, 3], tilted[:3, :3] @ centre + tilted[:3, 3]
     )
@@ -742,7 +742,7 @@ def test_an_object_refined_standing_turns_about_up_and_keeps_its_tilt(setup):
     poses = [t.T_world_obj.copy() for t in tracker.tracks]
     poses[g] = start
     obs = _frame(clock, world, tracker)
-    out, _ = tracker._optimise(obs, poses, [g], 30, standing=(g,))
+    out, _ = tracker.fit.optimise(obs, poses, [g], 30, standing=(g,))
     up0, up = start[:3, :3] @ np.array([0, 0, 1.0]), out[g][:3, :3] @ np.array([0, 0, 1.0])
     assert float(up0 @ up) > math.cos(math.radians(0.01))  # the tilt is kept
     yaw_moved = abs(math.degrees(yaw_of(out[g]) - yaw_of(start)))
@@ -764,7 +764,7 @@ def test_a_close_look_refines_an_object_at_rest_standing(standing):
     truth = sim_truth_fn(model, world)()["shoe"]
     g = [t.name for t in tracker.tracks].index("shoe")
     tr = tracker.tracks[g]
-    centre = tracker._centre(g, truth)
+    centre = tracker.shapes.centre(g, truth)
     tilt = np.eye(4)
     tilt[:3, :3] = exp_so3(np.array([math.radians(10.0), 0.0, math.radians(6.0)]))
     tilt[:3, 3] = centre - tilt[:3, :3] @ centre + [0.01, -0.008, 0.0]
@@ -824,9 +824,9 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     iron.T_world_obj = iron.T_prev = turn @ T_iron
     jigsaw.state = LOST
     poses = [t.T_world_obj for t in tracker.tracks]
-    as_estimated = tracker._assess(obs, poses)[g_iron]["confidence"]
+    as_estimated = tracker.fit.assess(obs, poses)[g_iron]["confidence"]
     poses[g_iron] = T_iron
-    at_truth = tracker._assess(obs, poses)[g_iron]["confidence"]
+    at_truth = tracker.fit.assess(obs, poses)[g_iron]["confidence"]
     hyp = jigsaw.T_world_obj.copy()
     hyp[:2, 3] = T_iron[:2, 3]
     hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
@@ -974,18 +974,18 @@ def test_gaussians_follow_each_objects_pose_update(setup):
     ]
     w = rng.uniform(-0.3, 0.3, (tracker.G, 3))
     v = rng.uniform(-0.05, 0.05, (tracker.G, 3))
-    motion = object_motion(tracker._pose_frame(poses), w, v)
-    means, quats = tracker._gaussians_eager(*tracker._placement(motion))
-    local = tracker.local.numpy()
+    motion = object_motion(tracker.fit._pose_frame(poses), w, v)
+    means, quats = tracker.fit._gaussians_eager(*tracker.fit._placement(motion))
+    local = tracker.fit.local.numpy()
     for g, P in enumerate(poses):
         D = np.eye(4)
         D[:3, :3], D[:3, 3] = exp_so3(w[g]), v[g]
         X = P @ D @ np.linalg.inv(tracker.T0[g])  # scan -> now
         ours = local == g
-        want = tracker.means0[ours].double().numpy() @ X[:3, :3].T + X[:3, 3]
+        want = tracker.fit.means0[ours].double().numpy() @ X[:3, :3].T + X[:3, 3]
         np.testing.assert_allclose(means[ours].double().numpy(), want, atol=2e-5)
         R_now = quat_to_rotmat(quats[ours].double())
-        R_scan = quat_to_rotmat(tracker.quats0[ours].double())
+        R_scan = quat_to_rotmat(tracker.fit.quats0[ours].double())
         np.testing.assert_allclose(R_now.numpy(), X[:3, :3] @ R_scan.numpy(), atol=2e-5)
 
 
@@ -997,27 +997,27 @@ def test_the_devices_gradient_reaches_each_objects_pose_update(setup):
 
     _, _, model = setup
     tracker = Tracker(model)
-    tracker.means0 = tracker.means0.double()  # the placement's dtype
-    tracker._place_means = tracker._place_means.double()
-    tracker._place_quats = tracker._place_quats.double()
+    tracker.fit.means0 = tracker.fit.means0.double()  # the placement's dtype
+    tracker.fit._place_means = tracker.fit._place_means.double()
+    tracker.fit._place_quats = tracker.fit._place_quats.double()
     rng = np.random.default_rng(4)
     poses = [t.T_world_obj @ yaw_pose(0.02, -0.01, 0.0, 0.3) for t in tracker.tracks]
-    frame = tracker._pose_frame(poses)
-    N = len(tracker.idx)
+    frame = tracker.fit._pose_frame(poses)
+    N = len(tracker.fit.idx)
     A_m, A_q = rng.normal(size=(N, 3)), rng.normal(size=(N, 4))
 
     def f(x: np.ndarray) -> float:
-        means, quats = tracker._gaussians_eager(
-            *tracker._placement(object_motion(frame, x[:, :3], x[:, 3:]))
+        means, quats = tracker.fit._gaussians_eager(
+            *tracker.fit._placement(object_motion(frame, x[:, :3], x[:, 3:]))
         )
         return float((means.numpy() * A_m).sum() + (quats.numpy() * A_q).sum())
 
     x = rng.normal(size=(tracker.G, 6)) * 0.1
     motion = object_motion(frame, x[:, :3], x[:, 3:])
-    placement = tracker._placement(motion, grad=True)
-    means, quats = tracker._gaussians_eager(*placement)
+    placement = tracker.fit._placement(motion, grad=True)
+    means, quats = tracker.fit._gaussians_eager(*placement)
     ((means * torch.from_numpy(A_m)).sum() + (quats * torch.from_numpy(A_q)).sum()).backward()
-    grad = motion.backward(*tracker._placement_grad(placement))
+    grad = motion.backward(*tracker.fit._placement_grad(placement))
     numeric = np.zeros_like(x)
     for i in np.ndindex(x.shape):
         up, down = x.copy(), x.copy()

@@ -3,11 +3,13 @@
 from pogs_bt.behaviors import (  # noqa: F401
     control,
     generic,
+    grasp,
     human,
-    manipulation,
     motion,
     perception,
+    place,
     scene,
     servo,
     tracking,
+    verify,
 )

@@ -33,7 +33,7 @@ class HumanPerturb(PogsBehaviour):
             return
         self._error = ""
         self._end = world.perturb(p.tier, p.objects)
-        from pogs_bt.behaviors.manipulation import forget_placements
+        from pogs_bt.behaviors.objects import forget_placements
 
         forget_placements(self.rt)  # people moved things: believe the camera again
         self.emit("human_perturb", tier=p.tier, until=round(self._end, 3))

@@ -644,7 +644,7 @@ class CloseLookJob(SteppedJob):
         self.searched = False
 
     def _look_q(self) -> np.ndarray:
-        from pogs_bt.behaviors.manipulation import object_points
+        from pogs_bt.behaviors.objects import object_points
         from pogs_bt.perception.scan_plan import look_down_joints
 
         centre = object_points(self.rt, self.name)[0].mean(0)

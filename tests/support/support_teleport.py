@@ -78,7 +78,7 @@ class BiasHeldForTest(PogsBehaviour):
         T_world_obj = T_world_tcp @ held["T_tcp_obj"]
         T_world_obj[2, 3] += self.params().dz
         held["T_tcp_obj"] = np.linalg.inv(T_world_tcp) @ T_world_obj
-        from pogs_bt.behaviors.manipulation import hold_payload
+        from pogs_bt.behaviors.objects import hold_payload
 
         hold_payload(self.rt, held["name"], held["T_tcp_obj"])  # the safety check believes it too
         return Status.SUCCESS

@@ -11,7 +11,7 @@ Every object of the scene model is a group of Gaussians with its own pose
    object's frame) against the observed frame: per-pixel L2 of the feature difference
    (the paper's DINO term) plus a robust (Geman-McClure) depth term on stereo depth,
    which the published POGS tracker leaves out after initialisation;
-4. confidence from evidence (:meth:`Tracker._assess`), and a state per object.
+4. confidence from evidence (:meth:`PoseFitter.assess`), and a state per object.
 
 Re-localisation (:meth:`Tracker.relocalize`) replaces the published code's "object left
 ROI" error: candidate positions from depth points above the table, inside the scanned
@@ -30,6 +30,12 @@ grasp closed on nothing there, :meth:`Tracker.refute`) is not searched for a whi
 Confidence thresholds scale with each object's confidence at the start (its
 reference), and two estimates in one place lose the fresher one.
 
+This module is the policy; the rendering, fitting and evidence are
+:class:`~pogs_bt.perception.tracking.pose_fit.PoseFitter`'s, each object's shape
+:class:`~pogs_bt.perception.tracking.object_shapes.ObjectShapes`', the frame's preparation
+:func:`~pogs_bt.perception.tracking.observation.prepare_observation`'s, the settings
+:class:`~pogs_bt.perception.tracking.config.TrackerConfig`.
+
 torch + numpy + OpenCV only (runs on a bare GPU machine and in worker processes).
 """
 
@@ -37,219 +43,28 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from pogs_bt.perception.splat.model import Camera
-from pogs_bt.perception.splat.rasterize import rasterize, rasterize_placements
-from pogs_bt.perception.tracking.pose_update import (
-    HostAdam,
-    ObjectMotion,
-    PoseFrame,
-    ScanPoses,
-    object_motion,
-)
-from pogs_bt.perception.tracking.render_loss import (
-    LossWeights,
-    composite,
-    composite_loss,
-    composite_loss_autograd,
-)
-from pogs_bt.perception.tracking.se3 import (
-    exp_so3,
-    extrapolate,
-    right_matrix,
-    rot_z,
-    turn_about,
-    yaw_of,
-)
+from pogs_bt.perception.tracking.config import TrackerConfig
+from pogs_bt.perception.tracking.object_shapes import ObjectShapes
+from pogs_bt.perception.tracking.observation import Observation, prepare_observation
+from pogs_bt.perception.tracking.pose_fit import PoseFitter
+from pogs_bt.perception.tracking.se3 import exp_so3, extrapolate, rot_z, turn_about, yaw_of
+from pogs_bt.perception.tracking.track import LOST, TRACKING, UNCERTAIN, Hint, ObjectTrack
 
-TRACKING, UNCERTAIN, LOST = "tracking", "uncertain", "lost"
-
-
-@dataclass
-class TrackerConfig:
-    iterations: int = 8
-    lr_rot: float = 0.02  # rad per Adam step at the start of a frame
-    lr_trans: float = 0.006  # m per Adam step
-    lr_decay: float = 0.3  # lr at the last iteration, relative to the first
-    feature_weight: float = 1.0
-    depth_weight: float = 0.3  # stereo depth at a metre is off by a centimetre or two
-    depth_scale: float = 0.01  # m: Geman-McClure scale; residuals well past it stop pulling
-    width: int = 160  # tracking image width (the feature map's)
-    max_gaussians: int = 600  # per object, the most opaque
-    layer: int = 128  # torch rasteriser pass depth: few Gaussians piled deep in few tiles
-    backend: str = "auto"  # auto: gsplat on CUDA when it imports, else the torch rasteriser
-    # torch.compile the tensor math around the rasteriser (CUDA only; opt-in). Measured on
-    # an H100 (2026-12-17, 8 iterations): "default" 0.91x the eager step (the launches it
-    # saves are few once the pose math is on the host and the loss' gradient written out,
-    # and its guards cost host time); "reduce-overhead" (CUDA graphs) fails: the assessment
-    # reads a composite a later replay has overwritten
-    compile: bool = False
-    compile_mode: str = "default"
-    # on CUDA, the loss and its gradient as two Triton kernels (render_loss_fused) where
-    # Triton imports (it ships with CUDA builds of torch), instead of ~20 ops each way
-    fused_loss: bool = True
-    extrapolate: float = 1.0  # fraction of the last frame's motion to continue
-    # an object not held keeps its last pose where the frame's fit explains it worse by
-    # more than this (confidence): what is not pushed does not move, and the optimiser's
-    # steps on a still object are noise that adds up (see :meth:`Tracker._hold_still`)
-    hold_still: bool = True
-    hold_margin: float = 0.0
-    depth_tolerance: float = 0.02  # m: a pixel's depth agrees within this
-    confident: float = 0.4  # confidence at or above: tracking
-    lost_below: float = 0.3  # confidence below this ...
-    lost_after: int = 3  # ... for this many frames in a row: lost
-    min_visible: float = 0.15  # less of the object in view: uncertain, pose held
-    relocalize_yaws: int = 12
-    relocalize_candidates: int = 6
-    relocalize_refine: int = 6  # hypotheses refined (distinct places or yaws)
-    # each hypothesis' cheap score is the best over xy shifts up to this far (m), in this
-    # step: a cluster's centre is not the object's (a 27 cm shoe half claimed by its old
-    # estimate), and unshifted the score put the shoe's true yaw 5 cm off below 40 others
-    # (refined it reached 0.70, the shoe rack's slats 0.57)
-    relocalize_shift: float = 0.06
-    relocalize_shift_step: float = 0.02
-    relocalize_iterations: int = 20
-    accept_relocalized: float = 0.35  # at least this, and ...
-    accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
-    relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
-    # in a contest, the margin shrinks by this times the hypothesis' feature gain over the
-    # defended estimate's (see Tracker._contest_margin)
-    contest_feature_weight: float = 0.5
-    relocalize_tie: float = 0.02  # search results ranked this close: the better features win
-    defend_refine: int = 3  # turns of a contested estimate refined in its defence
-    # an estimate under this fraction of its reference claims no pixels from other
-    # objects' searches, and a hypothesis near it contests it (see Tracker._claims)
-    claim_of_reference: float = 0.8
-    # an object refuted by touch or a wrist look in the last refuted_for_s is searched for
-    # on every point, claimed or not (see Tracker._candidates)
-    search_claimed_when_refuted: bool = True
-    # search results are ranked by confidence less this much per metre from the object's
-    # last estimate: most objects stay where they were, and two of similar size fill each
-    # other's depth alike (measured: the jigsaw's model on the iron's place 0.74, on its
-    # own 0.71; an iron and jigsaw swapped places that way and the iron's grasp took the
-    # jigsaw)
-    relocalize_distance_cost: float = 0.4
-    reference_full: float = 0.6  # a reference confidence at or above this: thresholds as set
-    reference_floor: float = 0.5  # thresholds scale down with the reference to this fraction
-    # a held object whose fit falls below this fraction of its reference may have turned in
-    # the fingers: turns about the grip axis by these angles (both ways) are tried
-    turn_search_below: float = 0.85
-    turn_search_deg: tuple[float, ...] = (10.0, 20.0, 30.0, 45.0)
-    turn_refine: int = 2  # best-scoring turns refined
-    turn_margin: float = 0.05  # a turn replaces the followed pose when this much more confident
-    # the same search about world up for an object not held (a person turning it on the
-    # table faster than the optimiser's step follows)
-    yaw_search: bool = True
-    chronic_below: float = 0.7  # a fit under this fraction of the reference for a while ...
-    chronic_every: int = 5  # ... is searched every this many frames ...
-    chronic_deg: tuple[float, ...] = (90.0, 135.0, 180.0)  # ... over these turns too
-    upright_deg: float = 15.0  # ... for an object standing within this of its scanned tilt
-    # an object at rest (moved less than rest_motion, m, in a frame) and tilted less than
-    # upright_snap_deg from its scan stands as scanned (see Tracker._settled)
-    keep_upright: bool = True
-    upright_snap_deg: float = 25.0
-    rest_motion: float = 0.01
-    # a place refuted by touch (a grasp there closed on nothing) is not searched again
-    # within this radius (m) for this long (s of tracker time)
-    refuted_radius: float = 0.06
-    refuted_for_s: float = 60.0
-    refuted_yaw_deg: float = 8.0  # a refuted pose: also within this yaw (see _is_refuted)
-    # a searched-for object rests on something: its bottom within this of the table or of
-    # the top of another tracked object under it (m)
-    support_tolerance: float = 0.03
-    # two estimates in one place are one too many unless one stands this much higher (m):
-    # then it is on or inside the other (a shoe in its rack; see Tracker._overlap)
-    inside_step: float = 0.006
-    rest_radius: float = 0.05  # m: an object put on another rests there until either moves this far
-    # a close look (refine) also tries each object turned half round, taken where this
-    # much more confident (see Tracker._half_turn_check)
-    refine_half_turn: bool = True
-    # a close look refines an object standing within upright_snap_deg of its scanned stance
-    # as standing: levelled first, turned about up alone (see Tracker.refine)
-    refine_standing: bool = True
-    half_turn_margin: float = 0.03
-    half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
-    half_turn_feature_slack: float = 0.015  # its feature gain: at least the estimate's less this
-    half_turn_level_tilted: bool = True  # a tilted estimate: stood up first (else left alone)
-    half_turn_max_dz: float = 0.02  # m: a half turn about up stands as high as the estimate
-    half_turn_shift: bool = True  # the turned candidate starts at the cheap score's best shift
-    # appearance as evidence (see Tracker._unlike): where an object's features at the start
-    # explained its pixels at least this well (feature gain) ...
-    feature_evidence_min: float = 0.3
-    # ... a pose whose features explain them under this fraction of that is not the object
-    features_of_reference: float = 0.25
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class Hint:
-    """A predicted pose that beats constant velocity, with the axis the object may turn
-    about: a tool held between two fingers slips by turning about the line through the
-    finger pads (a person twisting it, a collision), and nowhere else."""
-
-    T_world_obj: np.ndarray
-    pivot: np.ndarray | None = None  # a point on the turn axis, world frame (m)
-    axis: np.ndarray | None = None  # the turn axis' direction, world frame
-
-
-@dataclass
-class Observation:
-    """One frame prepared for tracking: features, depth and camera at tracking size."""
-
-    t: float
-    camera: Camera
-    features: torch.Tensor  # (H, W, F)
-    depth: torch.Tensor  # (H, W) m, 0 unknown
-    above_table: torch.Tensor  # (H, W) bool: observed points above the table plane
-    points: np.ndarray  # (H, W, 3) world points of the observed depth (nan unknown)
-    T_world_camera: np.ndarray
-    # (H, W) bool: pixels that may show objects; False where the robot is (self-filter).
-    # None: all of them.
-    valid: torch.Tensor | None = None
-    source: str = ""  # the camera's name (StereoFrame.camera)
-
-
-@dataclass
-class ObjectTrack:
-    name: str
-    index: int  # object id in the model
-    T_world_obj: np.ndarray
-    T_prev: np.ndarray
-    confidence: float = 0.0
-    state: str = UNCERTAIN
-    t: float = 0.0
-    low_frames: int = 0
-    evidence: dict[str, float] = field(default_factory=dict)
-    losses: int = 0
-    recoveries: int = 0
-    # the confidence the object reached at the start on its scan pose: how well this model
-    # can explain this object at all (thin rack legs give poorer stereo than a box)
-    reference: float = 1.0
-    steady: int = 0  # frames followed since the track was last (re)found
-    # confidence over the last frames (moving average): a sudden drop below it is what
-    # starts a turn search; a level the object always fits at does not
-    recent: float = 0.0
-    searched_at: int = -100  # the tracker's frame count at the last turn search
-    # the feature gain at the start (see reference): how well this model's appearance
-    # explains the object where it is
-    reference_features: float = 0.0
-
-    def summary(self) -> dict[str, Any]:
-        return {
-            "pose": np.round(self.T_world_obj, 6).tolist(),
-            "xyz": np.round(self.T_world_obj[:3, 3], 4).tolist(),
-            "yaw": round(yaw_of(self.T_world_obj), 4),
-            "t": round(self.t, 4),
-            "confidence": round(self.confidence, 3),
-            "state": self.state,
-        }
+__all__ = [
+    "LOST",
+    "TRACKING",
+    "UNCERTAIN",
+    "Hint",
+    "ObjectTrack",
+    "Observation",
+    "Tracker",
+    "TrackerConfig",
+]
 
 
 class Tracker:
@@ -267,47 +82,10 @@ class Tracker:
         self.tracks = [
             ObjectTrack(o.name, o.id, o.T_world_obj.copy(), o.T_world_obj.copy()) for o in objects
         ]
-        p = model.splat.params
-        opac = torch.sigmoid(p["opacities"]).detach()
-        idx, local = [], []
-        for k, o in enumerate(objects):
-            ids = torch.as_tensor(o.indices, device=self.device)
-            if len(ids) > self.cfg.max_gaussians:
-                ids = ids[opac[ids].topk(self.cfg.max_gaussians).indices]
-            idx.append(ids)
-            local.append(torch.full((len(ids),), k, device=self.device))
-        self.idx = torch.cat(idx)
-        self.local = torch.cat(local)
-        self.G = len(objects)
-        self.means0 = p["means"].detach()[self.idx]
-        self.quats0 = F.normalize(p["quats"].detach()[self.idx], dim=-1)
-        self.scales = torch.exp(p["scales"].detach()[self.idx])
-        self.opac = opac[self.idx]
-        self.feats = p["features"].detach()[self.idx] if "features" in p else None
-        self.onehot = F.one_hot(self.local, self.G).to(self.means0.dtype)
-        # per-Gaussian values rendered every step: features, then one weight per object
-        self._values = (
-            self.onehot if self.feats is None else torch.cat([self.feats, self.onehot], -1)
-        )
-        self.T0 = [o.T_world_obj.copy() for o in objects]
-        self._scan = ScanPoses.of(self.T0)
-        # constants made once, that place every Gaussian with its object's motion in one
-        # matmul each for means and rotations (see _gaussians_eager): row n of
-        # _place_means holds Gaussian n's homogeneous scan position in its object's
-        # 4 columns (N, 4G); rows 4n..4n+3 of _place_quats the matrix q -> q * quats0[n]
-        # in its object's 4 columns (4N, 4G)
-        N = len(self.idx)
-        means0_h = torch.cat([self.means0, torch.ones_like(self.means0[:, :1])], dim=1)
-        self._place_means = (self.onehot[:, :, None] * means0_h[:, None, :]).reshape(N, 4 * self.G)
-        times_scan_quat = right_matrix(self.quats0)  # (N, 4, 4)
-        self._place_quats = (
-            times_scan_quat[:, :, None, :] * self.onehot[:, None, :, None]
-        ).reshape(4 * N, 4 * self.G)
-        self._means0_np = self.means0.cpu().numpy()
-        self._local_np = self.local.cpu().numpy()
-        self._feats_np = None if self.feats is None else self.feats.cpu().numpy()
-        self._bg_last: tuple[Observation, tuple] | None = None
-        self._host_last: tuple[Observation, dict[str, Any]] | None = None
+        self.fit = PoseFitter(model, objects, self.cfg)
+        self.G = self.fit.G
+        self.T0 = self.fit.T0  # the scan poses
+        self.shapes = ObjectShapes.of(model, objects, self.cfg.seed)
         self._hinted: set[str] = set()  # objects given a hint on the last step
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
@@ -321,68 +99,12 @@ class Tracker:
         # object -> (the object it was put on or in, where each was then: xy): see rests_on
         self._resting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._rest_news: set[int] = set()  # declared since the last step
-        # each object's highest point above its frame origin (for placing hypotheses)
-        m_all = p["means"].detach().cpu().numpy()
-        # each object's Gaussians in its own frame, made once: its highest and lowest point
-        # above its frame origin (where a search puts it), a subsample (where it would rest,
-        # _supported) and its solid core for the "two objects cannot be in one place"
-        # check (a radius well inside its footprint, and its height range)
-        rng = np.random.default_rng(self.cfg.seed)
-        self._local_top, self._local_bottom, self._local_points, self._core = [], [], [], []
-        self._local_centre: list[np.ndarray] = []
-        self._reach: list[float] = []  # half the longer side of its footprint
-        for o, T in zip(objects, self.T0, strict=True):
-            loc = (m_all[o.indices] - T[:3, 3]) @ T[:3, :3]
-            z = loc[:, 2]
-            self._local_top.append(float(np.percentile(z, 98)))
-            self._local_bottom.append(float(np.percentile(z, 2)))
-            self._local_points.append(loc[rng.choice(len(loc), min(len(loc), 400), replace=False)])
-            self._local_centre.append(loc.mean(0))
-            self._reach.append(0.5 * float(max(o.size[0], o.size[1])))
-            self._core.append(
-                (
-                    0.3 * float(min(o.size[0], o.size[1])),
-                    float(np.percentile(z, 10)),
-                    float(np.percentile(z, 90)),
-                )
-            )
-        self.background = model.splat.group_ids < 0
         # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
         # 5 cm margin): a search looks for objects there, not on the robot or the floor
         lo, hi = model.extent_xy(2.0)
         self._workspace = (lo - 0.05, hi + 0.05)
-        self._bg_cache: dict[bytes, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self.timings: list[float] = []
-        from pogs_bt.perception.splat.rasterize import choose_backend
 
-        self.backend = (
-            choose_backend(self.device) if self.cfg.backend == "auto" else self.cfg.backend
-        )
-        self._n_features = 0 if self.feats is None else int(self.feats.shape[1])
-        self._loss_weights = LossWeights(
-            self.cfg.feature_weight, self.cfg.depth_weight, self.cfg.depth_scale
-        )
-        self._gaussians_at = self._gaussians_eager
-        self._composite = composite
-        self._loss_terms = composite_loss  # its gradient written out
-        self.loss_kind = "written out"
-        if self.cfg.fused_loss and self.device.type == "cuda" and not self.cfg.compile:
-            try:
-                from pogs_bt.perception.tracking.render_loss_fused import fused_composite_loss
-            except ImportError:  # no Triton: the torch version
-                pass
-            else:
-                self._loss_terms = fused_composite_loss
-                self.loss_kind = "fused (Triton)"
-        if self.cfg.compile and self.device.type == "cuda":
-            self.loss_kind = f"autograd, torch.compile {self.cfg.compile_mode}"
-            mode = self.cfg.compile_mode
-            self._gaussians_at = torch.compile(self._gaussians_eager, dynamic=False, mode=mode)
-            self._composite = torch.compile(composite, dynamic=False, mode=mode)
-            # autograd's version: inductor fuses forward and backward itself
-            self._loss_terms = torch.compile(composite_loss_autograd, dynamic=False, mode=mode)
-
-    # --- observation --------------------------------------------------------------------
     def observe(
         self,
         frame: Any,
@@ -390,408 +112,15 @@ class Tracker:
         t: float | None = None,
         exclude: np.ndarray | None = None,
     ) -> Observation:
-        """Prepare a StereoFrame (and its depth) at the tracking resolution.
+        """Prepare a StereoFrame (and its depth) at the tracking resolution
+        (:func:`~pogs_bt.perception.tracking.observation.prepare_observation`).
 
         ``exclude``: pixels (frame resolution) that show no object, e.g. the robot
         itself; they carry no evidence (no depth, no features, not foreground).
         """
-        K = frame.intrinsics
-        stride = getattr(self.model.encoder(), "stride", 4)
-        w = self.cfg.width
-        h = round(K.height * w / K.width)
-        rgb = frame.left.astype(np.float32) / 255.0 if frame.left.dtype == np.uint8 else frame.left
-        if stride <= 4:  # cheap encoders run at the tracking size times their stride
-            rgb = cv2.resize(rgb, (w * stride, h * stride), interpolation=cv2.INTER_AREA)
-        feats = self.model.observe_features(rgb)
-        if feats.shape[:2] != (h, w):  # learned ones at their own size, resized after
-            feats = cv2.resize(feats, (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w, -1)
-        d = cv2.resize(
-            np.nan_to_num(depth).astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST_EXACT
+        return prepare_observation(
+            self.model, frame, depth, self.cfg.width, self.device, t, exclude
         )
-        cam = Camera.from_pose(frame.T_world_camera, K.K, K.width, K.height, self.device).scaled(
-            w / K.width
-        )
-        Kt = cam.K.cpu().numpy()
-        T = frame.T_world_camera
-        us, vs = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)  # centres, K's convention
-        ray = np.stack(
-            [(us - Kt[0, 2]) / Kt[0, 0], (vs - Kt[1, 2]) / Kt[1, 1], np.ones_like(us)], -1
-        )
-        pts = (ray * d[..., None]) @ T[:3, :3].T + T[:3, 3]
-        pts[d <= 0] = np.nan
-        valid = None
-        if exclude is not None and np.any(exclude):
-            ex = cv2.resize(exclude.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.01
-            d = np.where(ex, 0.0, d).astype(np.float32)
-            pts[ex] = np.nan
-            valid = torch.as_tensor(~ex, device=self.device)
-        above = (d > 0) & (pts[..., 2] > self.model.table_z + 0.01)
-        return Observation(
-            frame.t if t is None else t,
-            cam,
-            torch.as_tensor(feats, device=self.device),
-            torch.as_tensor(d, device=self.device),
-            torch.as_tensor(above, device=self.device),
-            pts,
-            T,
-            valid,
-            str(getattr(frame, "camera", "") or ""),
-        )
-
-    def _background(self, cam: Camera) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        key = cam.viewmat.cpu().numpy().tobytes() + bytes(str((cam.width, cam.height)), "ascii")
-        if key not in self._bg_cache:
-            if len(self._bg_cache) > 8:
-                self._bg_cache.clear()
-            with torch.no_grad():
-                out = self.model.splat.render(
-                    [cam],
-                    backend=self.backend,
-                    with_rgb=False,
-                    with_features=True,
-                    mask=self.background,
-                )
-                feats = out.features[0] if out.features is not None else None
-                self._bg_cache[key] = (feats, out.depth_acc[0, ..., 0], out.alpha[0, ..., 0])
-        return self._bg_cache[key]
-
-    # --- rendering ----------------------------------------------------------------------
-    def _pose_frame(self, poses: list[np.ndarray]) -> PoseFrame:
-        """On the host: the per-object math is a few numbers (G objects), and each op on
-        a GPU would cost a kernel launch both ways, as much as one over the whole image."""
-        return self._scan.frame(poses)
-
-    def _packed(self, motions: list[ObjectMotion]) -> tuple[np.ndarray, np.ndarray]:
-        """B motions as :meth:`_gaussians_eager` takes them, on the host: ``[R | t]``
-        transposed per object (B, 4G, 3) and the quaternions (B, 4G, 1)."""
-        B, G = len(motions), self.G
-        Rt = np.stack([np.concatenate([m.R, m.t[..., None]], axis=2) for m in motions])
-        RtT = Rt.transpose(0, 1, 3, 2).reshape(B, 4 * G, 3)
-        return RtT, np.stack([m.q for m in motions]).reshape(B, 4 * G, 1)
-
-    def _on_device(self, a: np.ndarray, grad: bool = False) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(a)).to(self.device, self.means0.dtype)
-        return x.requires_grad_() if grad else x
-
-    def _placement(
-        self, motion: ObjectMotion, grad: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One motion on the device (4G, 3) and (4G, 1); leaves that collect the loss'
-        gradient with ``grad``."""
-        RtT, q = self._packed([motion])
-        return self._on_device(RtT[0], grad), self._on_device(q[0], grad)
-
-    def _placements(self, motions: list[ObjectMotion]) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`_placement` of B motions, stacked: (B, 4G, 3) and (B, 4G, 1)."""
-        RtT, q = self._packed(motions)
-        return self._on_device(RtT), self._on_device(q)
-
-    @staticmethod
-    def _placement_grad(
-        placement: tuple[torch.Tensor, torch.Tensor],
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The loss' gradient in R (G, 3, 3), t (G, 3) and q (G, 4), off the device."""
-        g_RtT = placement[0].grad.cpu().numpy().astype(float)
-        g_q = placement[1].grad.cpu().numpy().astype(float)
-        G = len(g_q) // 4
-        g_Rt = g_RtT.reshape(G, 4, 3).transpose(0, 2, 1)
-        return g_Rt[:, :, :3], g_Rt[:, :, 3], g_q.reshape(G, 4)
-
-    def _background_of(self, obs: Observation) -> tuple:
-        if self._bg_last is None or self._bg_last[0] is not obs:
-            self._bg_last = (obs, self._background(obs.camera))
-        return self._bg_last[1]
-
-    def _raster(
-        self,
-        obs: Observation,
-        placement: tuple[torch.Tensor, torch.Tensor],
-    ) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
-        """What the loss needs of the objects alone, moved by ``placement``
-        (:meth:`_placement`): blended features (H, W, F; None without), alpha and
-        blend-weighted depth sum (H, W). No per-object weights: without them gsplat
-        blends F + 1 channels (17 with 16 features, a count it has kernels for) instead
-        of padding F + G + 1 to 32 (the assessment's render, :meth:`_render_sets`,
-        carries them).
-
-        Written for few tensor ops on the device (each costs a kernel launch forward and
-        backward, which on a GPU outweighs the arithmetic): the per-object motion is made
-        on the host (:mod:`~pogs_bt.perception.tracking.pose_update`) and reaches the
-        Gaussians through two constant matmuls.
-        """
-        means, quats = self._gaussians_at(*placement)
-        cam = obs.camera
-        out = rasterize(
-            means,
-            quats,
-            self.scales,
-            self.opac,
-            cam.viewmat[None],
-            cam.K[None],
-            cam.width,
-            cam.height,
-            features=self.feats,
-            backend=self.backend,
-            layer=self.cfg.layer,
-            expected_depth=False,
-        )
-        # squeeze, not [0]: a view both ways, where indexing costs a kernel backward
-        acc = out.features.squeeze(0) if out.features is not None else None
-        return acc, out.alpha.squeeze(0).squeeze(-1), out.depth_acc.squeeze(0).squeeze(-1)
-
-    def _render(self, obs: Observation, poses: list[np.ndarray]) -> dict[str, torch.Tensor]:
-        """The objects at ``poses`` composited over the static background: alpha, depth,
-        alpha of all (H, W), each object's weight (H, W, G) and, with features, the
-        features and the background's (H, W, F)."""
-        return {
-            k: v if k == "bg_features" else v[0] for k, v in self._render_sets(obs, [poses]).items()
-        }
-
-    def _render_sets(
-        self, obs: Observation, pose_sets: list[list[np.ndarray]]
-    ) -> dict[str, torch.Tensor]:
-        """:meth:`_render` of B pose sets at once, as one batch (each value with a
-        leading B; the background's features (H, W, F) shared): one rasteriser call and
-        one set of composite ops, where each op is a kernel launch on a GPU."""
-        zero = np.zeros((self.G, 3))
-        motions = [object_motion(self._pose_frame(p), zero, zero) for p in pose_sets]
-        means, quats = self._gaussians_at(*self._placements(motions))
-        cam = obs.camera
-        acc, alpha_o, depth_acc = rasterize_placements(
-            means,
-            quats,
-            self.scales,
-            self.opac,
-            cam.viewmat,
-            cam.K,
-            cam.width,
-            cam.height,
-            self._values,
-            backend=self.backend,
-            layer=self.cfg.layer,
-        )
-        bg_f, bg_dacc, bg_a = self._background_of(obs)
-        alpha, depth, a_all, features = self._composite(
-            acc, alpha_o, depth_acc, bg_f, bg_dacc, bg_a, self._n_features
-        )
-        res = {
-            "alpha": alpha,
-            "weights": acc[..., -self.G :],
-            "depth": depth,
-            "alpha_all": a_all,
-        }
-        if features is not None:
-            res["features"] = features
-            res["bg_features"] = bg_f
-        return res
-
-    def _gaussians_eager(
-        self, RtT: torch.Tensor, q: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every object Gaussian's mean and rotation under its object's motion (see
-        :meth:`_placement`): pure tensor math between the pose updates and the
-        rasteriser (compiled where asked), one matmul each with a constant that carries
-        each Gaussian's scan value in its object's columns (no gather or slicing, which
-        cost kernels backward)."""
-        means = self._place_means @ RtT  # (N, 3), or (B, N, 3) for (B, 4G, 3)
-        quats = self._place_quats @ q
-        return means, quats.view(*quats.shape[:-2], -1, 4)
-
-    def _loss(
-        self, obs: Observation, acc: torch.Tensor, alpha: torch.Tensor, depth_acc: torch.Tensor
-    ) -> torch.Tensor:
-        """The fit of a render (:meth:`_raster`) to the frame: see
-        :mod:`~pogs_bt.perception.tracking.render_loss`. Masked sums, no branching on
-        tensor values: nothing here waits for the GPU."""
-        return self._loss_terms(
-            acc,
-            alpha,
-            depth_acc,
-            self._background_of(obs),
-            obs.features,
-            obs.depth,
-            obs.valid,
-            self._n_features,
-            self._loss_weights,
-        )
-
-    # --- optimisation -------------------------------------------------------------------
-    def _optimise(
-        self,
-        obs: Observation,
-        poses: list[np.ndarray],
-        moving: list[int],
-        iterations: int,
-        standing: tuple[int, ...] = (),
-    ) -> tuple[list[np.ndarray], float]:
-        """Adam on each moving object's pose update (rotation vector and translation in
-        the object's frame) from ``poses``; the others are held. Objects in ``standing``
-        only turn about their scanned up axis (their tilt is kept)."""
-        c = self.cfg
-        # the pose updates, their gradient's last steps and Adam live on the host in
-        # numpy (see pose_update); the device gets two small tensors an iteration
-        G = self.G
-        x = np.zeros((G, 6))  # per object: w (rotation vector), v (translation)
-        gamma = c.lr_decay ** (1.0 / max(iterations - 1, 1))
-        adam = HostAdam(x.shape, np.repeat([c.lr_rot, c.lr_trans], 3), gamma)
-        keep = np.zeros((G, 1))
-        keep[moving] = 1.0
-        loss = torch.zeros(())
-        frame = self._pose_frame(poses)
-        up = {g: poses[g][:3, :3].T @ self.T0[g][:3, 2] for g in standing}
-        for _ in range(iterations):
-            motion = object_motion(frame, x[:, :3], x[:, 3:])
-            placement = self._placement(motion, grad=True)
-            loss = self._loss(obs, *self._raster(obs, placement))
-            if not loss.requires_grad:  # nothing of the moving objects is in view
-                break
-            loss.backward()
-            adam.step(x, motion.backward(*self._placement_grad(placement)) * keep)
-            for g, u in up.items():  # a turn about up alone keeps the tilt
-                x[g, :3] = (x[g, :3] @ u) * u
-        out = []
-        for g, P in enumerate(poses):
-            if g not in moving:
-                out.append(P)
-                continue
-            D = np.eye(4)
-            D[:3, :3] = exp_so3(x[g, :3])
-            D[:3, 3] = x[g, 3:]
-            out.append(P @ D)
-        return out, float(loss.item())
-
-    # --- evidence -----------------------------------------------------------------------
-    def _assess(self, obs: Observation, poses: list[np.ndarray]) -> list[dict[str, float]]:
-        """Per object: visible fraction, depth agreement, silhouette IoU, feature gain.
-
-        * ``visible``: the fraction of the object's Gaussians that project into the image;
-        * ``depth``: of its rendered pixels with stereo depth, the fraction within
-          ``depth_tolerance`` of the rendered depth (an occluder or an empty spot fails);
-        * ``silhouette``: IoU of its rendered pixels and the observed points above the
-          table that no other object claims, within its box;
-        * ``features``: how much better the object explains its pixels' features than
-          the background would (1: perfectly, 0: no better).
-
-        confidence = sqrt(depth x silhouette), scaled down when less than half is in view.
-        The feature gain stays out of it (a half-turned object explains its features
-        nearly as well, and the gain differs by view) but can refute a pose outright:
-        see :meth:`_unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
-        at a look-alike place; the earlier colour_gradient gave 0.00-0.28 at true poses).
-        """
-        return self._assess_sets(obs, [poses])[0]
-
-    @torch.no_grad()
-    def _assess_sets(
-        self, obs: Observation, pose_sets: list[list[np.ndarray]]
-    ) -> list[list[dict[str, float]]]:
-        """:meth:`_assess` of B pose sets of one frame at once (one batched render and
-        one set of ops: a step judges its fit and the last poses, see _hold_still)."""
-        c = self.cfg
-        r = self._render_sets(obs, pose_sets)
-        own = r["weights"] > 0.5  # (B, H, W, G)
-        if obs.valid is not None:  # the robot's pixels say nothing about any object
-            own = own & obs.valid[..., None]
-        n = own.sum((1, 2))  # (B, G)
-        has_depth = obs.depth > 0
-        close = ((r["depth"] - obs.depth).abs() < c.depth_tolerance) & has_depth
-        d_ok = (own & close[..., None]).sum((1, 2)) / (own & has_depth[..., None]).sum(
-            (1, 2)
-        ).clamp(min=1)
-        # silhouette IoU within each object's padded box; foreground no other object claims
-        box = self._span(own.any(2))[:, :, None, :] & self._span(own.any(1))[:, None, :, :]
-        others = (own.sum(-1, keepdim=True) - own.int()) > 0
-        fg = obs.above_table[..., None] & ~others
-        sil = (own & fg & box).sum((1, 2)) / ((own | fg) & box).sum((1, 2)).clamp(min=1)
-        feat = torch.ones_like(d_ok)
-        if "features" in r and r.get("bg_features") is not None:
-            ownf = own.to(r["features"].dtype)
-            e_obj = ((r["features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((1, 2))
-            e_bg = ((r["bg_features"] - obs.features).norm(dim=-1)[..., None] * ownf).sum((1, 2))
-            feat = (1 - e_obj / e_bg.clamp(min=1e-6)).clamp(0, 1)
-        stats = torch.stack([n.to(d_ok.dtype), d_ok, sil.to(d_ok.dtype), feat.to(d_ok.dtype)])
-        stats = stats.cpu().numpy()  # (4, B, G): the one wait for the GPU per assessment
-        return [
-            self._evidence(stats[:, b], self._visible_fraction(obs, poses))
-            for b, poses in enumerate(pose_sets)
-        ]
-
-    def _evidence(self, stats: np.ndarray, vis: list[float]) -> list[dict[str, float]]:
-        """Per object, from its (4, G) stats (pixels, depth, silhouette, features) and
-        visible fraction: the evidence and its confidence (see :meth:`_assess`)."""
-        out = []
-        for g in range(self.G):
-            pixels, depth_ok, silhouette, features = (float(x) for x in stats[:, g])
-            ev = {"visible": vis[g], "pixels": pixels}
-            if pixels < 6:
-                out.append(
-                    {**ev, "depth": 0.0, "silhouette": 0.0, "features": 0.0, "confidence": 0.0}
-                )
-                continue
-            gate = min(1.0, vis[g] / 0.5)
-            conf = gate * math.sqrt(depth_ok * silhouette)
-            out.append(
-                {
-                    **ev,
-                    "depth": depth_ok,
-                    "silhouette": silhouette,
-                    "features": features,
-                    "confidence": conf,
-                }
-            )
-        return out
-
-    @staticmethod
-    def _span(along: torch.Tensor, pad: int = 3) -> torch.Tensor:
-        """(B, L, G) bool 'object present at this row/column' -> its [first, last] span,
-        widened by ``pad`` on both sides."""
-        f = along.float()
-        inside = (f.cumsum(1) > 0) & (f.flip(1).cumsum(1).flip(1) > 0)
-        grown = F.max_pool1d(inside.transpose(1, 2).float(), 2 * pad + 1, 1, pad)
-        return grown.transpose(1, 2) > 0
-
-    def _host(self, obs: Observation) -> dict[str, Any]:
-        """The observation's camera, depth, features and valid mask as numpy, copied off
-        the device once per observation (a search scores dozens of hypotheses on it)."""
-        if self._host_last is None or self._host_last[0] is not obs:
-            cam = obs.camera
-            self._host_last = (
-                obs,
-                {
-                    "K": cam.K.cpu().numpy(),
-                    "Tcw": cam.viewmat.cpu().numpy(),
-                    "depth": obs.depth.cpu().numpy(),
-                    "features": None if obs.features is None else obs.features.cpu().numpy(),
-                    "valid": None if obs.valid is None else obs.valid.cpu().numpy(),
-                },
-            )
-        return self._host_last[1]
-
-    def _project(
-        self, obs: Observation, g: int, T: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Object g's Gaussian means at pose T in the tracking image: camera depth, pixel
-        column and row (int), and which land in the image in front of the camera."""
-        h = self._host(obs)
-        K, Tcw, cam = h["K"], h["Tcw"], obs.camera
-        Tg = T @ np.linalg.inv(self.T0[g])
-        pts = self._means0_np[self._local_np == g]
-        pc = (pts @ Tg[:3, :3].T + Tg[:3, 3]) @ Tcw[:3, :3].T + Tcw[:3, 3]
-        z = pc[:, 2]
-        ok = z > 0.05
-        u = np.floor(K[0, 0] * pc[:, 0] / np.where(ok, z, 1) + K[0, 2]).astype(int)
-        v = np.floor(K[1, 1] * pc[:, 1] / np.where(ok, z, 1) + K[1, 2]).astype(int)
-        ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
-        return z, u, v, ok
-
-    def _visible_fraction(self, obs: Observation, poses: list[np.ndarray]) -> list[float]:
-        valid = self._host(obs)["valid"]
-        res = []
-        for g, P in enumerate(poses):
-            _z, u, v, ok = self._project(obs, g, P)
-            if valid is not None:  # behind the robot is out of sight too
-                ok[ok] = valid[v[ok], u[ok]]
-            res.append(float(ok.mean()) if len(ok) else 0.0)
-        return res
 
     # --- the per-frame step ---------------------------------------------------------------
     def step(
@@ -830,7 +159,7 @@ class Tracker:
                 guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
             else:
                 guess.append(tr.T_world_obj)
-        poses, _ = self._optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
+        poses, _ = self.fit.optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
         if c.keep_upright:
             for g in moving:
                 if self.tracks[g].name not in hints:
@@ -846,10 +175,10 @@ class Tracker:
         )
         if free:  # the fit and the last poses judged in one batch
             last = [t.T_world_obj for t in self.tracks]
-            evidence, held = self._assess_sets(obs, [poses, last])
+            evidence, held = self.fit.assess_sets(obs, [poses, last])
             self._hold_still(poses, evidence, held, free, last)
         else:
-            evidence = self._assess(obs, poses)
+            evidence = self.fit.assess(obs, poses)
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
@@ -916,27 +245,16 @@ class Tracker:
         c = self.cfg
         if np.linalg.norm(T[:3, 3] - last[:3, 3]) >= c.rest_motion:
             return T
-        if float(T[:3, 2] @ self.T0[g][:3, 2]) < math.cos(math.radians(c.upright_snap_deg)):
+        if self.shapes.up_cos(g, T) < math.cos(math.radians(c.upright_snap_deg)):
             return T
-        return self._levelled(g, T)
-
-    def _levelled(self, g: int, T: np.ndarray) -> np.ndarray:
-        """Object g at pose T with its scanned tilt put back about its centre, its yaw
-        kept: how it stands at rest."""
-        R0 = self.T0[g][:3, :3]
-        R = rot_z(yaw_of(T) - yaw_of(self.T0[g])) @ R0
-        centre = self._local_centre[g]
-        out = np.eye(4)
-        out[:3, :3] = R
-        out[:3, 3] = T[:3, :3] @ centre + T[:3, 3] - R @ centre
-        return out
+        return self.shapes.levelled(g, T)
 
     def _upright(self, g: int, T: np.ndarray) -> bool:
         """Does object g stand as it was scanned (its up axis within ``upright_deg``)? A
         turn about world up is how a person moves an object on the table; one lifted and
         tilted (tier 2) turns about anything, and a yaw search there made things worse
         (bench tier2, seed 0: 6.4 -> 18.5 degrees)."""
-        cos = float(T[:3, 2] @ self.T0[g][:3, 2])
+        cos = self.shapes.up_cos(g, T)
         return cos >= math.cos(math.radians(self.cfg.upright_deg))
 
     def _turn_search(
@@ -954,7 +272,7 @@ class Tracker:
         Measured in the servo mission: the drill turned 30 degrees in the fingers within
         0.8 s, the optimiser followed 5-10 degrees of it and settled in a local minimum
         (confidence 0.45 against 0.70 before the turn) for seconds, or drifted to 55
-        degrees. The turns are scored cheaply (:meth:`_score`), the best few refined like
+        degrees. The turns are scored cheaply (:meth:`PoseFitter.score`), the best few refined like
         a frame and assessed; the best replaces the followed pose only when clearly more
         confident. Updates ``poses[g]`` and ``evidence[g]`` in place.
         """
@@ -984,14 +302,14 @@ class Tracker:
         for deg in angles:
             for sign in (1.0, -1.0):
                 T = turn_about(pivot, exp_so3(axis * math.radians(sign * deg))) @ poses[g]
-                hyps.append((self._score(obs, g, T), T, deg))
+                hyps.append((self.fit.score(obs, g, T), T, deg))
         hyps.sort(key=lambda h: -h[0])
         best_conf, best = ev["confidence"] + c.turn_margin, None
         for _, T, deg in hyps[: c.turn_refine]:
             trial = list(poses)
             trial[g] = T
-            refined, _ = self._optimise(obs, trial, [g], c.iterations)
-            trial_ev = self._assess(obs, refined)[g]
+            refined, _ = self.fit.optimise(obs, trial, [g], c.iterations)
+            trial_ev = self.fit.assess(obs, refined)[g]
             # a box turned half around fills the same depth and silhouette: only its
             # features (the picture on the jigsaw's lid) tell. Seen: the jigsaw flipped
             # 180 degrees at 0.56 against 0.53. A large turn must not explain them worse.
@@ -1012,7 +330,7 @@ class Tracker:
         the other's floor. A shoe put in a shoe rack stands 1 cm up, inside the rack's
         walls, and was declared lost there at 0.70 confidence until a search moved it
         20 cm off; an estimate slid onto a neighbour's points floats over no floor.)"""
-        (ra, za0, za1), (rb, zb0, zb1) = self._core[g], self._core[h]
+        (ra, za0, za1), (rb, zb0, zb1) = self.shapes.core[g], self.shapes.core[h]
         pa, pb = T_g[:3, 3], T_h[:3, 3]
         if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb or self._stacked(g, T_g, h, T_h):
             return False
@@ -1029,16 +347,11 @@ class Tracker:
         """Would their footprints touch (centres closer than half their longer sides),
         neither resting on or inside the other? A weak estimate's place is uncertain:
         a hypothesis this near it contests it (see :meth:`_claims`)."""
-        c_g = self._centre(g, T_g)
-        c_h = self._centre(h, T_h)
-        if np.linalg.norm(c_g[:2] - c_h[:2]) >= self._reach[g] + self._reach[h]:
+        c_g = self.shapes.centre(g, T_g)
+        c_h = self.shapes.centre(h, T_h)
+        if np.linalg.norm(c_g[:2] - c_h[:2]) >= self.shapes.reach[g] + self.shapes.reach[h]:
             return False
         return not self._stacked(g, T_g, h, T_h)
-
-    def _centre(self, g: int, T: np.ndarray) -> np.ndarray:
-        """Object g's centre (the mean of its Gaussians) in the world, at pose T: an
-        object's frame origin need not be near its middle."""
-        return T[:3, :3] @ self._local_centre[g] + T[:3, 3]
 
     def _stacked(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """One resting on or standing inside the other, either way: not sharing a place."""
@@ -1073,9 +386,9 @@ class Tracker:
         """Does g stand on h's floor: its bottom ``inside_step`` or more above h's, and
         h's points under g's centre topping out at g's bottom (within
         ``support_tolerance``)?"""
-        pts_g = self._local_points[g] @ T_g[:3, :3].T + T_g[:3, 3]
+        pts_g = self.shapes.points_at(g, T_g)
         bottom_g = float(np.percentile(pts_g[:, 2], 2))
-        pts_h = self._local_points[h] @ T_h[:3, :3].T + T_h[:3, 3]
+        pts_h = self.shapes.points_at(h, T_h)
         if bottom_g - float(np.percentile(pts_h[:, 2], 2)) < self.cfg.inside_step:
             return False
         column = pts_h[np.linalg.norm(pts_h[:, :2] - T_g[:2, 3], axis=1) < 0.03]
@@ -1206,7 +519,7 @@ class Tracker:
         jigsaw's place again. A hypothesis on claimed points is contested
         (:meth:`_consider`): the claimer is judged at its best."""
         with torch.no_grad():
-            r = self._render(obs, [t.T_world_obj for t in self.tracks])
+            r = self.fit.render(obs, [t.T_world_obj for t in self.tracks])
         claimed = torch.zeros_like(obs.above_table)
         for k, tr in enumerate(self.tracks):
             if k != g and self._claims(tr):
@@ -1237,8 +550,8 @@ class Tracker:
             pts = pts[rng.choice(len(pts), 3000, replace=False)]
         lab = DBSCAN(eps=0.02, min_samples=8).fit_predict(pts)
         sizes = [(int((lab == k).sum()), k) for k in set(lab.tolist()) - {-1}]
-        top = float(self._local_top[g])
-        on_table = self.model.table_z - self._local_bottom[g]
+        top = float(self.shapes.top[g])
+        on_table = self.model.table_z - self.shapes.bottom[g]
         places = []
         for _, k in sorted(sizes, reverse=True)[: self.cfg.relocalize_candidates - 1]:
             c = pts[lab == k]
@@ -1248,26 +561,6 @@ class Tracker:
             if abs(z_top - on_table) > 0.01:  # part of it unseen: also resting on the table
                 places.append(np.array([*xy, on_table]))
         return places
-
-    def _score(self, obs: Observation, g: int, T: np.ndarray) -> float:
-        """Cheap: project the object's Gaussians; reward those landing on observed surface
-        with matching features, punish those in front of it (they would be seen)."""
-        z, u, v, ok = self._project(obs, g, T)
-        if not ok.any():
-            return -1.0
-        host = self._host(obs)
-        d = host["depth"][v[ok], u[ok]]
-        zz = z[ok]
-        known = d > 0
-        agree = known & (np.abs(zz - d) < self.cfg.depth_tolerance)
-        front = known & (zz < d - 2 * self.cfg.depth_tolerance)
-        sim = np.ones(int(ok.sum()))
-        if self.feats is not None:
-            f_g = self._feats_np[self._local_np == g][ok]
-            f_o = host["features"][v[ok], u[ok]]
-            e = np.linalg.norm(f_g - f_o, axis=1)
-            sim = np.exp(-((e / (np.median(np.linalg.norm(f_o, axis=1)) + 1e-6)) ** 2))
-        return float((agree * sim).sum() - 0.5 * front.sum()) / len(z)
 
     def relocalize(self, obs: Observation, names: list[str] | None = None) -> dict[str, bool]:
         """Global search for the named (default: lost) objects; True where found.
@@ -1325,8 +618,8 @@ class Tracker:
             found = best_T is not None and best_conf >= accept
             if found and tr.state != LOST:
                 poses = [t.T_world_obj for t in self.tracks]
-                held, _ = self._optimise(obs, poses, [g], c.relocalize_iterations)
-                held_ev = self._assess(obs, held)[g]
+                held, _ = self.fit.optimise(obs, poses, [g], c.relocalize_iterations)
+                held_ev = self.fit.assess(obs, held)[g]
                 if held_ev["confidence"] + c.relocalize_margin >= best_conf and not self._unlike(
                     tr, held_ev, obs
                 ):
@@ -1355,9 +648,9 @@ class Tracker:
         gs = [g for g, tr in enumerate(self.tracks) if tr.name in names]
         poses = [t.T_world_obj for t in self.tracks]
         standing = self._standing(gs, poses) if c.refine_standing else ()
-        start = [self._levelled(g, P) if g in standing else P for g, P in enumerate(poses)]
-        refined, _ = self._optimise(obs, start, gs, c.relocalize_iterations, standing)
-        evidence = self._assess(obs, refined)
+        start = [self.shapes.levelled(g, P) if g in standing else P for g, P in enumerate(poses)]
+        refined, _ = self.fit.optimise(obs, start, gs, c.relocalize_iterations, standing)
+        evidence = self.fit.assess(obs, refined)
         if c.refine_half_turn:
             for g in gs:
                 self._half_turn_check(obs, g, poses, refined, evidence, g in standing)
@@ -1386,8 +679,7 @@ class Tracker:
         return tuple(
             g
             for g in gs
-            if self.tracks[g].name not in self._hinted
-            and float(poses[g][:3, 2] @ self.T0[g][:3, 2]) >= cos
+            if self.tracks[g].name not in self._hinted and self.shapes.up_cos(g, poses[g]) >= cos
         )
 
     def _half_turn_check(
@@ -1449,13 +741,13 @@ class Tracker:
         def refined_from(T: np.ndarray, standing: bool) -> tuple[np.ndarray, dict[str, float]]:
             trial = list(refined)
             trial[g] = T
-            out, _ = self._optimise(
+            out, _ = self.fit.optimise(
                 obs, trial, [g], c.half_turn_iterations, (g,) if standing else ()
             )
-            return out[g], self._assess(obs, out)[g]
+            return out[g], self.fit.assess(obs, out)[g]
 
         if refined_standing:  # refined standing already: its half turn stands too
-            start, standing = self._levelled(g, poses[g]), True
+            start, standing = self.shapes.levelled(g, poses[g]), True
             base = refined[g], evidence[g]
         elif self._upright(g, poses[g]):
             start, standing = poses[g], False
@@ -1463,9 +755,9 @@ class Tracker:
         elif not c.half_turn_level_tilted:
             return
         else:  # the estimate stood up, and its half turn, both kept standing
-            start, standing = self._levelled(g, poses[g]), True
+            start, standing = self.shapes.levelled(g, poses[g]), True
             base = refined_from(start, standing)
-        half = turn_about(self._centre(g, start), rot_z(math.pi)) @ start
+        half = turn_about(self.shapes.centre(g, start), rot_z(math.pi)) @ start
         if c.half_turn_shift:
             half = self._best_shift(obs, g, half)[1]
         T, ev = refined_from(half, standing)
@@ -1495,7 +787,7 @@ class Tracker:
                 moved = T.copy()
                 moved[0, 3] += dx
                 moved[1, 3] += dy
-                score = self._score(obs, g, moved)
+                score = self.fit.score(obs, g, moved)
                 if score > best[0]:
                     best = (score, moved)
         return best
@@ -1546,7 +838,7 @@ class Tracker:
         if any(self.tracks[h].name in self._hinted for h in blocking):
             return  # never where the gripper holds something
         view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
-        refined, _ = self._optimise(obs, view, [g], c.relocalize_iterations)
+        refined, _ = self.fit.optimise(obs, view, [g], c.relocalize_iterations)
         if self._is_refuted(tr, refined[g], obs.t):
             return  # the refinement slid back to where a grasp found nothing
         if not (free or self._supported(g, refined[g])):
@@ -1556,7 +848,7 @@ class Tracker:
             h for h in others if h not in blocking and self._contested(g, refined[g], h, poses[h])
         ]
         contenders = blocking + clash
-        ev = self._assess(
+        ev = self.fit.assess(
             obs, [self._out_of_view(P) if h in clash else P for h, P in enumerate(refined)]
         )[g]
         if self._unlike(tr, ev, obs):
@@ -1603,7 +895,7 @@ class Tracker:
         """How well object h explains this frame, with g out of view, at its best: its
         estimate as it is and refined, and the ``defend_refine`` best-scoring of its
         turns (``relocalize_yaws``) about its own centre and about the contested place
-        (g's centre at pose ``at``), refined; the evidence (:meth:`_assess`) of the most
+        (g's centre at pose ``at``), refined; the evidence (:meth:`PoseFitter.assess`) of the most
         confident.
 
         A contest must be won against the object at its best, not against its estimate
@@ -1617,7 +909,7 @@ class Tracker:
         search sees the same frame and estimates.
         """
         c = self.cfg
-        centre_g = self._centre(g, at)
+        centre_g = self.shapes.centre(g, at)
         key = (h, *np.round(centre_g[:2] / 0.03).astype(int).tolist())
         defended = best.setdefault("defended", {})
         if key in defended:
@@ -1627,24 +919,24 @@ class Tracker:
             for k, t in enumerate(self.tracks)
         ]
         T_h = poses[h]
-        centre_h = self._centre(h, T_h)
+        centre_h = self.shapes.centre(h, T_h)
         moved = T_h.copy()
         moved[:2, 3] += centre_g[:2] - centre_h[:2]
         turns = []
         for base, pivot in (
             (T_h, centre_h),
-            (moved, self._centre(h, moved)),
+            (moved, self.shapes.centre(h, moved)),
         ):
             for k in range(c.relocalize_yaws):
                 T = turn_about(pivot, rot_z(2 * math.pi * k / c.relocalize_yaws)) @ base
-                turns.append((self._score(obs, h, T), T))
+                turns.append((self.fit.score(obs, h, T), T))
         turns.sort(key=lambda s: -s[0])
-        top = self._assess(obs, poses)[h]
+        top = self.fit.assess(obs, poses)[h]
         for T in [T_h] + [T for _, T in turns[: c.defend_refine]]:
             trial = list(poses)
             trial[h] = T
-            refined, _ = self._optimise(obs, trial, [h], c.relocalize_iterations)
-            ev = self._assess(obs, refined)[h]
+            refined, _ = self.fit.optimise(obs, trial, [h], c.relocalize_iterations)
+            ev = self.fit.assess(obs, refined)[h]
             if ev["confidence"] > top["confidence"]:
                 top = ev
         defended[key] = top
@@ -1662,7 +954,7 @@ class Tracker:
         is at the table, or at the top of another tracked object whose footprint it is
         over. Seen without this: the iron "found" 33 cm up in the air where the arm's
         stereo points were left unexplained, and grasped at there until the loop failed."""
-        pts = self._local_points[g] @ T[:3, :3].T + T[:3, 3]
+        pts = self.shapes.points_at(g, T)
         bottom = float(np.percentile(pts[:, 2], 2))
         tol = self.cfg.support_tolerance
         if abs(bottom - self.model.table_z) <= tol:
@@ -1672,7 +964,7 @@ class Tracker:
             if h == g or other.state == LOST:
                 continue
             T_h = other.T_world_obj
-            below = self._local_points[h] @ T_h[:3, :3].T + T_h[:3, 3]
+            below = self.shapes.points_at(h, T_h)
             lo, hi = below[:, :2].min(0) - 0.02, below[:, :2].max(0) + 0.02
             over = bool(((centre >= lo) & (centre <= hi)).all())
             if over and abs(bottom - float(np.percentile(below[:, 2], 98))) <= tol:
@@ -1738,7 +1030,7 @@ class Tracker:
         for tr in self.tracks:
             tr.state = UNCERTAIN
         self._start_source = obs.source
-        poses, _ = self._optimise(
+        poses, _ = self.fit.optimise(
             obs,
             [t.T_world_obj for t in self.tracks],
             list(range(self.G)),
@@ -1746,10 +1038,10 @@ class Tracker:
         )
         if self.cfg.hold_still:  # where the scan pose explains the frame as well, it stands
             scan = [T.copy() for T in self.T0]
-            ev, held = self._assess_sets(obs, [poses, scan])
+            ev, held = self.fit.assess_sets(obs, [poses, scan])
             self._hold_still(poses, ev, held, list(range(self.G)), scan)
         else:
-            ev = self._assess(obs, poses)
+            ev = self.fit.assess(obs, poses)
         misfit = []
         for g, tr in enumerate(self.tracks):
             tr.T_world_obj = tr.T_prev = poses[g]
@@ -1779,7 +1071,7 @@ class Tracker:
     def object_points(self, name: str) -> np.ndarray:
         """A subsample (up to 400) of the object's Gaussian means in its own frame: its
         shape, for whoever must keep it clear of something (the servo, the table)."""
-        return self._local_points[self.tracks.index(self.track(name))].copy()
+        return self.shapes.points[self.tracks.index(self.track(name))].copy()
 
     def track(self, name: str) -> ObjectTrack:
         for tr in self.tracks:

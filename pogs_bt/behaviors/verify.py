@@ -1,0 +1,70 @@
+"""``verify``: the tracked result of the last placement against its intent, and in
+simulation the truth, kept apart."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+from pydantic import Field
+
+from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
+from pogs_bt.plugins import behavior
+
+
+@behavior
+class Verify(PogsBehaviour):
+    type_name = "verify"
+    summary = "Check the last placement: tracked position vs intended, within a tolerance."
+
+    class Params(NodeParams):
+        tolerance: float = Field(0.04, gt=0, le=0.5, description="Position tolerance (xy), m.")
+        settle_s: float = Field(1.0, ge=0, description="Let tracking settle first, s.")
+
+    def initialise(self) -> None:
+        self._t0 = self.rt.clock.now()
+
+    def update(self) -> Status:
+        p = self.params()
+        placed = self.rt.services.get("placed")
+        if placed is None:
+            self.feedback_message = "nothing was placed"
+            return Status.FAILURE
+        if self.rt.clock.now() - self._t0 < p.settle_s:
+            return Status.RUNNING
+        name = placed["object"]
+        goal = np.asarray(placed["T_goal"])
+        svc = self.rt.services.get("tracking")
+        if svc is None or not svc.started:
+            self.feedback_message = "verify needs tracking (start it with 'track')"
+            return Status.FAILURE
+        T = svc.tracker.track(name).T_world_obj.copy()  # what the camera says, not memory
+        memory = self.rt.services.get("placed_at", {})
+        if name in memory:
+            memory[name] = (memory[name][0], T.copy())
+        err = float(np.linalg.norm(T[:2, 3] - goal[:2, 3]))
+        rec: dict[str, Any] = {
+            "object": name,
+            "on": placed["on"],
+            "tracked_error_m": round(err, 4),
+            "ok": err <= p.tolerance,
+            "tolerance_m": p.tolerance,
+        }
+        if svc.truth is not None:  # simulation: the truth, kept apart
+            truth = svc.truth()
+            true = truth.get(name)
+            if true is not None:
+                rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)
+                # the goal was set on the target as tracked; where it is on the true
+                # target (what a tape measure would say) adds the target's tracking error
+                T_target, true_target = placed.get("T_target"), truth.get(placed["on"])
+                if T_target is not None and true_target is not None:
+                    T_goal_true = true_target @ np.linalg.inv(np.asarray(T_target)) @ goal
+                    rec["true_error_on_target_m"] = round(
+                        float(np.linalg.norm(true[:2, 3] - T_goal_true[:2, 3])), 4
+                    )
+        self.rt.metrics.setdefault("placements", []).append(rec)
+        self.emit("verified", **rec)
+        self.feedback_message = f"{name} {err * 100:.1f} cm from the goal"
+        return Status.SUCCESS if rec["ok"] else Status.FAILURE
