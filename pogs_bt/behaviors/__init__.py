@@ -5,6 +5,7 @@ from pogs_bt.behaviors import (  # noqa: F401
     generic,
     grasp,
     human,
+    looks,
     motion,
     perception,
     place,

@@ -588,7 +588,7 @@ class Grasp(JobBehaviour):
         shoe tracked 1-2 cm and 10-15 degrees off from the static camera closed the
         fingers on air eleven times; the heel leaves a centimetre either side."""
         svc = self.rt.services.get("tracking")
-        from pogs_bt.behaviors.tracking import arm_cameras
+        from pogs_bt.behaviors.looks import arm_cameras
 
         cameras = arm_cameras(self.rt)
         if svc is None or not svc.started or p.look_camera not in cameras:
@@ -597,7 +597,7 @@ class Grasp(JobBehaviour):
         camera = cameras[p.look_camera]
 
         def frame() -> Any:
-            from pogs_bt.behaviors.tracking import arm_camera_frame
+            from pogs_bt.behaviors.looks import arm_camera_frame
 
             return arm_camera_frame(camera, robot)
 
@@ -645,7 +645,7 @@ class Grasp(JobBehaviour):
                 **self._true_look_error(name, seen),
             )
 
-        from pogs_bt.behaviors.tracking import CloseLook
+        from pogs_bt.behaviors.looks import CloseLook
 
         searched = [False]
         job: list[CloseLook] = []

@@ -77,6 +77,12 @@ class TrackingService:
     exclude: Callable[[Any], Any] | None = None
 
     # --- control from the tree --------------------------------------------------------
+    @property
+    def search_pending(self) -> bool:
+        """A search or close look was asked for and its step has not taken it yet: one
+        at a time (a second request would replace the first)."""
+        return self._reloc_request is not None
+
     def request_relocalize(
         self,
         names: list[str] | None = None,
