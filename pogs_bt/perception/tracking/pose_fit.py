@@ -354,7 +354,7 @@ class PoseFitter:
         confidence = sqrt(depth x silhouette), scaled down when less than half is in view.
         The feature gain stays out of it (a half-turned object explains its features
         nearly as well, and the gain differs by view) but can refute a pose outright:
-        see :meth:`_unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
+        see :meth:`Tracker._unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
         at a look-alike place; the earlier colour_gradient gave 0.00-0.28 at true poses).
         """
         return self.assess_sets(obs, [poses])[0]
@@ -364,7 +364,7 @@ class PoseFitter:
         self, obs: Observation, pose_sets: list[list[np.ndarray]]
     ) -> list[list[dict[str, float]]]:
         """:meth:`assess` of B pose sets of one frame at once (one batched render and
-        one set of ops: a step judges its fit and the last poses, see _hold_still)."""
+        one set of ops: a step judges its fit and the last poses, see Tracker._hold_still)."""
         c = self.cfg
         r = self.render_sets(obs, pose_sets)
         own = r["weights"] > 0.5  # (B, H, W, G)
