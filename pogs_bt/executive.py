@@ -113,6 +113,8 @@ class Executive:
     max_duration_s: float | None = None
     max_ticks: int | None = None
     observers: list[TickObserver] = field(default_factory=list)
+    # how long a stopped run waits for its compute jobs before saying it is waiting
+    cancel_grace_s: float = 30.0
 
     def __post_init__(self) -> None:
         self.tree = py_trees.trees.BehaviourTree(self.root)
@@ -154,10 +156,24 @@ class Executive:
             # a compute job (a search, a training step) checks for cancellation between
             # steps of seconds; a thread still in native code when the interpreter exits
             # aborts the process ("terminate called without an active exception", seen)
-            self.runtime.jobs.cancel_all(join_timeout=30.0)
+            left = self.runtime.jobs.cancel_all(join_timeout=self.cancel_grace_s)
+            if left:
+                self._wait_for(left)
         result.wall_time_s = time.monotonic() - wall_start
         log.info("run %s after %d ticks: %s", result.outcome.value, result.ticks, result.message)
         return result
+
+    @staticmethod
+    def _wait_for(jobs: list[Any]) -> None:
+        """Wait for cancelled compute jobs that have not yet reached a cancellation check,
+        saying so. Seen: a training job on a loaded 2-core machine still running 30 s
+        after Ctrl-C; the run returned and the interpreter exit aborted the process. The
+        signal handlers are the caller's again, so a second Ctrl-C stops the wait."""
+        names = ", ".join(f"'{j.name}'" for j in jobs)
+        log.warning("waiting for %s to stop (it checks between steps; Ctrl-C again: leave)", names)
+        for job in jobs:
+            while not job.join(1.0):
+                pass
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.request_stop(f"interrupted by {signal.Signals(signum).name}")

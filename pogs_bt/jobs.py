@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 import threading
+import time
 import traceback
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -189,12 +190,16 @@ class JobTracker:
         if running:
             running[0].join(timeout)
 
-    def cancel_all(self, join_timeout: float = 2.0) -> None:
+    def cancel_all(self, join_timeout: float = 2.0) -> list[ThreadJob]:
+        """Cancel every job and wait up to ``join_timeout`` s in all for the thread jobs
+        to reach a cancellation check; the thread jobs still running are returned."""
         with self._lock:
             jobs = list(self._jobs)
         for job in jobs:
             if not job.state.done:
                 job.cancel()
-        for job in jobs:
-            if isinstance(job, ThreadJob):
-                job.join(join_timeout)
+        threads = [j for j in jobs if isinstance(j, ThreadJob)]
+        deadline = time.monotonic() + join_timeout
+        for job in threads:
+            job.join(max(0.0, deadline - time.monotonic()))
+        return [j for j in threads if not j.finished.is_set()]

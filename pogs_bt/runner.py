@@ -52,6 +52,7 @@ def prepare(
         max_duration_s=settings.max_duration_s,
         max_ticks=settings.max_ticks,
         observers=list(observers or []),
+        cancel_grace_s=settings.cancel_grace_s,
     )
     recorder = None
     if run_dir is not None:

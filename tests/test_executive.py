@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -153,6 +154,59 @@ tree:
     assert any(e["event"] == "job_cancelled" and e["node"] == "spin" for e in events)
     metrics = json.loads((tmp_path / "run/metrics.json").read_text())
     assert metrics["outcome"] == "cancelled"
+
+
+def test_a_stopped_run_waits_for_a_compute_job_slow_to_stop_and_says_so(tmp_path):
+    """A job past the grace is waited for (the process would abort if the interpreter
+    exited under a thread in native code) and the wait is logged."""
+    marker, started = tmp_path / "cancelled", tmp_path / "started"
+    mission = tmp_path / "m.yaml"
+    mission.write_text(
+        f"""
+mission: slow_stop
+world: {{backend: empty, clock: wall}}
+executive: {{rate_hz: 20, cancel_grace_s: 0.2}}
+plugins: [slow_jobs]
+tree:
+  spin_until_cancelled: {{name: spin, marker: "{marker}", started: "{started}", linger_s: 1.0}}
+"""
+    )
+    env = {**os.environ, "PYTHONPATH": str(SUPPORT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pogs_bt.cli", "run", str(mission), "--out", str(tmp_path / "run")],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 30
+    while not started.exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert started.exists(), proc.stderr.read().decode() if proc.poll() is not None else "no start"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    text = err.decode()
+    assert proc.returncode == 130, text
+    assert (tmp_path / "cancelled.done").exists()  # the job ran to its end before the exit
+    assert "waiting for 'spin' to stop" in text
+    assert "terminate called" not in text
+
+
+def test_cancel_all_returns_the_jobs_still_running():
+    from pogs_bt.jobs import JobContext, JobTracker, ThreadJob
+
+    release = threading.Event()
+
+    def slow(ctx: JobContext) -> None:
+        release.wait(5.0)
+
+    jobs = JobTracker()
+    job = ThreadJob("slow", slow)
+    jobs.add(job)
+    job.start()
+    assert jobs.cancel_all(join_timeout=0.05) == [job]
+    release.set()
+    assert job.join(5.0)
+    assert jobs.cancel_all(join_timeout=0.05) == []
 
 
 def test_the_resolved_mission_record_has_parameters_substituted(write):

@@ -50,6 +50,12 @@ class ExecutiveSettings(BaseModel):
         None, gt=0, description="Fail the run after this many seconds of mission time."
     )
     max_ticks: int | None = Field(None, ge=1, description="Fail the run after this many ticks.")
+    cancel_grace_s: float = Field(
+        30.0,
+        gt=0,
+        description="A stopped run waits for its compute jobs (training, a search) to reach "
+        "their next cancellation check; after this many wall seconds it says it is waiting.",
+    )
 
 
 register_section("executive", ExecutiveSettings, "Tick rate and run limits.")

@@ -21,6 +21,9 @@ class SpinUntilCancelled(JobBehaviour):
     class Params(NodeParams):
         marker: str = Field(description="File written (with the cancel time) on cancellation.")
         started: str = Field("", description="File written when the job starts.")
+        linger_s: float = Field(
+            0.0, ge=0, description="Seconds it goes on after the cancel (a slow last step)."
+        )
 
     def make_job(self) -> ThreadJob:
         p = self.params()
@@ -32,6 +35,9 @@ class SpinUntilCancelled(JobBehaviour):
                 time.sleep(0.005)
                 ctx.report(None, "spinning")
             Path(p.marker).write_text(str(time.monotonic()))
+            if p.linger_s:
+                time.sleep(p.linger_s)
+                Path(p.marker + ".done").write_text(str(time.monotonic()))
 
         return ThreadJob("spin", work)
 
