@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils._pytree import tree_leaves
-from tracking_gpu import look_at, synthetic_obs
+from tracking_gpu import look_at, phases, synthetic_obs
 
 import pogs_bt.perception.tracking.pose_fit as pose_fit_module
 from pogs_bt.perception.scene_model import SceneModel
@@ -112,17 +112,6 @@ def opaque_placements(counter: OpCounter, real, calls: Counter):
     return rasterize_placements
 
 
-def phases(tracker: Tracker) -> list[tuple[object, str, str]]:
-    """(owner, method, label) of the phases counted apart, outermost first to win."""
-    return [
-        (tracker.fit, "optimise", "optimise"),
-        (tracker.fit, "assess_sets", "assess_sets"),
-        (tracker, "_hold_still", "_hold_still"),
-        (tracker, "_turn_search", "_turn_search"),
-        (tracker, "_resolve_overlaps", "_resolve_overlaps"),
-    ]
-
-
 def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
     model = SceneModel.load(model_dir, "cpu")
     counter = OpCounter()
@@ -132,10 +121,10 @@ def count(model_dir: str, frames: int, iterations: int, width: int) -> None:
         counter, pose_fit_module.rasterize_placements, calls
     )
     tracker = Tracker(model, TrackerConfig(iterations=iterations, width=width, backend="torch"))
-    for owner, name, label in phases(tracker):  # outermost phase wins
+    for owner, name in phases(tracker):  # a phase inside another counts as the outer one
         fn = getattr(owner, name)
 
-        def phased(*a, _fn=fn, _name=label, **kw):
+        def phased(*a, _fn=fn, _name=name, **kw):
             outer = counter.phase
             counter.phase = _name if outer == "other" else outer
             try:

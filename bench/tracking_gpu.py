@@ -106,11 +106,13 @@ def run(
 
 
 def phases(tracker: Tracker) -> list[tuple[object, str]]:
-    """The parts of a step worth timing apart: the fitter's optimisation and batched
-    assessment, the tracker's turn search and overlap check."""
+    """(owner, method) of the parts of a step timed or counted apart (also by
+    ``op_count.py``): the fitter's optimisation and batched assessment, the tracker's
+    hold-still choice, turn search and overlap check."""
     return [
         (tracker.fit, "optimise"),
         (tracker.fit, "assess_sets"),
+        (tracker, "_hold_still"),
         (tracker, "_turn_search"),
         (tracker, "_resolve_overlaps"),
     ]
@@ -134,9 +136,8 @@ def phase_breakdown(
     spent: dict[str, list[float]] = {}
     for owner, name in phases(tracker):
         fn = getattr(owner, name)
-        label = ("fit." if owner is tracker.fit else "") + name
 
-        def timed(*a, _fn=fn, _name=label, **kw):
+        def timed(*a, _fn=fn, _name=name, **kw):
             sync()
             t0 = time.perf_counter()
             out = _fn(*a, **kw)

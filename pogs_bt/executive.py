@@ -29,6 +29,7 @@ from py_trees.common import Status
 
 from pogs_bt.clock import SimClock
 from pogs_bt.errors import PogsError
+from pogs_bt.jobs import ThreadJob
 from pogs_bt.runtime import Runtime
 
 log = logging.getLogger("pogs_bt.executive")
@@ -164,7 +165,7 @@ class Executive:
         return result
 
     @staticmethod
-    def _wait_for(jobs: list[Any]) -> None:
+    def _wait_for(jobs: list[ThreadJob]) -> None:
         """Wait for cancelled compute jobs that have not yet reached a cancellation check,
         saying so. Seen: a training job on a loaded 2-core machine still running 30 s
         after Ctrl-C; the run returned and the interpreter exit aborted the process. The
@@ -172,8 +173,7 @@ class Executive:
         names = ", ".join(f"'{j.name}'" for j in jobs)
         log.warning("waiting for %s to stop (it checks between steps; Ctrl-C again: leave)", names)
         for job in jobs:
-            while not job.join(1.0):
-                pass
+            job.join()  # a signal still interrupts the wait
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.request_stop(f"interrupted by {signal.Signals(signum).name}")

@@ -27,16 +27,17 @@ class ObjectShapes:
     core: list[tuple[float, float, float]]
 
     @classmethod
-    def of(cls, model: Any, objects: list[Any], seed: int = 0) -> ObjectShapes:
-        """From the scene model's Gaussians of ``objects``, at their scan poses."""
+    def of(
+        cls, model: Any, objects: list[Any], scan: list[np.ndarray], seed: int = 0
+    ) -> ObjectShapes:
+        """From the scene model's Gaussians of ``objects`` at their scan poses ``scan``
+        (kept, not copied: the tracker's one list of them)."""
         means = model.splat.params["means"].detach().cpu().numpy()
         rng = np.random.default_rng(seed)
-        shapes = cls([], [], [], [], [], [], [])
-        for o in objects:
-            T = o.T_world_obj
+        shapes = cls(scan, [], [], [], [], [], [])
+        for o, T in zip(objects, scan, strict=True):
             loc = (means[o.indices] - T[:3, 3]) @ T[:3, :3]
             z = loc[:, 2]
-            shapes.scan.append(T.copy())
             shapes.top.append(float(np.percentile(z, 98)))
             shapes.bottom.append(float(np.percentile(z, 2)))
             shapes.points.append(loc[rng.choice(len(loc), min(len(loc), 400), replace=False)])

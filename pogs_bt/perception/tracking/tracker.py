@@ -85,7 +85,7 @@ class Tracker:
         self.fit = PoseFitter(model, objects, self.cfg)
         self.G = self.fit.G
         self.T0 = self.fit.T0  # the scan poses
-        self.shapes = ObjectShapes.of(model, objects, self.cfg.seed)
+        self.shapes = ObjectShapes.of(model, objects, self.T0, self.cfg.seed)
         self._hinted: set[str] = set()  # objects given a hint on the last step
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
