@@ -17,7 +17,7 @@ from pogs_bt.perception.splat.io import (
     load_model,
     save_model,
 )
-from pogs_bt.perception.splat.model import GaussianModel
+from pogs_bt.perception.splat.model import GaussianModel, nearest_neighbour_distance
 from pogs_bt.perception.splat.ply import read_points, read_vertices
 from pogs_bt.perception.splat.train import make_config, ssim, train
 from pogs_bt.sim.orbit import make_orbit_dataset
@@ -155,6 +155,24 @@ def test_feature_distillation_learns_teacher_features(small_dataset, tmp_path):
     teacher = f.features()
     err = np.abs(rendered - teacher)[out.alpha[0, ::4, ::4, 0].numpy() > 0.9]
     assert err.mean() < 0.25  # teacher values span [-1, 1]
+
+
+def test_seed_scales_are_the_mean_distance_to_the_three_nearest_other_points():
+    rng = np.random.default_rng(3)
+    pts = rng.random((300, 3))
+    pts[7] = pts[8]  # a duplicate is a neighbour at distance 0, not the point itself
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    expected = np.sort(d, axis=1)[:, :3].mean(axis=1)
+    got = nearest_neighbour_distance(torch.as_tensor(pts, dtype=torch.float32))
+    assert got.dtype == torch.float32 and got.shape == (300,)
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-5)
+    assert got[7] < expected.mean() and got[7] == got[8]
+    model = GaussianModel.from_points(pts, rng.random((300, 3)), scale_factor=0.5)
+    scales = model.params["scales"][:, 0].detach().exp().numpy()
+    np.testing.assert_allclose(scales, 0.5 * np.maximum(expected, 1e-4), rtol=1e-4)
+    two = nearest_neighbour_distance(torch.tensor([[0.0, 0, 0], [0, 0, 2.0]]))
+    assert two.tolist() == [2.0, 2.0]  # fewer points than k: all the others
 
 
 def test_save_load_round_trip_and_newer_format_refused(tmp_path):
