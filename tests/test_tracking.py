@@ -150,14 +150,14 @@ def test_one_place_check_allows_stacking_and_touching_not_sharing(setup):
     shelf = tracker.T0[h]
     same = shelf.copy()
     same[2, 3] = tracker.T0[g][2, 3]  # the iron's height, at the shelf's place: shared
-    assert tracker._overlap(g, same, h, shelf)
+    assert tracker.relations.overlap(g, same, h, shelf)
     on_top = shelf.copy()
     on_top[2, 3] = shelf[2, 3] + 0.5 * model.objects[h].size[2] + 0.5 * model.objects[g].size[2]
-    assert not tracker._overlap(g, on_top, h, shelf)  # stacked: what place does
+    assert not tracker.relations.overlap(g, on_top, h, shelf)  # stacked: what place does
     beside = shelf.copy()
     beside[0, 3] += 0.5 * (model.objects[h].size[0] + model.objects[g].size[0])
     beside[2, 3] = tracker.T0[g][2, 3]
-    assert not tracker._overlap(g, beside, h, shelf)  # touching side by side
+    assert not tracker.relations.overlap(g, beside, h, shelf)  # touching side by side
 
 
 def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
@@ -611,17 +611,17 @@ def test_a_refuted_pose_leaves_the_place_open_at_other_yaws(setup):
     turned[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(20)])) @ T[:3, :3]
     nudged = T.copy()
     nudged[:3, 3] += [0.02, 0.0, 0.0]
-    assert tracker._is_refuted(tr, nudged, 1.0)
-    assert not tracker._is_refuted(tr, turned, 1.0)
-    assert not tracker._is_refuted(tr, nudged, tracker.cfg.refuted_for_s + 1.0)
+    assert tracker.refutations.refutes(tr.name, nudged, 1.0)
+    assert not tracker.refutations.refutes(tr.name, turned, 1.0)
+    assert not tracker.refutations.refutes(tr.name, nudged, tracker.cfg.refuted_for_s + 1.0)
     tracker.refute("clothes_iron", T[:3, 3], 2.0)  # a place: every yaw there
-    assert tracker._is_refuted(tr, turned, 3.0)
+    assert tracker.refutations.refutes(tr.name, turned, 3.0)
     # a pose seen close up (the wrist look) is refuted narrowly: 2 cm beside it stays open
     narrow = Tracker(model)
     narrow.refute("clothes_iron", T, 0.0, radius=0.012, yaw_deg=3.0)
     tr2 = narrow.track("clothes_iron")
-    assert narrow._is_refuted(tr2, T, 1.0)
-    assert not narrow._is_refuted(tr2, nudged, 1.0)
+    assert narrow.refutations.refutes(tr2.name, T, 1.0)
+    assert not narrow.refutations.refutes(tr2.name, nudged, 1.0)
 
 
 def test_a_hypothesis_off_its_objects_centre_is_scored_at_its_best_shift(setup):
@@ -668,10 +668,10 @@ def test_an_object_standing_inside_another_is_not_in_its_place():
     rack = tracker.T0[h]
     on_table = tracker.T0[g].copy()
     on_table[:2, 3] = rack[:2, 3]  # the shoe's height on the table, at the rack's place
-    assert tracker._overlap(g, on_table, h, rack)
+    assert tracker.relations.overlap(g, on_table, h, rack)
     inside = on_table.copy()
     inside[2, 3] += 0.01  # on the rack's 1 cm floor
-    assert not tracker._overlap(g, inside, h, rack)
+    assert not tracker.relations.overlap(g, inside, h, rack)
 
 
 def test_an_object_the_robot_put_in_another_shares_its_place_until_either_moves():
@@ -687,18 +687,18 @@ def test_an_object_the_robot_put_in_another_shares_its_place_until_either_moves(
     rack = tracker.T0[h]
     in_rack = tracker.T0[g].copy()
     in_rack[:2, 3] = rack[:2, 3]
-    assert tracker._overlap(g, in_rack, h, rack)
+    assert tracker.relations.overlap(g, in_rack, h, rack)
     tracker.rests_on("shoe", "shoe_rack", in_rack)
-    assert not tracker._overlap(g, in_rack, h, rack)
-    assert not tracker._overlap(h, rack, g, in_rack)
+    assert not tracker.relations.overlap(g, in_rack, h, rack)
+    assert not tracker.relations.overlap(h, rack, g, in_rack)
     nudged = in_rack.copy()
     nudged[0, 3] += 0.02  # still in the rack
-    assert not tracker._overlap(g, nudged, h, rack)
+    assert not tracker.relations.overlap(g, nudged, h, rack)
     moved_rack = rack.copy()
     moved_rack[0, 3] += 0.3  # the person took the rack away: a fresh question
     back = in_rack.copy()
-    assert tracker._overlap(g, back, h, rack) is False
-    assert tracker._overlap(g, moved_rack @ np.linalg.inv(rack) @ back, h, moved_rack)
+    assert tracker.relations.overlap(g, back, h, rack) is False
+    assert tracker.relations.overlap(g, moved_rack @ np.linalg.inv(rack) @ back, h, moved_rack)
 
 
 def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
@@ -796,13 +796,13 @@ def test_an_object_picked_up_again_no_longer_rests_where_it_was_put():
     in_rack = tracker.T0[g].copy()
     in_rack[:2, 3] = rack[:2, 3]
     tracker.rests_on("shoe", "shoe_rack", in_rack)
-    assert not tracker._overlap(g, in_rack, h, rack)
+    assert not tracker.relations.overlap(g, in_rack, h, rack)
     shoe = tracker.tracks[g]
     # the put-down's own hint comes in the same step as the news: it still rests there
     tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})
-    assert not tracker._overlap(g, in_rack, h, rack)
+    assert not tracker.relations.overlap(g, in_rack, h, rack)
     tracker.step(_frame(clock, world, tracker), {"shoe": shoe.T_world_obj})  # in the hand
-    assert tracker._overlap(g, in_rack, h, rack)
+    assert tracker.relations.overlap(g, in_rack, h, rack)
 
 
 def test_a_contested_estimate_is_defended_at_its_best(setup):
@@ -889,7 +889,7 @@ def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(
     g_jig = names.index("jigsaw")
     beside = on_iron.copy()
     beside[:2, 3] += [0.07, 0.0]
-    assert not tracker._overlap(g_iron, T_iron, g_jig, beside)
+    assert not tracker.relations.overlap(g_iron, T_iron, g_jig, beside)
     jigsaw.T_world_obj = jigsaw.T_prev = beside
     assert tracker._contested(g_iron, T_iron, g_jig, beside)
     jigsaw.confidence = 0.74
@@ -931,7 +931,7 @@ def test_a_refuted_object_is_searched_for_under_a_confident_estimate():
     assert tracker._claims(jigsaw)
     assert not near_iron(tracker._candidates(obs, g))  # explained: not searched
     tracker.refute("clothes_iron", wrong, obs.t)
-    assert iron.state == LOST and tracker._doubted(iron, obs.t)
+    assert iron.state == LOST and tracker.refutations.doubted(iron.name, obs.t)
     assert near_iron(tracker._candidates(obs, g))
     later = tracker.cfg.refuted_for_s + 1.0
     obs.t += later  # the doubt has expired

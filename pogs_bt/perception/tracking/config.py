@@ -94,7 +94,7 @@ class TrackerConfig:
     # within this radius (m) for this long (s of tracker time)
     refuted_radius: float = 0.06
     refuted_for_s: float = 60.0
-    refuted_yaw_deg: float = 8.0  # a refuted pose: also within this yaw (see _is_refuted)
+    refuted_yaw_deg: float = 8.0  # a refuted pose: also within this yaw (Refutations.refutes)
     # a searched-for object rests on something: its bottom within this of the table or of
     # the top of another tracked object under it (m)
     support_tolerance: float = 0.03

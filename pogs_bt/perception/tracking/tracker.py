@@ -32,7 +32,9 @@ reference), and two estimates in one place lose the fresher one.
 
 This module is the policy; the rendering, fitting and evidence are
 :class:`~pogs_bt.perception.tracking.pose_fit.PoseFitter`'s, each object's shape
-:class:`~pogs_bt.perception.tracking.object_shapes.ObjectShapes`', the frame's preparation
+:class:`~pogs_bt.perception.tracking.object_shapes.ObjectShapes`', how two objects stand
+:class:`~pogs_bt.perception.tracking.relations.ObjectRelations`', what touch refuted
+:class:`~pogs_bt.perception.tracking.refutations.Refutations`', the frame's preparation
 :func:`~pogs_bt.perception.tracking.observation.prepare_observation`'s, the settings
 :class:`~pogs_bt.perception.tracking.config.TrackerConfig`.
 
@@ -52,6 +54,8 @@ from pogs_bt.perception.tracking.config import TrackerConfig
 from pogs_bt.perception.tracking.object_shapes import ObjectShapes
 from pogs_bt.perception.tracking.observation import Observation, prepare_observation
 from pogs_bt.perception.tracking.pose_fit import PoseFitter
+from pogs_bt.perception.tracking.refutations import Refutations
+from pogs_bt.perception.tracking.relations import ObjectRelations
 from pogs_bt.perception.tracking.se3 import exp_so3, extrapolate, rot_z, turn_about, yaw_of
 from pogs_bt.perception.tracking.track import LOST, TRACKING, UNCERTAIN, Hint, ObjectTrack
 
@@ -94,11 +98,8 @@ class Tracker:
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._start_source = ""  # the camera the tracker started on (see _same_view)
-        # name -> (t, xyz, yaw or None, (radius m, yaw window deg)) of each refutation
-        self._refuted: dict[str, list[tuple[float, np.ndarray, float | None, tuple]]] = {}
-        # object -> (the object it was put on or in, where each was then: xy): see rests_on
-        self._resting: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
-        self._rest_news: set[int] = set()  # declared since the last step
+        self.refutations = Refutations(self.cfg.refuted_for_s)  # see refute
+        self.relations = ObjectRelations(self.shapes, self.cfg, model.table_z)
         # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
         # 5 cm margin): a search looks for objects there, not on the robot or the floor
         lo, hi = model.extent_xy(2.0)
@@ -147,9 +148,9 @@ class Tracker:
         for g, tr in enumerate(self.tracks):
             # picked up: no longer resting where it was put (the hint that comes with the
             # put-down itself, in the same step as the news, does not count)
-            if tr.name in hints and g not in self._rest_news:
-                self._resting.pop(g, None)
-        self._rest_news.clear()
+            if tr.name in hints and g not in self.relations.news:
+                self.relations.picked_up(g)
+        self.relations.news.clear()
         moving = [g for g, tr in enumerate(self.tracks) if tr.state != LOST]
         guess = []
         for tr in self.tracks:
@@ -323,78 +324,19 @@ class Tracker:
             self.turns_found += 1
             self._turned.add(g)
 
-    def _overlap(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
-        """Would objects g and h at these poses be in one place? (cores closer than their
-        radii, heights overlapping by more than half the lower one; stacked is fine, and
-        so is one standing inside the other: its bottom clearly above the other's and on
-        the other's floor. A shoe put in a shoe rack stands 1 cm up, inside the rack's
-        walls, and was declared lost there at 0.70 confidence until a search moved it
-        20 cm off; an estimate slid onto a neighbour's points floats over no floor.)"""
-        (ra, za0, za1), (rb, zb0, zb1) = self.shapes.core[g], self.shapes.core[h]
-        pa, pb = T_g[:3, 3], T_h[:3, 3]
-        if np.linalg.norm(pa[:2] - pb[:2]) >= ra + rb or self._stacked(g, T_g, h, T_h):
-            return False
-        lo, hi = max(pa[2] + za0, pb[2] + zb0), min(pa[2] + za1, pb[2] + zb1)
-        return hi - lo > 0.5 * min(za1 - za0, zb1 - zb0)
-
     def _contested(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """Does g at T_g dispute h's estimate T_h: one place, or near a weak estimate."""
-        if self._overlap(g, T_g, h, T_h):
+        if self.relations.overlap(g, T_g, h, T_h):
             return True
-        return not self._claims(self.tracks[h]) and self._near(g, T_g, h, T_h)
-
-    def _near(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
-        """Would their footprints touch (centres closer than half their longer sides),
-        neither resting on or inside the other? A weak estimate's place is uncertain:
-        a hypothesis this near it contests it (see :meth:`_claims`)."""
-        c_g = self.shapes.centre(g, T_g)
-        c_h = self.shapes.centre(h, T_h)
-        if np.linalg.norm(c_g[:2] - c_h[:2]) >= self.shapes.reach[g] + self.shapes.reach[h]:
-            return False
-        return not self._stacked(g, T_g, h, T_h)
-
-    def _stacked(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
-        """One resting on or standing inside the other, either way: not sharing a place."""
-        return (
-            self._rests(g, T_g, h, T_h)
-            or self._rests(h, T_h, g, T_g)
-            or self._inside(g, T_g, h, T_h)
-            or self._inside(h, T_h, g, T_g)
-        )
+        return not self._claims(self.tracks[h]) and self.relations.near(g, T_g, h, T_h)
 
     def rests_on(self, name: str, other: str, T_world_obj: np.ndarray | None = None) -> None:
         """The robot put ``name`` on or in ``other`` (at ``T_world_obj``, default: where
-        it is tracked): the two are not 'one place' while both stay within
-        ``rest_radius`` of where they were then. Geometry alone did not say so: a shoe
-        in its rack, tracked 17 degrees tilted, reached below the rack's floor and was
-        declared lost at 0.74 confidence, then searched 16 cm away."""
+        it is tracked): not 'one place' while both stay about where they were then
+        (:meth:`ObjectRelations.put_on`)."""
         g, h = self.tracks.index(self.track(name)), self.tracks.index(self.track(other))
         T_g = self.tracks[g].T_world_obj if T_world_obj is None else np.asarray(T_world_obj)
-        self._resting[g] = (h, T_g[:2, 3].copy(), self.tracks[h].T_world_obj[:2, 3].copy())
-        self._rest_news.add(g)
-
-    def _rests(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
-        entry = self._resting.get(g)
-        if entry is None or entry[0] != h:
-            return False
-        r = self.cfg.rest_radius
-        return bool(
-            np.linalg.norm(T_g[:2, 3] - entry[1]) < r and np.linalg.norm(T_h[:2, 3] - entry[2]) < r
-        )
-
-    def _inside(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
-        """Does g stand on h's floor: its bottom ``inside_step`` or more above h's, and
-        h's points under g's centre topping out at g's bottom (within
-        ``support_tolerance``)?"""
-        pts_g = self.shapes.points_at(g, T_g)
-        bottom_g = float(np.percentile(pts_g[:, 2], 2))
-        pts_h = self.shapes.points_at(h, T_h)
-        if bottom_g - float(np.percentile(pts_h[:, 2], 2)) < self.cfg.inside_step:
-            return False
-        column = pts_h[np.linalg.norm(pts_h[:, :2] - T_g[:2, 3], axis=1) < 0.03]
-        if len(column) < 3:
-            return False
-        return abs(float(np.percentile(column[:, 2], 95)) - bottom_g) <= self.cfg.support_tolerance
+        self.relations.put_on(g, T_g, h, self.tracks[h].T_world_obj)
 
     def _resolve_overlaps(self) -> None:
         """Two solid objects cannot be in one place. When two estimates overlap, one has
@@ -408,7 +350,7 @@ class Tracker:
                 a, b = self.tracks[g], self.tracks[h]
                 if LOST in (a.state, b.state):
                     continue
-                if not self._overlap(g, a.T_world_obj, h, b.T_world_obj):
+                if not self.relations.overlap(g, a.T_world_obj, h, b.T_world_obj):
                     continue
                 if a.steady != b.steady:
                     worse = a if a.steady < b.steady else b
@@ -499,7 +441,7 @@ class Tracker:
         iron's estimate, 7 cm and 112 degrees off at 0.44, then left the iron's points to
         the jigsaw's search, which took them at 0.66 without a contest (no overlap with
         the estimate) and the iron's grasp later held the jigsaw: so a hypothesis near a
-        weak estimate (footprints touching, :meth:`_near`) contests it too."""
+        weak estimate (footprints touching, :meth:`ObjectRelations.near`) contests it too."""
         return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
 
     def _candidates(self, obs: Observation, g: int) -> list[np.ndarray]:
@@ -507,7 +449,7 @@ class Tracker:
         above the table that no confident estimate explains (:meth:`_claims`), largest
         first (:meth:`_cluster_places`).
 
-        An object refuted lately (:meth:`_doubted`) is looked for on the claimed points
+        An object refuted lately (:meth:`Refutations.doubted`) is looked for on the claimed points
         too (clusters of all the points, after the free ones: the shelf's and rack's
         would crowd the list; not of the claimed points alone: an estimate that covers
         part of an object splits it in two off-centre clusters): where the free points
@@ -526,7 +468,8 @@ class Tracker:
                 claimed |= r["weights"][..., k] > 0.3
         cands = [self.tracks[g].T_world_obj[:3, 3].copy()]
         cands += self._cluster_places(obs, obs.above_table & ~claimed, g)
-        if self.cfg.search_claimed_when_refuted and self._doubted(self.tracks[g], obs.t):
+        doubted = self.refutations.doubted(self.tracks[g].name, obs.t)
+        if self.cfg.search_claimed_when_refuted and doubted:
             for p in self._cluster_places(obs, obs.above_table, g):
                 if all(np.linalg.norm(p - q) > 0.02 for q in cands):
                     cands.append(p)
@@ -593,7 +536,8 @@ class Tracker:
             hyps = [
                 hyp
                 for hyp in hyps
-                if not self._is_refuted(tr, hyp[1], obs.t) and (free or self._supported(g, hyp[1]))
+                if not self.refutations.refutes(tr.name, hyp[1], obs.t)
+                and (free or self._supported(g, hyp[1]))
             ]
             hyps.sort(key=lambda h: -h[0])
             best: dict[str, Any] = {
@@ -834,12 +778,12 @@ class Tracker:
         # and the hypothesis wins the place only if clearly more confident (seen:
         # the jigsaw's estimate had slid onto the iron's points and, at 0.45
         # confidence, kept the lost iron from ever being found there)
-        blocking = [h for h in others if self._overlap(g, T, h, poses[h])]
+        blocking = [h for h in others if self.relations.overlap(g, T, h, poses[h])]
         if any(self.tracks[h].name in self._hinted for h in blocking):
             return  # never where the gripper holds something
         view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
         refined, _ = self.fit.optimise(obs, view, [g], c.relocalize_iterations)
-        if self._is_refuted(tr, refined[g], obs.t):
+        if self.refutations.refutes(tr.name, refined[g], obs.t):
             return  # the refinement slid back to where a grasp found nothing
         if not (free or self._supported(g, refined[g])):
             return  # floating: not where an object at rest can be
@@ -950,26 +894,10 @@ class Tracker:
         return far
 
     def _supported(self, g: int, T: np.ndarray) -> bool:
-        """Could object g rest at pose T? Its bottom (2nd percentile of its points' height)
-        is at the table, or at the top of another tracked object whose footprint it is
-        over. Seen without this: the iron "found" 33 cm up in the air where the arm's
-        stereo points were left unexplained, and grasped at there until the loop failed."""
-        pts = self.shapes.points_at(g, T)
-        bottom = float(np.percentile(pts[:, 2], 2))
-        tol = self.cfg.support_tolerance
-        if abs(bottom - self.model.table_z) <= tol:
-            return True
-        centre = pts[:, :2].mean(0)
-        for h, other in enumerate(self.tracks):
-            if h == g or other.state == LOST:
-                continue
-            T_h = other.T_world_obj
-            below = self.shapes.points_at(h, T_h)
-            lo, hi = below[:, :2].min(0) - 0.02, below[:, :2].max(0) + 0.02
-            over = bool(((centre >= lo) & (centre <= hi)).all())
-            if over and abs(bottom - float(np.percentile(below[:, 2], 98))) <= tol:
-                return True
-        return False
+        """Could object g rest at pose T: on the table or on a tracked object
+        (:meth:`ObjectRelations.supported`)?"""
+        others = [(h, t.T_world_obj) for h, t in enumerate(self.tracks) if t.state != LOST]
+        return self.relations.supported(g, T, others)
 
     def refute(
         self,
@@ -980,49 +908,23 @@ class Tracker:
         yaw_deg: float | None = None,
     ) -> None:
         """Touch says the object is not at ``where`` (a grasp planned on it there closed
-        on nothing): a search does not put it back within ``refuted_radius`` of that place
-        for ``refuted_for_s``, and if it is still tracked there it is lost. Without this a
-        search finds the same look-alike again (seen: the iron "found" at 0.56 confidence
-        45 cm from where it was, and grasped at until the loop gave up). Tracked somewhere
-        else by now (it was moved while the arm reached): only the place is remembered."""
-        tr = self.track(name)
-        where = np.asarray(where, float)
-        if where.shape == (4, 4):  # a pose: only that pose is refuted, not the place
-            xyz, yaw = where[:3, 3].copy(), yaw_of(where)
-        else:
-            xyz, yaw = where[:3].copy(), None
+        on nothing; a 4x4 pose refutes that pose, a point the place): a search does not
+        put it back within ``refuted_radius`` of that place for ``refuted_for_s``
+        (:class:`Refutations`), and if it is still tracked there it is lost. Tracked
+        somewhere else by now (it was moved while the arm reached): only the place is
+        remembered."""
         c = self.cfg
-        window = (
+        tr = self.track(name)
+        self.refutations.add(
+            name,
+            where,
+            t,
             c.refuted_radius if radius is None else radius,
             c.refuted_yaw_deg if yaw_deg is None else yaw_deg,
         )
-        self._refuted.setdefault(name, []).append((t, xyz, yaw, window))
-        if tr.state != LOST and self._is_refuted(tr, tr.T_world_obj, t):
+        if tr.state != LOST and self.refutations.refutes(name, tr.T_world_obj, t):
             tr.state, tr.low_frames, tr.steady = LOST, 0, 0
             tr.losses += 1
-
-    def _doubted(self, tr: ObjectTrack, t: float) -> bool:
-        """Was the object refuted (:meth:`refute`) within ``refuted_for_s``?"""
-        return any(
-            t - when <= self.cfg.refuted_for_s for when, *_ in self._refuted.get(tr.name, ())
-        )
-
-    def _is_refuted(self, tr: ObjectTrack, T: np.ndarray, t: float) -> bool:
-        """Within ``refuted_radius`` of a refuted place, and, where a pose was refuted,
-        within ``refuted_yaw_deg`` of its yaw: a grasp planned on an estimate 15 degrees
-        off the truth closes on air beside a thin handle while the object is there, and
-        banning the whole place sent the search to a look-alike (jigsaw, seen)."""
-        c = self.cfg
-        for when, xyz, yaw, (radius, yaw_deg) in self._refuted.get(tr.name, ()):
-            if t - when > c.refuted_for_s:
-                continue
-            if float(np.linalg.norm(T[:2, 3] - xyz[:2])) >= radius:
-                continue
-            if yaw is None or abs(math.remainder(yaw_of(T) - yaw, 2 * math.pi)) < math.radians(
-                yaw_deg
-            ):
-                return True
-        return False
 
     def start(self, obs: Observation) -> dict[str, bool]:
         """First frame: refine from the scan poses; search for every object that does not
