@@ -14,7 +14,7 @@ arm to the look's joints over the estimate; then the look is refined under each 
 * ``standing``: an estimate at rest refined standing (``refine_standing``), the
   turned candidate not shifted;
 * ``shifted``: the current ``TrackerConfig``: also the turned candidate shifted to the
-  cheap score's best first (``half_turn_shift``; see ``Tracker._half_turn_check``);
+  cheap score's best first (``half_turn_shift``; see ``CloseLook.half_turn_check``);
 * ``now``: that, and a look whose refined fit is not taken or stays under 0.8 of the
   reference searches the frame too (``grasp``'s look, ``CloseLook``).
 

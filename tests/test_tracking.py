@@ -13,6 +13,7 @@ from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
+from pogs_bt.perception.tracking.search import ObjectSearch
 from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.oracle_model import oracle_model
 from pogs_bt.sim.scene import yaw_pose
@@ -202,10 +203,10 @@ def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
     inside_shelf[g][:2, 3] = shelf[:2, 3] + [-0.08, -0.08]
     ev_right = tracker.fit.assess(obs, right)[g]
     ev_wrong = tracker.fit.assess(obs, inside_shelf)[g]
-    assert not tracker._unlike(tr, ev_right, obs), ev_right
-    assert tracker._unlike(tr, ev_wrong, obs), ev_wrong
+    assert not tracker.unlike(tr, ev_right, obs), ev_right
+    assert tracker.unlike(tr, ev_wrong, obs), ev_wrong
     # another camera's view: appearance differs by view, the references do not apply
-    assert not tracker._unlike(tr, ev_wrong, dataclasses.replace(obs, source="wrist"))
+    assert not tracker.unlike(tr, ev_wrong, dataclasses.replace(obs, source="wrist"))
 
     # confident by geometry but unlike: uncertain, then lost after lost_after frames
     tr.state, tr.low_frames = TRACKING, 0
@@ -273,8 +274,8 @@ def test_a_close_look_finds_an_object_tracked_half_turned(half_turn, tilt_deg):
     found = tracker.refine(_wrist_look_at(world, tracker, "clothes_iron"), ["clothes_iron"])
     dt, dr = pose_error(tr.T_world_obj, truth()["clothes_iron"])
     if half_turn:
-        assert found["clothes_iron"] and tracker.half_turns_found == 1
-        assert tracker.levelled_found == (1 if tilt_deg else 0)
+        assert found["clothes_iron"] and tracker.close_look.half_turns_found == 1
+        assert tracker.close_look.levelled_found == (1 if tilt_deg else 0)
         assert dt < 0.02 and math.degrees(dr) < 10, (dt, math.degrees(dr))
     else:  # the refinement alone stays where it started
         assert math.degrees(dr) > 150, math.degrees(dr)
@@ -299,11 +300,11 @@ def test_a_half_turn_that_sank_or_rose_is_not_taken(setup, dz, taken):
         return [{"confidence": 0.9, "features": 0.7, "visible": 1.0}] * tracker.G
 
     tracker.fit.optimise, tracker.fit.assess = fit, evidence
-    tracker._best_shift = lambda obs, g, T: (0.0, T)  # the start's shift: none here
+    tracker.fit.best_shift = lambda obs, g, T: (0.0, T)  # the start's shift: none here
     refined = [T.copy() for T in poses]
     ev = [{"confidence": 0.5, "features": 0.7, "visible": 1.0} for _ in poses]
-    tracker._half_turn_check(None, g, poses, refined, ev)
-    assert (tracker.half_turns_found == 1) == taken
+    tracker.close_look.half_turn_check(None, g, poses, refined, ev)
+    assert (tracker.close_look.half_turns_found == 1) == taken
     assert (math.degrees(pose_error(refined[g], poses[g])[1]) > 170) == taken
 
 
@@ -515,17 +516,17 @@ def test_a_searched_object_must_rest_on_the_table_or_on_another_object(setup):
     g = next(k for k, t in enumerate(tracker.tracks) if t.name == "clothes_iron")
     h = next(k for k, t in enumerate(tracker.tracks) if t.name == "shelf")
     home = tracker.T0[g].copy()
-    assert tracker._supported(g, home)
+    assert tracker.search.supported(g, home)
     for dz in (0.2, -0.05):
         moved = home.copy()
         moved[2, 3] += dz
-        assert not tracker._supported(g, moved), dz
+        assert not tracker.search.supported(g, moved), dz
     shelf = tracker.tracks[h].T_world_obj
     shelf_top = float(np.percentile((tracker.shapes.points[h] @ shelf[:3, :3].T)[:, 2], 98))
     iron_bottom = float(np.percentile((tracker.shapes.points[g] @ home[:3, :3].T)[:, 2], 2))
     on_shelf = home.copy()
     on_shelf[:3, 3] = [shelf[0, 3], shelf[1, 3], shelf[2, 3] + shelf_top - iron_bottom]
-    assert tracker._supported(g, on_shelf)
+    assert tracker.search.supported(g, on_shelf)
 
 
 def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
@@ -637,7 +638,7 @@ def test_a_hypothesis_off_its_objects_centre_is_scored_at_its_best_shift(setup):
     T_true = truth()["clothes_iron"]
     off = T_true.copy()
     off[:2, 3] += [0.04, -0.03]
-    score, shifted = tracker._best_shift(obs, g, off)
+    score, shifted = tracker.fit.best_shift(obs, g, off)
     assert score > tracker.fit.score(obs, g, off)
     assert np.linalg.norm(shifted[:2, 3] - T_true[:2, 3]) < 0.02
     assert np.allclose(shifted[:3, :3], off[:3, :3]) and shifted[2, 3] == off[2, 3]
@@ -651,7 +652,7 @@ def test_refined_hypotheses_are_distinct_places_or_yaws():
     turned[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(45)]))
     far = T.copy()
     far[1, 3] = 0.2
-    chosen = Tracker._distinct([(0.9, T), (0.8, near), (0.7, turned), (0.6, far)], 3)
+    chosen = ObjectSearch.distinct([(0.9, T), (0.8, near), (0.7, turned), (0.6, far)], 3)
     assert [c is T or c is turned or c is far for c in chosen] == [True, True, True]
     assert len(chosen) == 3 and chosen[1] is turned
 
@@ -830,23 +831,23 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     hyp = jigsaw.T_world_obj.copy()
     hyp[:2, 3] = T_iron[:2, 3]
     hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
-    defended = tracker._defend(obs, g_jig, g_iron, hyp, {})["confidence"]
+    defended = tracker.search._defend(obs, g_jig, g_iron, hyp, {})["confidence"]
     assert defended >= max(at_truth - 0.03, as_estimated + 0.15)
     # its estimate 8 cm off as well (run i7): defended at the contested place
     off = iron.T_world_obj.copy()
     off[:2, 3] += [0.08, 0.0]
     iron.T_world_obj = iron.T_prev = off
-    assert tracker._defend(obs, g_jig, g_iron, hyp, {})["confidence"] >= at_truth - 0.03
+    assert tracker.search._defend(obs, g_jig, g_iron, hyp, {})["confidence"] >= at_truth - 0.03
     iron.T_world_obj = iron.T_prev = turn @ T_iron
 
     def contest(T_hyp):
         best = {"conf": -1.0, "rank": -math.inf, "T": None, "ev": None, "displaced": []}
-        tracker._consider(obs, g_jig, T_hyp, [g_iron], False, best)
+        tracker.search._consider(obs, g_jig, T_hyp, [g_iron], False, best)
         return best
 
     assert contest(hyp)["T"] is None  # the iron keeps its place
     # against the estimate as it stood, the jigsaw would have won it (what i4 did)
-    tracker._defend = lambda obs, g, h, at, best: {  # no feature gain: the full margin
+    tracker.search._defend = lambda obs, g, h, at, best: {  # no feature gain: the full margin
         "confidence": as_estimated,
         "features": math.inf,
     }
@@ -879,11 +880,11 @@ def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(
         return any(np.linalg.norm(c[:2] - T_iron[:2, 3]) < 0.05 for c in cands)
 
     jigsaw.state, jigsaw.reference, jigsaw.confidence = TRACKING, 0.76, 0.74
-    assert tracker._claims(jigsaw)
-    assert not near_iron(tracker._candidates(obs, g_iron))  # explained: not searched
+    assert tracker.search.claims(jigsaw)
+    assert not near_iron(tracker.search.candidates(obs, g_iron))  # explained: not searched
     jigsaw.confidence = 0.55
-    assert not tracker._claims(jigsaw)
-    assert near_iron(tracker._candidates(obs, g_iron))
+    assert not tracker.search.claims(jigsaw)
+    assert near_iron(tracker.search.candidates(obs, g_iron))
     # a hypothesis near a weak estimate contests it, though their cores do not overlap
     # (run i7: the iron's estimate 7 cm off its points)
     g_jig = names.index("jigsaw")
@@ -891,12 +892,12 @@ def test_a_weak_estimate_keeps_no_search_off_its_points_and_is_contested_nearby(
     beside[:2, 3] += [0.07, 0.0]
     assert not tracker.relations.overlap(g_iron, T_iron, g_jig, beside)
     jigsaw.T_world_obj = jigsaw.T_prev = beside
-    assert tracker._contested(g_iron, T_iron, g_jig, beside)
+    assert tracker.search.contested(g_iron, T_iron, g_jig, beside)
     jigsaw.confidence = 0.74
-    assert not tracker._contested(g_iron, T_iron, g_jig, beside)
+    assert not tracker.search.contested(g_iron, T_iron, g_jig, beside)
     tracker.cfg.claim_of_reference = 0.0  # off: every tracking estimate claims
     jigsaw.confidence = 0.1
-    assert tracker._claims(jigsaw)
+    assert tracker.search.claims(jigsaw)
 
 
 def test_a_refuted_object_is_searched_for_under_a_confident_estimate():
@@ -928,17 +929,17 @@ def test_a_refuted_object_is_searched_for_under_a_confident_estimate():
     def near_iron(cands):
         return any(np.linalg.norm(c[:2] - T_iron[:2, 3]) < 0.05 for c in cands)
 
-    assert tracker._claims(jigsaw)
-    assert not near_iron(tracker._candidates(obs, g))  # explained: not searched
+    assert tracker.search.claims(jigsaw)
+    assert not near_iron(tracker.search.candidates(obs, g))  # explained: not searched
     tracker.refute("clothes_iron", wrong, obs.t)
     assert iron.state == LOST and tracker.refutations.doubted(iron.name, obs.t)
-    assert near_iron(tracker._candidates(obs, g))
+    assert near_iron(tracker.search.candidates(obs, g))
     later = tracker.cfg.refuted_for_s + 1.0
     obs.t += later  # the doubt has expired
-    assert not near_iron(tracker._candidates(obs, g))
+    assert not near_iron(tracker.search.candidates(obs, g))
     obs.t -= later
     tracker.cfg.search_claimed_when_refuted = False
-    assert not near_iron(tracker._candidates(obs, g))
+    assert not near_iron(tracker.search.candidates(obs, g))
 
 
 def test_better_appearance_lowers_the_contest_margin_never_below_zero():
@@ -951,11 +952,11 @@ def test_better_appearance_lowers_the_contest_margin_never_below_zero():
     c = tracker.cfg
     iron = {"confidence": 0.78, "features": 0.29}
     jigsaw = {"confidence": 0.70, "features": 0.13}
-    margin = tracker._contest_margin(iron, jigsaw)
+    margin = tracker.search._contest_margin(iron, jigsaw)
     assert margin == pytest.approx(c.relocalize_margin - c.contest_feature_weight * 0.16)
     assert iron["confidence"] >= jigsaw["confidence"] + margin
-    assert tracker._contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
-    assert tracker._contest_margin({"features": 5.0}, jigsaw) == 0.0
+    assert tracker.search._contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
+    assert tracker.search._contest_margin({"features": 5.0}, jigsaw) == 0.0
 
 
 def test_gaussians_follow_each_objects_pose_update(setup):

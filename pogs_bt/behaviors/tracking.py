@@ -256,8 +256,8 @@ class Track(PogsBehaviour):
             "restarts": len(services) - 1,
             "held_regrips": self._regrips,
             # close looks (Tracker.refine) that turned an estimate half round / stood it up
-            "look_half_turns": sum(s.tracker.half_turns_found for s in services),
-            "look_levelled": sum(s.tracker.levelled_found for s in services),
+            "look_half_turns": sum(s.tracker.close_look.half_turns_found for s in services),
+            "look_levelled": sum(s.tracker.close_look.levelled_found for s in services),
         }
         if any(s.truth is not None for s in services):
             metrics["truth"] = tracking_errors(history)

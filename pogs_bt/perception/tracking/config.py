@@ -54,15 +54,15 @@ class TrackerConfig:
     accept_of_reference: float = 0.6  # ... this fraction of the object's reference confidence
     relocalize_margin: float = 0.1  # a search replaces a pose still held only when this much better
     # in a contest, the margin shrinks by this times the hypothesis' feature gain over the
-    # defended estimate's (see Tracker._contest_margin)
+    # defended estimate's (see ObjectSearch._contest_margin)
     contest_feature_weight: float = 0.5
     relocalize_tie: float = 0.02  # search results ranked this close: the better features win
     defend_refine: int = 3  # turns of a contested estimate refined in its defence
     # an estimate under this fraction of its reference claims no pixels from other
-    # objects' searches, and a hypothesis near it contests it (see Tracker._claims)
+    # objects' searches, and a hypothesis near it contests it (see ObjectSearch.claims)
     claim_of_reference: float = 0.8
     # an object refuted by touch or a wrist look in the last refuted_for_s is searched for
-    # on every point, claimed or not (see Tracker._candidates)
+    # on every point, claimed or not (see ObjectSearch.candidates)
     search_claimed_when_refuted: bool = True
     # search results are ranked by confidence less this much per metre from the object's
     # last estimate: most objects stay where they were, and two of similar size fill each
@@ -99,14 +99,14 @@ class TrackerConfig:
     # the top of another tracked object under it (m)
     support_tolerance: float = 0.03
     # two estimates in one place are one too many unless one stands this much higher (m):
-    # then it is on or inside the other (a shoe in its rack; see Tracker._overlap)
+    # then it is on or inside the other (a shoe in its rack; see ObjectRelations.overlap)
     inside_step: float = 0.006
     rest_radius: float = 0.05  # m: an object put on another rests there until either moves this far
     # a close look (refine) also tries each object turned half round, taken where this
-    # much more confident (see Tracker._half_turn_check)
+    # much more confident (see CloseLook.half_turn_check)
     refine_half_turn: bool = True
     # a close look refines an object standing within upright_snap_deg of its scanned stance
-    # as standing: levelled first, turned about up alone (see Tracker.refine)
+    # as standing: levelled first, turned about up alone (see CloseLook.run)
     refine_standing: bool = True
     half_turn_margin: float = 0.03
     half_turn_iterations: int = 40  # the turned candidate's refinement (it starts further off)
@@ -114,7 +114,7 @@ class TrackerConfig:
     half_turn_level_tilted: bool = True  # a tilted estimate: stood up first (else left alone)
     half_turn_max_dz: float = 0.02  # m: a half turn about up stands as high as the estimate
     half_turn_shift: bool = True  # the turned candidate starts at the cheap score's best shift
-    # appearance as evidence (see Tracker._unlike): where an object's features at the start
+    # appearance as evidence (see Tracker.unlike): where an object's features at the start
     # explained its pixels at least this well (feature gain) ...
     feature_evidence_min: float = 0.3
     # ... a pose whose features explain them under this fraction of that is not the object

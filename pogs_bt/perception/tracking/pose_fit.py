@@ -354,7 +354,7 @@ class PoseFitter:
         confidence = sqrt(depth x silhouette), scaled down when less than half is in view.
         The feature gain stays out of it (a half-turned object explains its features
         nearly as well, and the gain differs by view) but can refute a pose outright:
-        see :meth:`Tracker._unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
+        see :meth:`Tracker.unlike` (0.45-0.70 at true poses with the colour_texture encoder, 0.00
         at a look-alike place; the earlier colour_gradient gave 0.00-0.28 at true poses).
         """
         return self.assess_sets(obs, [poses])[0]
@@ -491,3 +491,22 @@ class PoseFitter:
             e = np.linalg.norm(f_g - f_o, axis=1)
             sim = np.exp(-((e / (np.median(np.linalg.norm(f_o, axis=1)) + 1e-6)) ** 2))
         return float((agree * sim).sum() - 0.5 * front.sum()) / len(z)
+
+    def best_shift(self, obs: Observation, g: int, T: np.ndarray) -> tuple[float, np.ndarray]:
+        """The best xy shift of object g's hypothesis T (within ``relocalize_shift``) by
+        :meth:`score`, with its score: the score counts projected Gaussians landing on the
+        observed surface, and a few centimetres off, the right yaw scores below wrong ones
+        that happen to overlap."""
+        c = self.cfg
+        n = round(c.relocalize_shift / c.relocalize_shift_step)
+        steps = np.arange(-n, n + 1) * c.relocalize_shift_step
+        best = (-math.inf, T)
+        for dx in steps:
+            for dy in steps:
+                moved = T.copy()
+                moved[0, 3] += dx
+                moved[1, 3] += dy
+                score = self.score(obs, g, moved)
+                if score > best[0]:
+                    best = (score, moved)
+        return best

@@ -64,7 +64,7 @@ class ObjectRelations:
     def near(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
         """Would their footprints touch (centres closer than half their longer sides),
         neither resting on or inside the other? A weak estimate's place is uncertain: a
-        hypothesis this near it contests it (:meth:`Tracker._contested`)."""
+        hypothesis this near it contests it (:meth:`ObjectSearch.contested`)."""
         c_g = self.shapes.centre(g, T_g)
         c_h = self.shapes.centre(h, T_h)
         if np.linalg.norm(c_g[:2] - c_h[:2]) >= self.shapes.reach[g] + self.shapes.reach[h]:
