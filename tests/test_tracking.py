@@ -570,6 +570,73 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
     assert tracker.holds == before + 1
 
 
+def test_an_object_carried_fast_is_followed_with_more_iterations_while_it_moves():
+    """A person speeds the iron up to 8 cm and 8 degrees a frame (40 cm/s at 5 Hz): the
+    frame's 8 iterations fall behind and lose it; with the catch-up (8 more on a frame
+    after an object was seen moving) it is followed. Frames where nothing moved pay
+    nothing."""
+    clock = SimClock()
+    world = SimWorld(RobotSettings(), clock, SimSettings(scene="iron_shelf"), seed=0)
+    model = oracle_model(world)
+    truth = sim_truth_fn(model, world)
+    iron = world.object("clothes iron")
+    T0 = iron.T_world_obj.copy()
+    frames, true = [], []
+
+    def grab() -> None:
+        clock.advance(0.2)
+        frames.append(world.cameras["static"].read())
+        true.append(truth()["clothes_iron"])
+
+    for _ in range(3):
+        grab()
+    x = 0.0
+    for v in (0.027, 0.053, 0.08, 0.08, 0.08):  # speeding up, then steady
+        x += v
+        yaw = yaw_of(T0) + math.radians(100 * x)
+        iron.T_world_obj = yaw_pose(T0[0, 3] + x, T0[1, 3] - 0.3 * x, T0[2, 3], yaw)
+        grab()
+
+    def run(config: TrackerConfig) -> tuple[Tracker, list[float]]:
+        tracker = Tracker(model, config)
+        errors, catch_ups_at_rest = [], 0
+        for k, f in enumerate(frames):
+            obs = tracker.observe(f, f.depth)
+            tracker.start(obs) if k == 0 else tracker.step(obs)
+            errors.append(pose_error(tracker.track("clothes_iron").T_world_obj, true[k])[0])
+            if k == 2:
+                catch_ups_at_rest = tracker.catch_ups
+        assert catch_ups_at_rest == 0  # nothing moved yet
+        return tracker, errors
+
+    caught, errors = run(TrackerConfig())
+    assert max(errors) < 0.04, errors
+    assert caught.track("clothes_iron").state != LOST
+    assert caught.catch_ups >= 4  # every frame after the first that moved
+    behind, errors_without = run(TrackerConfig(catch_up_iterations=0))
+    assert behind.catch_ups == 0
+    assert max(errors_without) > 0.08, errors_without  # the frame's 8 alone fall behind
+
+
+def test_an_object_is_seen_moving_only_where_its_new_pose_clearly_fits_better(setup):
+    """The catch-up's sign of motion: moved ``rest_motion`` or more and fitted
+    ``catch_up_gain`` better than at the last pose. A fit wandering about a poorly
+    explained object at rest moves it as far but gains a few hundredths."""
+    _, _, model = setup
+    tracker = Tracker(model)
+    c = tracker.cfg
+    last = [t.T_world_obj.copy() for t in tracker.tracks]
+    poses = [T.copy() for T in last]
+    for g, dx in enumerate((0.02, 0.02, 0.5 * c.rest_motion)):
+        poses[g][0, 3] += dx
+    held = [{"confidence": 0.6} for _ in poses]
+    gains = (c.catch_up_gain + 0.03, c.catch_up_gain - 0.03, 0.3)
+    evidence = [{"confidence": 0.6 + gain} for gain in gains]
+    # moved 2 cm and clearly better: moving; 2 cm, barely better: wandering; 0.5 cm: at rest
+    assert tracker._seen_moving(poses, evidence, held, [0, 1, 2], last) == {0}
+    assert tracker._seen_moving(poses, evidence, held, [1, 2], last) == set()
+
+
 def test_a_search_result_is_checked_turned_half_round(monkeypatch):
     """When the cheap score ranks only the wrong-way-round yaws first (seen on a trained
     iron: found 180 degrees off, then grasped, placed and regrasped that way), the best

@@ -30,6 +30,11 @@ class TrackerConfig:
     # Triton imports (it ships with CUDA builds of torch), instead of ~20 ops each way
     fused_loss: bool = True
     extrapolate: float = 1.0  # fraction of the last frame's motion to continue
+    # a frame after an object not held was seen moving (moved rest_motion or more, and
+    # fitted catch_up_gain better than at its last pose) gets this many more iterations
+    # (0: never): a carried object outruns 8 (see Tracker._catch_up)
+    catch_up_iterations: int = 8
+    catch_up_gain: float = 0.05
     # an object not held keeps its last pose where the frame's fit explains it worse by
     # more than this (confidence): what is not pushed does not move, and the optimiser's
     # steps on a still object are noise that adds up (see :meth:`Tracker._hold_still`)

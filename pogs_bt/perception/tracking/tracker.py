@@ -98,6 +98,8 @@ class Tracker:
         self.hinted: set[str] = set()  # objects given a hint on the last step: held
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
         self.holds = 0  # object-frames kept at the last pose (_hold_still)
+        self.catch_ups = 0  # frames given more iterations (_catch_up)
+        self._in_motion: set[int] = set()  # objects seen moving in the last frame (_catch_up)
         self._turned: set[int] = set()  # ... on this step
         self._frames = 0  # steps so far
         self._start_source = ""  # the camera the tracker started on (see _same_view)
@@ -161,7 +163,9 @@ class Tracker:
                 guess.append(extrapolate(tr.T_prev, tr.T_world_obj, c.extrapolate))
             else:
                 guess.append(tr.T_world_obj)
-        poses, _ = self.fit.optimise(obs, guess, moving, c.iterations) if moving else (guess, 0.0)
+        iterations = c.iterations + self._catch_up(moving, hints)
+        self._in_motion = set()
+        poses, _ = self.fit.optimise(obs, guess, moving, iterations) if moving else (guess, 0.0)
         if c.keep_upright:
             for g in moving:
                 if self.tracks[g].name not in hints:
@@ -175,10 +179,11 @@ class Tracker:
             if c.hold_still
             else []
         )
+        last = [t.T_world_obj for t in self.tracks]
         if free:  # the fit and the last poses judged in one batch
-            last = [t.T_world_obj for t in self.tracks]
             evidence, held = self.fit.assess_sets(obs, [poses, last])
             self._hold_still(poses, evidence, held, free, last)
+            self._in_motion = self._seen_moving(poses, evidence, held, free, last)
         else:
             evidence = self.fit.assess(obs, poses)
         for g in moving:  # too little in sight to trust a fit: keep the prediction
@@ -210,6 +215,49 @@ class Tracker:
         self._resolve_overlaps()
         self.timings.append(time.perf_counter() - t0)
         return self.tracks
+
+    def _catch_up(self, moving: list[int], hints: dict[str, Hint]) -> int:
+        """Extra iterations for this frame (``catch_up_iterations``, else 0) after an object
+        not held was seen moving (:meth:`_seen_moving`): constant velocity lags an object a
+        person speeds up, and at the frame's usual iterations the fit falls further behind
+        each frame. A frame where nothing moved pays nothing.
+
+        Measured (bench tier1, seed 0, the trained iron_shelf model): a person carried the
+        jigsaw 34 cm in 2.6 s, 5 cm up (3.9 cm and 5 degrees a frame at 5 Hz); with 8
+        iterations the estimate fell 2.3 -> 6 cm behind in four frames and was lost, and
+        searches (each 3-4 s on the 2 cores) found nothing until it was put down: a search
+        takes no object in the air (:meth:`ObjectSearch.supported`). With 16 on every
+        frame it was followed within 1.7 cm."""
+        c = self.cfg
+        if c.catch_up_iterations <= 0:
+            return 0
+        if any(g in self._in_motion and self.tracks[g].name not in hints for g in moving):
+            self.catch_ups += 1
+            return c.catch_up_iterations
+        return 0
+
+    def _seen_moving(
+        self,
+        poses: list[np.ndarray],
+        evidence: list[dict[str, float]],
+        held: list[dict[str, float]],
+        free: list[int],
+        last: list[np.ndarray],
+    ) -> set[int]:
+        """Of the objects judged for holding still (``free``), those this frame's fit moved
+        ``rest_motion`` or more *and* explains clearly better than their last pose
+        (``catch_up_gain`` of confidence): what a person moves fits its old pose worse at
+        once (the jigsaw carried: 0.07-0.09 better; the iron slid: 0.15-0.3). A fit that
+        wanders about a poorly explained object at rest gains a few hundredths; with the
+        motion alone as the sign, the extra iterations moved it further and kept it
+        wandering (bench tier1 seed 3: the iron settled 13 degrees off, 2 without)."""
+        c = self.cfg
+        return {
+            g
+            for g in free
+            if np.linalg.norm(poses[g][:3, 3] - last[g][:3, 3]) >= c.rest_motion
+            and evidence[g]["confidence"] >= held[g]["confidence"] + c.catch_up_gain
+        }
 
     def _hold_still(
         self,
