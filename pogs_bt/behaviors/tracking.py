@@ -258,6 +258,8 @@ class Track(PogsBehaviour):
             # close looks (Tracker.refine) that turned an estimate half round / stood it up
             "look_half_turns": sum(s.tracker.close_look.half_turns_found for s in services),
             "look_levelled": sum(s.tracker.close_look.levelled_found for s in services),
+            # frames fitted with more iterations after an object was seen moving
+            "catch_up_frames": sum(s.tracker.catch_ups for s in services),
         }
         if any(s.truth is not None for s in services):
             metrics["truth"] = tracking_errors(history)

@@ -10,7 +10,8 @@ Every object of the scene model is a group of Gaussians with its own pose
 3. Adam on a small pose update per object (rotation vector and translation, in the
    object's frame) against the observed frame: per-pixel L2 of the feature difference
    (the paper's DINO term) plus a robust (Geman-McClure) depth term on stereo depth,
-   which the published POGS tracker leaves out after initialisation;
+   which the published POGS tracker leaves out after initialisation (more iterations in
+   a frame after an object was seen moving: :meth:`Tracker._catch_up`);
 4. confidence from evidence (:meth:`PoseFitter.assess`), and a state per object.
 
 Re-localisation (:meth:`Tracker.relocalize`, by
