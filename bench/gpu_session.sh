@@ -9,8 +9,10 @@
 #                                              # `git archive REV pogs_bt bench | tar -x -C BASE`)
 #                                              # and of this one, eager, side by side; then
 #                                              # this one compiled and profiled
-#   bash bench/gpu_session.sh quick MODEL      # build, eager tracker at 8 and 4 iterations,
-#                                              # then compiled if time is left (short leases)
+#   bash bench/gpu_session.sh quick MODEL [BASE]  # build, eager tracker at 8 and 4
+#                                              # iterations (BASE's at 8 beside it), gpu
+#                                              # tests, then compiled unless COMPILE=0
+#                                              # (short leases)
 set -uo pipefail
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
@@ -100,8 +102,18 @@ elif [ "$STAGE" = quick ]; then
     timeout 40 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
       --skip-torch 2>&1 | tail -3 | tee -a "$OUT/quick_eager.txt"
   done
-  timeout 80 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
-    --skip-torch --compile 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/quick_compile.txt"
+  if [ -n "${3:-}" ]; then  # a baseline tree beside it, at 8 iterations
+    MODEL_ABS=$(realpath "$DATASET")
+    (cd "$3" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
+      --frames 30 --width 320 --iterations 8 --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /') \
+      | tee -a "$OUT/quick_eager.txt"
+  fi
+  timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
+    tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+  if [ "${COMPILE:-1}" = 1 ]; then  # COMPILE=0: leave out torch.compile (80 s)
+    timeout 80 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
+      --skip-torch --compile 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/quick_compile.txt"
+  fi
 elif [ "$STAGE" = train ]; then
   python -m pytest -q -s -p no:cacheprovider -m gpu tests/test_splat_raster.py 2>&1 | grep -E "max/mean|passed|failed|Error" | tee "$OUT/gpu_tests.txt"
   python bench/train.py --dataset "$DATASET" --presets full --backends gsplat 2>&1 | tail -6 | tee "$OUT/train_full.txt"
