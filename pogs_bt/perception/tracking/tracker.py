@@ -248,7 +248,7 @@ class Tracker:
         """Of the objects judged for holding still (``free``), those this frame's fit moved
         ``rest_motion`` or more *and* explains clearly better than their last pose
         (``catch_up_gain`` of confidence): what a person moves fits its old pose worse at
-        once (the jigsaw carried: 0.07-0.09 better; the iron slid: 0.15-0.3). A fit that
+        once (the jigsaw carried: 0.07-0.09 better; the iron slid: 0.14-0.3). A fit that
         wanders about a poorly explained object at rest gains a few hundredths; with the
         motion alone as the sign, the extra iterations moved it further and kept it
         wandering (bench tier1 seed 3: the iron settled 13 degrees off, 2 without)."""
