@@ -24,6 +24,16 @@ export MAX_JOBS=${MAX_JOBS:-16}
 if [ ! -d /tmp/pylib/gsplat ]; then
   pip install -q --no-deps --no-index --target /tmp/pylib wheels/*.whl 2>&1 | tail -2
 fi
+base_tracker() {  # BASE ITERATIONS: an older tree's eager tracker on the same model
+  local model
+  model=$(realpath "$DATASET")
+  (cd "$1" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$model" \
+    --frames 30 --width 320 --iterations "$2" --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /')
+}
+gpu_tests() {  # the gpu-marked tests of the rasteriser, the loss kernels and the pose math
+  timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
+    tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+}
 if [ "$STAGE" = check ]; then
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
@@ -61,7 +71,6 @@ elif [ "$STAGE" = speed ]; then
     --phases --phases-compile reduce-overhead 2>&1 | tail -45 | tee "$OUT/phases.txt"
 elif [ "$STAGE" = ab ]; then
   BASE=${3:?ab needs the baseline tree}
-  MODEL_ABS=$(realpath "$DATASET")
   {
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
     t0=$(date +%s)
@@ -71,9 +80,7 @@ elif [ "$STAGE" = ab ]; then
   for round in $(seq "${ROUNDS:-1}"); do  # interleaved: the host's speed drifts
     for it in ${ITS:-8 4}; do  # ITS: the iteration counts to time
       echo "round $round, $it iterations" | tee -a "$OUT/ab.txt"
-      (cd "$BASE" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
-        --frames 30 --width 320 --iterations $it --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /') \
-        | tee -a "$OUT/ab.txt"
+      base_tracker "$BASE" "$it" | tee -a "$OUT/ab.txt"
       timeout 60 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
         --skip-torch 2>&1 | tail -1 | sed 's/^/  this: /' | tee -a "$OUT/ab.txt"
       timeout 60 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations $it \
@@ -85,8 +92,7 @@ elif [ "$STAGE" = ab ]; then
     --phases > "$OUT/phases_full.txt" 2>&1
   grep -E "phases|step total|optimise|assess|_hold|_turn|kernel launches" "$OUT/phases_full.txt" \
     | tee "$OUT/phases.txt"
-  timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
-    tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+  gpu_tests
   if [ "${COMPILE:-1}" = 1 ]; then  # COMPILE=0: leave out torch.compile (200 s)
     timeout 200 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
       --compile --skip-torch 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/compile.txt"
@@ -103,13 +109,9 @@ elif [ "$STAGE" = quick ]; then
       --skip-torch 2>&1 | tail -3 | tee -a "$OUT/quick_eager.txt"
   done
   if [ -n "${3:-}" ]; then  # a baseline tree beside it, at 8 iterations
-    MODEL_ABS=$(realpath "$DATASET")
-    (cd "$3" && PYTHONPATH=/tmp/pylib:$PWD timeout 60 python bench/tracking_gpu.py "$MODEL_ABS" \
-      --frames 30 --width 320 --iterations 8 --skip-torch 2>&1 | tail -1 | sed 's/^/  base: /') \
-      | tee -a "$OUT/quick_eager.txt"
+    base_tracker "$3" 8 | tee -a "$OUT/quick_eager.txt"
   fi
-  timeout 60 python -m pytest -q -p no:cacheprovider -m gpu tests/test_splat_raster.py \
-    tests/test_render_loss.py tests/test_pose_update.py 2>&1 | tail -3 | tee "$OUT/gpu_tests.txt"
+  gpu_tests
   if [ "${COMPILE:-1}" = 1 ]; then  # COMPILE=0: leave out torch.compile (80 s)
     timeout 80 python bench/tracking_gpu.py "$DATASET" --frames 30 --width 320 --iterations 8 \
       --skip-torch --compile 2>&1 | grep -vE "^\s*$" | tail -8 | tee "$OUT/quick_compile.txt"

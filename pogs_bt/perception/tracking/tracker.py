@@ -165,7 +165,6 @@ class Tracker:
             else:
                 guess.append(tr.T_world_obj)
         iterations = c.iterations + self._catch_up(moving, hints)
-        self._in_motion = set()
         poses, _ = self.fit.optimise(obs, guess, moving, iterations) if moving else (guess, 0.0)
         if c.keep_upright:
             for g in moving:
@@ -187,6 +186,7 @@ class Tracker:
             self._in_motion = self._seen_moving(poses, evidence, held, free, last)
         else:
             evidence = self.fit.assess(obs, poses)
+            self._in_motion = set()
         for g in moving:  # too little in sight to trust a fit: keep the prediction
             if evidence[g]["visible"] < c.min_visible:
                 poses[g] = guess[g]
