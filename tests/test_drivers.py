@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from fake_urcap import FakeURCap
 
 from pogs_bt.clock import SimClock
 from pogs_bt.errors import DriverError
@@ -90,79 +91,6 @@ def test_sim_gripper_closes_on_an_object_and_reports_it():
 
 
 # --- Robotiq over a real socket ---------------------------------------------------------------
-
-
-class FakeURCap:
-    """A local TCP server speaking the Robotiq URCap protocol (SET/GET, ack)."""
-
-    def __init__(self, object_at: int | None = None, drop_after: int | None = None):
-        self.vars = {"ACT": 0, "GTO": 0, "POS": 0, "SPE": 0, "FOR": 0, "OBJ": 3, "STA": 0, "PRE": 0}
-        self.object_at = object_at
-        self.drop_after = drop_after
-        self.commands: list[str] = []
-        self.sock = socket.socket()
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.listen(4)
-        self.port = self.sock.getsockname()[1]
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self):
-        self.sock.settimeout(0.2)
-        while not self.stop.is_set():
-            try:
-                conn, _ = self.sock.accept()
-            except TimeoutError:
-                continue
-            with conn:
-                buf = b""
-                conn.settimeout(5)
-                while not self.stop.is_set():
-                    try:
-                        data = conn.recv(256)
-                    except (TimeoutError, OSError):
-                        break
-                    if not data:
-                        break
-                    buf += data
-                    while b"\n" in buf:
-                        line, buf = buf.split(b"\n", 1)
-                        self.commands.append(line.decode())
-                        if self.drop_after is not None and len(self.commands) == self.drop_after:
-                            self.drop_after = None
-                            conn.close()
-                            break
-                        reply = self._handle(line.decode().strip())
-                        if reply is not None:
-                            conn.sendall((reply + "\n").encode())
-                    else:
-                        continue
-                    break
-
-    def _handle(self, line: str) -> str | None:
-        parts = line.split()
-        if parts[0] == "SET":
-            self.vars[parts[1]] = int(parts[2])
-            if parts[1] == "ACT" and int(parts[2]) == 1:
-                self.vars["STA"] = 3
-            if parts[1] == "GTO" and int(parts[2]) == 1:
-                target = self.vars["POS"]
-                if self.object_at is not None and target > self.object_at:
-                    self.vars["PRE"], self.vars["OBJ"] = self.object_at, 2
-                else:
-                    self.vars["PRE"], self.vars["OBJ"] = target, 3
-            return "ack"
-        if parts[0] == "GET":
-            name = parts[1]
-            value = self.vars["PRE"] if name == "POS" else self.vars.get(name, 0)
-            return f"{name} {value}"
-        return None
-
-    def close(self):
-        self.stop.set()
-        self.sock.close()
 
 
 def test_robotiq_activates_closes_on_object_and_reports_width():
