@@ -6,7 +6,9 @@ import argparse
 import glob
 import json
 import logging
+import os
 import sys
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,7 +16,12 @@ from pogs_bt.errors import MissionError, PogsError
 
 log = logging.getLogger("pogs_bt")
 
-EPILOG = "Every command has --help. Docs: README.md; mission syntax: `pogs-bt schema`."
+EPILOG = (
+    "Every command has --help. Docs: README.md; mission syntax: `pogs-bt schema`. "
+    "Exit status: 0 succeeded, 1 the run failed, 2 a mission or usage error, 3 a device "
+    "could not be reached, 4 an internal error (a bug), 130 interrupted."
+)
+INTERNAL_ERROR = 4
 
 
 def _setup_logging(verbose: int, quiet: bool) -> None:
@@ -40,7 +47,7 @@ def _expand(patterns: list[str]) -> list[Path]:
 def cmd_validate(args: argparse.Namespace) -> int:
     from pogs_bt.mission import validate_files
 
-    results = validate_files(_expand(args.files))
+    results = validate_files(_expand(args.files), args.plugin, args.trust_paths)
     bad = 0
     for path, problems in results.items():
         if problems:
@@ -58,21 +65,34 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from pogs_bt.mission import ViewNode, load
-    from pogs_bt.records import default_run_dir
-    from pogs_bt.runner import execute, prepare
+    from pogs_bt.records import default_run_dir, prepare_out_dir
+    from pogs_bt.runner import Interrupted, SignalRouter, execute, prepare
 
-    mission = load(args.mission, args.set)
-    run_dir = Path(args.out) if args.out else default_run_dir(mission)
-    live = None
-    observers = []
-    if args.live:
-        from pogs_bt.viz.live import LiveTreeView
+    router = SignalRouter()
+    with router.installed():
+        try:
+            mission = load(
+                args.mission, args.set, plugin_modules=args.plugin, trust_paths=args.trust_paths
+            )
+            run_dir = (
+                prepare_out_dir(Path(args.out), args.overwrite)
+                if args.out
+                else default_run_dir(mission)
+            )
+            live = None
+            observers = []
+            if args.live:
+                from pogs_bt.viz.live import LiveTreeView
 
-        live = LiveTreeView(ViewNode.from_def(mission.root))
-        observers.append(live)
-    run = prepare(mission, run_dir, observers)
-    log.info("mission %s -> %s", mission.name, run_dir)
-    result, metrics = execute(run, live)
+                live = LiveTreeView(ViewNode.from_def(mission.root))
+                observers.append(live)
+            run = prepare(mission, run_dir, observers)
+        except Interrupted as exc:
+            print(f"{exc}", file=sys.stderr)
+            return 130
+        router.executive = run.executive
+        log.info("mission %s -> %s", mission.name, run_dir)
+        result, metrics = execute(run, live)
     summary = getattr(run.world, "summary", None)
     if callable(summary):
         summary(metrics)
@@ -109,8 +129,11 @@ def cmd_show(args: argparse.Namespace) -> int:
     if target.is_dir():
         tree_file = target / TREE_FILE
         if not tree_file.is_file():
-            raise PogsError(f"{target} is not a run directory (no {TREE_FILE})")
-        view = ViewNode.from_json(json.loads(tree_file.read_text(encoding="utf-8")))
+            raise PogsError(f"{target} is not a pogs-bt run directory (no {TREE_FILE})")
+        try:
+            view = ViewNode.from_json(json.loads(tree_file.read_text(encoding="utf-8")))
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise PogsError(f"{tree_file} is not a run's tree ({exc})") from None
         statuses, feedback = statuses_at(target, args.at)
         title = (
             f"{target.name} at t={args.at:g} s" if args.at is not None else f"{target.name} (end)"
@@ -118,7 +141,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     else:
         if args.at is not None:
             raise PogsError("--at needs a run directory, not a mission file")
-        mission = load(target, args.set)
+        mission = load(target, args.set, plugin_modules=args.plugin, trust_paths=args.trust_paths)
         view = ViewNode.from_def(mission.root)
         title = mission.name
     fmt = args.format
@@ -144,11 +167,14 @@ def cmd_show(args: argparse.Namespace) -> int:
         data = render_mermaid(view, statuses)
     if args.output:
         out = Path(args.output)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        if isinstance(data, bytes):
-            out.write_bytes(data)
-        else:
-            out.write_text(data, encoding="utf-8")
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            if isinstance(data, bytes):
+                out.write_bytes(data)
+            else:
+                out.write_text(data, encoding="utf-8")
+        except OSError as exc:
+            raise PogsError(f"cannot write {out}: {exc.strerror or exc}") from None
         print(f"wrote {out}")
     elif isinstance(data, bytes):
         raise PogsError("PNG is binary: give -o FILE.png")
@@ -246,6 +272,21 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
+    def add_trust(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--plugin",
+            action="append",
+            default=[],
+            metavar="MODULE",
+            help="import this Python module for its behaviours (a module outside an "
+            "installed plugin package; missions cannot import anything themselves)",
+        )
+        p.add_argument(
+            "--trust-paths",
+            action="store_true",
+            help="let the mission read files outside its folders (a trusted layout)",
+        )
+
     def add(name: str, fn: Callable[[argparse.Namespace], int], help_: str, desc: str):
         p = sub.add_parser(name, help=help_, description=desc)
         p.set_defaults(fn=fn)
@@ -268,6 +309,7 @@ def _parser() -> argparse.ArgumentParser:
         "Check each mission file (globs allowed) and report every problem with file:line:col.",
     )
     p.add_argument("files", nargs="+", help="mission files or globs, e.g. 'missions/*.yaml'")
+    add_trust(p)
 
     p = add(
         "run",
@@ -285,8 +327,18 @@ def _parser() -> argparse.ArgumentParser:
         help="override a mission parameter, a blackboard value or a setting "
         "(e.g. pick_query='clothes iron', world.seed=3); repeatable",
     )
-    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<mission>-<time>/)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="run directory, new or empty (default runs/<mission>-<time>-<random>/)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="let --out name a previous run's directory and replace its records",
+    )
     p.add_argument("--live", action="store_true", help="redraw the tree live in the terminal")
+    add_trust(p)
 
     p = add(
         "show",
@@ -305,6 +357,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="write to a file instead of standard output")
     p.add_argument("--at", type=float, help="time in the run, seconds (run directories only)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="as for run")
+    add_trust(p)
 
     p = add(
         "report",
@@ -323,7 +376,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--markdown", action="store_true", help="Markdown reference (docs)")
-    p.add_argument("--module", action="append", default=[], help="also import this plugin module")
+    p.add_argument(
+        "--module",
+        "--plugin",
+        dest="module",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="also import this plugin module",
+    )
 
     p = add(
         "schema",
@@ -374,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     _setup_logging(getattr(args, "verbose", 0), getattr(args, "quiet", False))
+    from pogs_bt.runner import Interrupted
+
     try:
         return args.fn(args)
     except MissionError as exc:
@@ -383,10 +446,29 @@ def main(argv: list[str] | None = None) -> int:
     except PogsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug: one line for the user, the traceback with -v
+        log.debug("traceback:\n%s", traceback.format_exc())
+        text = str(exc)
+        if len(text) > 300:
+            text = text[:297] + "..."
+        print(
+            f"internal error: {type(exc).__name__}: {text} (a bug in pogs-bt: please report "
+            "it; -v shows the traceback)",
+            file=sys.stderr,
+        )
+        return INTERNAL_ERROR
+
+
+def console_main() -> int:
+    """The ``pogs-bt`` command: :func:`main` with the current directory off the import
+    path, so nothing beside a mission is ever imported by name."""
+    cwd = os.getcwd()
+    sys.path[:] = [p for p in sys.path if p not in ("", ".", cwd)]
+    return main()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

@@ -111,8 +111,9 @@ class Executive:
     root: py_trees.behaviour.Behaviour
     runtime: Runtime
     rate_hz: float = 20.0
-    max_duration_s: float | None = None
+    max_duration_s: float | None = None  # mission clock, s
     max_ticks: int | None = None
+    max_wall_s: float | None = None  # wall clock, s, whatever the mission clock
     observers: list[TickObserver] = field(default_factory=list)
     # how long a stopped run waits for its compute jobs before saying it is waiting
     cancel_grace_s: float = 30.0
@@ -183,6 +184,7 @@ class Executive:
         period = 1.0 / self.rate_hz
         next_t = clock.now()
         self._last_t = clock.now()
+        wall_start = time.monotonic()
         while True:
             if self._stop.is_set():
                 self._halt()
@@ -219,11 +221,18 @@ class Executive:
                 return self._result(
                     Outcome.FAILED, f"stopped after max_duration_s={self.max_duration_s:g} s"
                 )
+            if self.max_wall_s is not None and time.monotonic() - wall_start >= self.max_wall_s:
+                self._halt()
+                return self._result(
+                    Outcome.FAILED, f"stopped after max_wall_s={self.max_wall_s:g} s of wall time"
+                )
             if isinstance(clock, SimClock) and self.runtime.jobs.compute_running():
                 # Lockstep: simulated time waits for compute; poll it at a modest wall rate.
                 self.runtime.jobs.wait_compute(min(period, 0.05))
                 continue
             next_t += period
+            if self.max_duration_s is not None:  # never wait past the end of the run
+                next_t = min(next_t, self.max_duration_s)
             clock.wait_until(next_t, self._stop)
 
     def _halt(self) -> None:

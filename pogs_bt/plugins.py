@@ -4,10 +4,11 @@ A node class declares itself once (name, category, a pydantic ``Params`` model,
 blackboard keys read/written, a one-line summary); that declaration drives mission
 validation, the JSON Schema, ``pogs-bt plugins`` and the generated docs.
 
-Plugins are found two ways, and never through code in a mission file:
+Plugins are found two ways, and never through a mission file:
 * installed packages advertising the entry-point group ``pogs_bt.behaviors``
   (the value is a module to import, or a ``register(registry)`` callable);
-* a mission's ``plugins:`` list of importable module names.
+* modules a person names on the command line (``--plugin MODULE``).
+A mission's ``plugins:`` list only says which of these it needs; it imports nothing.
 """
 
 from __future__ import annotations
@@ -141,10 +142,22 @@ class Registry:
         return loaded
 
     def load_modules(self, modules: list[str]) -> None:
-        """Import a mission's ``plugins:`` modules (module names only, never code)."""
+        """Import modules a person allowed on the command line (``--plugin``); a mission
+        never imports anything (its ``plugins:`` are checked by
+        :meth:`installed_plugins`)."""
         self.ensure_loaded()
         for module in modules:
             importlib.import_module(module)
+
+    def installed_plugins(self) -> set[str]:
+        """What a mission's ``plugins:`` may name: each installed entry point of the group
+        ``pogs_bt.behaviors`` by its name and by its module (read from package metadata,
+        nothing imported)."""
+        names: set[str] = set()
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            names.add(ep.name)
+            names.add(ep.value.split(":", 1)[0].strip())
+        return names
 
     def rescan_entry_points(self) -> list[str]:
         self._loaded_entry_points = True

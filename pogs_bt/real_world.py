@@ -1,7 +1,13 @@
-"""The ``real`` world backend: a UR arm over ur-rtde and its gripper, on the wall clock."""
+"""The ``real`` world backend: a UR arm over ur-rtde and its gripper, on the wall clock.
+
+The robot settings reach it already tightened by the site's floors (the loader's
+:func:`~pogs_bt.motion.config.real_cell_check`); they are checked against the site file
+again here, so a mission built by other means than the loader is held to them too.
+"""
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
@@ -10,8 +16,11 @@ from pogs_bt.clock import Clock
 from pogs_bt.errors import PogsError
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import RobotiqGripper
+from pogs_bt.motion.site import DEFAULT_SITE_FILE, SITE_ENV, load_site, site_file, tighten
 from pogs_bt.motion.ur_rtde_driver import URRobot
 from pogs_bt.world import WorldBackend, register_backend
+
+log = logging.getLogger("pogs_bt.real")
 
 
 class RealSettings(BaseModel):
@@ -24,6 +33,19 @@ class RealWorld:
             raise PogsError("world.backend real needs robot.driver: ur_rtde")
         if clock.simulated:
             raise PogsError("world.backend real runs on the wall clock (world.clock: auto or wall)")
+        path = site_file()
+        if path is None:
+            log.warning(
+                "no site file (%s or $%s): the mission's limits, inside the arm's own, are "
+                "the only limits on this cell",
+                DEFAULT_SITE_FILE,
+                SITE_ENV,
+            )
+        else:
+            robot_settings, problems = tighten(robot_settings, load_site(path).limits)
+            if problems:
+                key, why = problems[0]
+                raise PogsError(f"robot.{key}: {why} (site file {path})")
         self.clock = clock
         self.robot_settings = robot_settings
         kin = robot_settings.kinematics()
@@ -38,7 +60,14 @@ class RealWorld:
         )
         g = robot_settings.gripper
         self.gripper = RobotiqGripper(
-            g.host or robot_settings.host, g.port, g.stroke, g.timeout_s, g.speed, g.force
+            g.host or robot_settings.host,
+            g.port,
+            g.stroke,
+            g.timeout_s,
+            g.speed,
+            g.force,
+            closed_pos=g.closed_pos,
+            motion_timeout_s=g.motion_timeout_s,
         )
         self.gripper.activate()
 
@@ -52,5 +81,12 @@ def _make(settings: RealSettings, mission: Any, clock: Clock) -> RealWorld:
 
 
 register_backend(
-    WorldBackend("real", RealSettings, _make, "A real UR arm (ur-rtde).", simulated=False)
+    WorldBackend(
+        "real",
+        RealSettings,
+        _make,
+        "A real UR arm (ur-rtde).",
+        simulated=False,
+        clocks=("auto", "wall"),
+    )
 )

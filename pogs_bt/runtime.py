@@ -6,7 +6,6 @@ global, so two runs in one process (tests) never share state.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 from collections.abc import Callable
@@ -14,8 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pogs_bt import strict_json
 from pogs_bt.clock import Clock, SimClock
 from pogs_bt.jobs import JobTracker
+from pogs_bt.paths import PathPolicy
 
 log = logging.getLogger("pogs_bt")
 
@@ -41,7 +42,7 @@ class EventLog:
         with self._lock:
             self.events.append(event)
             if self._file is not None:
-                self._file.write(json.dumps(event, default=_json_default) + "\n")
+                self._file.write(strict_json.dumps(event) + "\n")
                 self._file.flush()
         log.debug("event %s %s", kind, data)
         return event
@@ -53,15 +54,6 @@ class EventLog:
         if self._file is not None:
             self._file.close()
             self._file = None
-
-
-def _json_default(value: Any) -> Any:
-    tolist = getattr(value, "tolist", None)
-    if callable(tolist):
-        return tolist()
-    if isinstance(value, Path):
-        return str(value)
-    return repr(value)
 
 
 @dataclass
@@ -82,10 +74,16 @@ class Runtime:
     tickers: list[Callable[[float], None]] = field(default_factory=list)
     # called once when the run ends, before metrics are written (plots, summaries)
     finalizers: list[Callable[[], None]] = field(default_factory=list)
+    # where behaviours may read (the mission's folders) and write (the run directory)
+    paths: PathPolicy = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if self.events is None:
             self.events = EventLog(self.clock)
+        if self.paths is None:
+            mission_file = getattr(self.mission, "file", None)
+            trusted = bool(getattr(self.mission, "trust_paths", False))
+            self.paths = PathPolicy(mission_file, self.run_dir, trusted=trusted)
 
     def service(self, name: str) -> Any:
         """A named service of the world (robot, gripper, tracker ...), or a clear error."""

@@ -25,6 +25,7 @@ class WorldBackend:
     factory: Callable[[Any, Any, Clock], Any]  # (settings, mission, clock) -> world
     description: str
     simulated: bool = True
+    clocks: tuple[str, ...] = ("auto", "sim", "wall")  # the world.clock values it runs on
 
 
 _BACKENDS: dict[str, WorldBackend] = {}
@@ -55,13 +56,13 @@ def backend_names() -> list[str]:
 class WorldSettings(BaseModel):
     """Which world the mission runs in; the other keys belong to that backend."""
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
 
     backend: str = Field("sim", description="World backend: " + "sim, real or empty.")
     clock: Literal["auto", "sim", "wall"] = Field(
         "auto", description="auto: simulated time for simulated worlds, wall time otherwise."
     )
-    seed: int = Field(0, description="Random seed of everything simulated.")
+    seed: int = Field(0, ge=0, lt=2**32, description="Random seed of everything simulated.")
 
     @model_validator(mode="after")
     def _check_backend(self) -> WorldSettings:
@@ -70,6 +71,11 @@ class WorldSettings(BaseModel):
             raise ValueError(
                 f"unknown world backend '{self.backend}'; "
                 + did_you_mean(self.backend, backend_names())
+            )
+        if self.clock not in found.clocks:
+            raise ValueError(
+                f"world.clock {self.clock} does not suit world.backend {self.backend}: "
+                f"use {' or '.join(found.clocks)}"
             )
         extra = dict(self.model_extra or {})
         self.__dict__["backend_settings"] = found.settings.model_validate(extra)

@@ -13,7 +13,9 @@ HEADER = "mission: m\nworld: {backend: empty}\n"
 
 
 def run(path, overrides=None):
-    result, run_ = run_mission(path, overrides, record=False)
+    result, run_ = run_mission(
+        path, overrides, record=False, plugin_modules=["pogs_bt_example_plugin"]
+    )
     return result, run_
 
 

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from fake_rtde import FakeRTDE
 from fake_urcap import FakeURCap
 
 from pogs_bt.clock import SimClock
@@ -144,96 +145,6 @@ def test_robotiq_timeout_and_refused_connection_are_clear_errors():
 
 
 # --- URRobot with a fake ur-rtde ----------------------------------------------------------
-
-
-class FakeRTDE:
-    """Same method names as ur-rtde's RTDEControlInterface + RTDEReceiveInterface."""
-
-    def __init__(self, q0):
-        self.q = np.asarray(q0, float).copy()
-        self.qd = np.zeros(6)
-        self.connected = True
-        self.protective = False
-        self.calls: list[str] = []
-        self.servo_targets: list[np.ndarray] = []
-        self.watchdog = None
-        self.kicks = 0
-        self.reconnects = 0
-        self.protective_after: int | None = None
-        self.contact_after: int | None = None  # samples streamed before the TCP touches
-        self.zeroed = 0
-
-    # control
-    def isConnected(self):
-        return self.connected
-
-    def reconnect(self):
-        self.reconnects += 1
-        self.connected = True
-        return True
-
-    def isProgramRunning(self):
-        return True
-
-    def setWatchdog(self, hz):
-        self.watchdog = hz
-        self.calls.append("setWatchdog")
-
-    def kickWatchdog(self):
-        self.kicks += 1
-
-    def initPeriod(self):
-        return time.perf_counter()
-
-    def waitPeriod(self, t0):
-        pass
-
-    def servoJ(self, q, v, a, dt, lookahead, gain):
-        self.qd = (np.asarray(q) - self.q) / dt
-        self.q = np.asarray(q, float)
-        self.servo_targets.append(self.q.copy())
-        if self.protective_after is not None and len(self.servo_targets) >= self.protective_after:
-            self.protective = True
-
-    def servoStop(self, a=10.0):
-        self.calls.append("servoStop")
-        self.qd[:] = 0
-
-    def zeroFtSensor(self):
-        self.zeroed += 1
-        self.calls.append("zeroFtSensor")
-
-    def getActualTCPForce(self):
-        touching = self.contact_after is not None and len(self.servo_targets) >= self.contact_after
-        return [0.0, 0.0, 25.0 if touching else 0.5, 0.0, 0.0, 0.0]
-
-    def stopJ(self, a=2.0, asynchronous=False):
-        self.calls.append("stopJ")
-
-    def disconnect(self):
-        self.connected = False
-
-    # receive
-    def getActualQ(self):
-        return list(self.q)
-
-    def getActualQd(self):
-        return list(self.qd)
-
-    def getTimestamp(self):
-        return time.monotonic()
-
-    def isProtectiveStopped(self):
-        return self.protective
-
-    def isEmergencyStopped(self):
-        return False
-
-    def getRobotMode(self):
-        return 7
-
-    def getSafetyMode(self):
-        return 3 if self.protective else 1
 
 
 def ur_robot(fake):

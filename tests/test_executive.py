@@ -35,7 +35,7 @@ tree:
           children: [{crash: {name: boom}}]
 """,
     )
-    result, run_ = run_mission(path, out=path.parent / "run")
+    result, run_ = run_mission(path, out=path.parent / "run", plugin_modules=["slow_jobs"])
     assert result.exit_code == 1
     assert result.failed_node == "main/work/boom"
     assert "ZeroDivisionError" in result.message and result.message.startswith("main/work/boom")
@@ -62,7 +62,7 @@ tree:
       - wait: {duration: 1.0}
 """,
     )
-    result, run_ = run_mission(path, record=False)
+    result, run_ = run_mission(path, record=False, plugin_modules=["slow_jobs"])
     assert result.exit_code == 0
     # 0.4 s of wall-clock compute costs no simulated time; only the 1 s wait does.
     assert run_.runtime.clock.now() == pytest.approx(1.1, abs=0.101)
@@ -134,7 +134,17 @@ tree:
     )
     env = {**os.environ, "PYTHONPATH": str(SUPPORT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pogs_bt.cli", "run", str(mission), "--out", str(tmp_path / "run")],
+        [
+            sys.executable,
+            "-m",
+            "pogs_bt.cli",
+            "run",
+            str(mission),
+            "--out",
+            str(tmp_path / "run"),
+            "--plugin",
+            "slow_jobs",
+        ],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -173,7 +183,17 @@ tree:
     )
     env = {**os.environ, "PYTHONPATH": str(SUPPORT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pogs_bt.cli", "run", str(mission), "--out", str(tmp_path / "run")],
+        [
+            sys.executable,
+            "-m",
+            "pogs_bt.cli",
+            "run",
+            str(mission),
+            "--out",
+            str(tmp_path / "run"),
+            "--plugin",
+            "slow_jobs",
+        ],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

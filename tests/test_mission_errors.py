@@ -171,9 +171,9 @@ BAD_MISSIONS = [
     (
         "bad_plugin",
         HEADER + "plugins: [no_such_module_xyz]\ntree: succeed\n",
-        "plugin module 'no_such_module_xyz' cannot be imported",
+        "plugin 'no_such_module_xyz' is not an installed pogs-bt plugin package",
         3,
-        "install the plugin",
+        "--plugin no_such_module_xyz",
     ),
 ]
 

@@ -1,6 +1,7 @@
 """Built-in node types; importing this package registers them (like any plugin)."""
 
 from pogs_bt.behaviors import (  # noqa: F401
+    cameras,
     control,
     generic,
     grasp,

@@ -26,12 +26,13 @@ from typing import Annotated, Any, ClassVar, Literal, Union, get_args, get_origi
 
 import py_trees
 from py_trees.common import Access, Status
-from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
+from pydantic import BaseModel, ConfigDict, PydanticUserError, TypeAdapter, ValidationError
 
 from pogs_bt import blackboard
 from pogs_bt.blackboard import Scope
 from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
+from pogs_bt.paths import PathRefused
 from pogs_bt.refs import Ref, RefList, Template, render_template
 from pogs_bt.runtime import Runtime
 
@@ -51,17 +52,41 @@ class _KeyMarker:
         return f"KeyName({self.access})"
 
 
+class _PathMarker:
+    def __init__(self, kind: str) -> None:
+        self.kind = kind  # "output" (under the run directory) or "input" (to read)
+
+    def __repr__(self) -> str:
+        return f"Path({self.kind})"
+
+
 OUTPUT = _OutputMarker()
 OutputKey = Annotated[str, OUTPUT]
 """A parameter naming the blackboard key a behaviour writes a result to."""
 ReadKey = Annotated[str, _KeyMarker("read")]
 WriteKey = Annotated[str, _KeyMarker("write")]
+OutputDir = Annotated[str, _PathMarker("output")]
+"""A folder a behaviour writes, relative to the run directory (no absolute path, no
+``..``); the loader checks a literal one, :meth:`PathPolicy.output` every one."""
+InputPath = Annotated[str, _PathMarker("input")]
+"""A file or folder a behaviour reads, inside the mission's folders; the loader checks
+a literal one, :meth:`PathPolicy.readable` every one."""
 
 
 class NodeParams(BaseModel):
-    """Base of every node's parameter model: unknown parameters are errors."""
+    """Base of every node's parameter model: unknown parameters are errors, and no
+    number is NaN or infinite."""
 
-    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, allow_inf_nan=False)
+
+
+def path_marker(params: type[BaseModel], name: str) -> _PathMarker | None:
+    """The path marker (:data:`OutputDir`, :data:`InputPath`) of a field, or None."""
+    info = params.model_fields[name]
+    metas = list(info.metadata)
+    if get_origin(info.annotation) is Annotated:
+        metas += list(get_args(info.annotation)[1:])
+    return next((m for m in metas if isinstance(m, _PathMarker)), None)
 
 
 def field_marker(params: type[BaseModel], name: str) -> Any:
@@ -82,9 +107,13 @@ def field_marker(params: type[BaseModel], name: str) -> Any:
 def field_adapter(params: type[BaseModel], name: str) -> TypeAdapter:
     """A validator for one field (its type plus constraints such as ``ge=0``); cached."""
     info = params.model_fields[name]
-    if not info.metadata:
-        return TypeAdapter(info.annotation)
-    return TypeAdapter(Annotated[info.annotation, *info.metadata])  # type: ignore[valid-type]
+    annotation = (
+        info.annotation if not info.metadata else Annotated[info.annotation, *info.metadata]  # type: ignore[valid-type]
+    )
+    try:  # the parameter model's rules hold at tick time too (no NaN from the blackboard)
+        return TypeAdapter(annotation, config=ConfigDict(allow_inf_nan=False))
+    except PydanticUserError:  # a model type carries its own config
+        return TypeAdapter(annotation)
 
 
 @dataclass(frozen=True)
@@ -330,7 +359,7 @@ class JobBehaviour(PogsBehaviour):
     def initialise(self) -> None:
         try:
             self.job = self.make_job()
-        except JobFailed as exc:  # bad input found before starting: a FAILURE, not a crash
+        except (JobFailed, PathRefused) as exc:  # bad input found before starting: a FAILURE
             self.job = None
             self.feedback_message = str(exc)
             self.emit("job_failed", job=self.type_name, message=str(exc))

@@ -225,12 +225,15 @@ class LookAroundJob(SteppedJob):
         super().cancel()
 
 
-def arm_camera_frame(camera: Any, robot: Any) -> Any:
+def arm_camera_frame(camera: Any, robot: Any, max_age_s: float = 0.2) -> Any:
     """A frame of the camera the arm carries, posed by the arm's kinematics (what a real
-    wrist camera's driver cannot know by itself; the scan does the same)."""
+    wrist camera's driver cannot know by itself; the scan does the same). The frame must
+    be at most ``max_age_s`` old (s, the looks' settle time), or it may be from before
+    the arm came to rest, with the wrong pose: a CameraFault otherwise (the search it
+    feeds then finds nothing there)."""
     import dataclasses
 
-    frame = camera.read()
+    frame = camera.read(max_age_s)
     return dataclasses.replace(frame, T_world_camera=robot.kin.fk_camera(robot.state().q))
 
 

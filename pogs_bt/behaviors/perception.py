@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
 from typing import Any
 
 from py_trees.common import Status
 from pydantic import Field
 
-from pogs_bt.behaviors.base import JobBehaviour, NodeParams, OutputKey
+from pogs_bt.behaviors.base import InputPath, JobBehaviour, NodeParams, OutputDir, OutputKey
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.perception.capture import ScanJob, ScanSettings
 from pogs_bt.perception.fusion import FusionSettings
@@ -57,8 +55,9 @@ class Scan(JobBehaviour):
         mask_merge_rate: float = Field(
             0.0, ge=0, le=1, description="sim_detector: touching masks merged."
         )
-        directory: str = Field(
-            "", description="Where to write the dataset (default: run dir/scan)."
+        directory: OutputDir = Field(
+            "",
+            description="Where to write the dataset: a folder in the run directory (default scan).",
         )
         dataset: OutputKey = Field("scan_dataset", description="Written: the dataset folder.")
 
@@ -72,15 +71,7 @@ class Scan(JobBehaviour):
             z = getattr(world, "table_z", 0.0)
             fusion.workspace_min = (bounds[0], bounds[1], z - 0.03)
             fusion.workspace_max = (bounds[2], bounds[3], z + 0.45)
-        out = (
-            Path(p.directory)
-            if p.directory
-            else (
-                (self.rt.run_dir / "scan")
-                if self.rt.run_dir
-                else Path(tempfile.mkdtemp(prefix="pogs-scan-"))
-            )
-        )
+        out = self.rt.paths.output(p.directory, "scan")
         settings = ScanSettings(
             p.n_views,
             p.radius,
@@ -132,11 +123,13 @@ class TrainSplat(JobBehaviour):
     summary = "Train a Gaussian splat on a captured dataset (a compute job); save the model."
 
     class Params(NodeParams):
-        dataset: str = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
+        dataset: InputPath = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
         preset: str = Field("fast", description="Training preset: fast (CPU) or full (GPU).")
         steps: int | None = Field(None, ge=1, description="Override the preset's steps.")
         device: str = Field("auto", description="auto, cpu or cuda.")
-        directory: str = Field("", description="Where to save the model (default: run dir/splat).")
+        directory: OutputDir = Field(
+            "", description="Where to save the model: a folder in the run directory (splat)."
+        )
         model: OutputKey = Field("splat_model", description="Written: the model folder.")
 
     def make_job(self) -> Job:
@@ -148,16 +141,8 @@ class TrainSplat(JobBehaviour):
         if p.steps:
             overrides["steps"] = p.steps
         self._config = make_config(p.preset, **overrides)
-        self._dataset = load_dataset(p.dataset)
-        self._out = (
-            Path(p.directory)
-            if p.directory
-            else (
-                (self.rt.run_dir / "splat")
-                if self.rt.run_dir
-                else Path(tempfile.mkdtemp(prefix="pogs-splat-"))
-            )
-        )
+        self._dataset = load_dataset(self.rt.paths.readable(p.dataset, "train_splat dataset"))
+        self._out = self.rt.paths.output(p.directory, "splat")
         return train_job(self._dataset, self._config)
 
     def on_success(self, result: Any) -> Status:

@@ -8,7 +8,6 @@ results.
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +15,17 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt import blackboard
-from pogs_bt.behaviors.base import JobBehaviour, NodeParams, OutputKey, PogsBehaviour
+from pogs_bt.behaviors.base import (
+    InputPath,
+    JobBehaviour,
+    NodeParams,
+    OutputDir,
+    OutputKey,
+    PogsBehaviour,
+)
 from pogs_bt.blackboard import declare_key
 from pogs_bt.jobs import Job, JobContext, JobFailed, ThreadJob
+from pogs_bt.paths import PathRefused
 from pogs_bt.plugins import behavior
 
 declare_key("/objects", dict, "Object registry of the scene model: name -> id, label, frame, size.")
@@ -59,7 +66,7 @@ class Train(JobBehaviour):
     )
 
     class Params(NodeParams):
-        dataset: str = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
+        dataset: InputPath = Field(description="Dataset folder, e.g. '{scan_dataset}'.")
         preset: str = Field("fast", description="Splat preset: fast (CPU) or full (GPU).")
         steps: int | None = Field(None, ge=1, description="Override the preset's splat steps.")
         resolution_scale: float | None = Field(
@@ -72,7 +79,9 @@ class Train(JobBehaviour):
         feature_dim: int = Field(16, ge=1, le=128, description="Stored feature channels (PCA).")
         grouping_steps: int = Field(300, ge=1, description="Grouping-field training steps.")
         device: str = Field("auto", description="auto, cpu or cuda.")
-        directory: str = Field("", description="Where to save (default: run dir/model).")
+        directory: OutputDir = Field(
+            "", description="Where to save: a folder in the run directory (default model)."
+        )
         evaluate: bool = Field(
             True, description="In simulation: score objects and queries against the truth."
         )
@@ -92,8 +101,8 @@ class Train(JobBehaviour):
             overrides["resolution_scale"] = p.resolution_scale
         try:
             splat_cfg = make_config(p.preset, **overrides)
-            dataset = load_dataset(p.dataset)
-        except (KeyError, FileNotFoundError, ValueError) as exc:
+            dataset = load_dataset(self.rt.paths.readable(p.dataset, "train dataset"))
+        except (KeyError, FileNotFoundError, ValueError, PathRefused) as exc:
             raise JobFailed(str(exc)) from None
         cfg = SceneModelConfig(
             encoder=p.encoder,
@@ -102,7 +111,7 @@ class Train(JobBehaviour):
             grouping=GroupingConfig(steps=p.grouping_steps),
         )
         self._dataset = dataset
-        self._out = Path(p.directory) if p.directory else self._default_dir()
+        self._out = self.rt.paths.output(p.directory, "model")
         self._evaluate = p.evaluate
 
         def run(ctx: JobContext) -> Any:
@@ -117,11 +126,6 @@ class Train(JobBehaviour):
                 raise JobFailed(str(exc)) from None
 
         return ThreadJob("train scene model", run)
-
-    def _default_dir(self) -> Path:
-        if self.rt.run_dir:
-            return self.rt.run_dir / "model"
-        return Path(tempfile.mkdtemp(prefix="pogs-model-"))
 
     def on_success(self, result: Any) -> Status:
         if result is None:
@@ -161,7 +165,7 @@ class LoadModel(JobBehaviour):
     summary = "Load a saved scene model (skip scan and training on repeated runs)."
 
     class Params(NodeParams):
-        directory: str = Field(description="A model folder written by 'train'.")
+        directory: InputPath = Field(description="A model folder written by 'train'.")
         device: str = Field("auto", description="auto, cpu or cuda.")
         model: OutputKey = Field("scene_model", description="Written: the model folder.")
 
@@ -170,7 +174,10 @@ class LoadModel(JobBehaviour):
         from pogs_bt.perception.splat.rasterize import resolve_device
 
         p = self.params()
-        self._dir = Path(p.directory)
+        try:
+            self._dir = self.rt.paths.readable(p.directory, "load_model directory")
+        except PathRefused as exc:
+            raise JobFailed(str(exc)) from None
 
         def run(ctx: JobContext) -> Any:
             try:

@@ -10,7 +10,7 @@ follows the IK of the goal through online ruckig (``robot.servo``), always withi
 limits. Each time the tip leaves the tolerance (a perturbation), the time until it is
 back is recorded.
 
-Two rules keep the servo honest about what it does not see well:
+Three rules keep the servo honest about what it does not see well:
 
 * the tracked grip is adopted only while tracking is sure *for this tool*: its state is
   ``tracking`` and its confidence at least ``adopt_of_reference`` of the tool's reference
@@ -20,13 +20,18 @@ Two rules keep the servo honest about what it does not see well:
   (the joint-space line to the goal's joints, sampled) or at the goal, is closer than
   ``clearance`` to the table (:func:`clearance_lift`): a 30-degree turn in the fingers
   swings the drill's battery down by about as much as its 14 cm margin, and it was
-  pushed up to 1.8 cm into the table before the correction brought it back.
+  pushed up to 1.8 cm into the table before the correction brought it back;
+* the marker pose is followed only while it is fresh (:class:`MarkerWatch`): older
+  than ``marker_max_age_s`` (the marker unseen, the camera stopped or blind), the arm
+  holds still; unseen for ``marker_lost_s``, the servo fails naming the marker and the
+  camera; seen again before that, it carries on.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -34,7 +39,11 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
+from pogs_bt.behaviors.cameras import report_camera
+from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobFailed, SteppedJob, ThreadJob
+from pogs_bt.perception.cameras import CameraFault
+from pogs_bt.perception.frame_checks import check_image
 from pogs_bt.plugins import behavior
 
 
@@ -103,6 +112,54 @@ def clearance_lift(
     return float(np.clip(table_z + clearance - low, 0.0, most))
 
 
+MarkerDecision = Literal["wait", "follow", "hold", "lost"]
+
+
+@dataclass
+class MarkerWatch:
+    """Whether the servo may follow the marker pose it has, by that pose's age (s on the
+    run's clock: now minus the capture time of the frame it was seen in).
+
+    Never seen: ``wait`` (the first look is on its way) until ``lost_s`` after the
+    start. Seen at most ``max_age_s`` ago: ``follow``. Older: ``hold`` (still), until it
+    is ``lost_s`` old: ``lost``. ``held_s`` adds up the time spent holding, ``holds``
+    counts the times a hold began.
+    """
+
+    max_age_s: float
+    lost_s: float
+    started_t: float
+    seen_t: float | None = None
+    held_s: float = 0.0
+    holds: int = 0
+    # the last update's time and answer
+    _last: tuple[float, MarkerDecision] | None = field(default=None, init=False, repr=False)
+
+    def seen(self, t: float) -> None:
+        """The marker was seen in a frame captured at ``t`` (s)."""
+        self.seen_t = t if self.seen_t is None else max(self.seen_t, t)
+
+    def age(self, now: float) -> float:
+        """How long (s) the marker has not been seen: since the start when never."""
+        return now - (self.started_t if self.seen_t is None else self.seen_t)
+
+    def update(self, now: float) -> MarkerDecision:
+        """What to do at ``now``; call once per servo step."""
+        age = self.age(now)
+        if age > self.lost_s:
+            decision: MarkerDecision = "lost"
+        elif self.seen_t is None:
+            decision = "wait"
+        else:
+            decision = "follow" if age <= self.max_age_s else "hold"
+        if self._last is not None and self._last[1] == "hold":
+            self.held_s += now - self._last[0]
+        if decision == "hold" and (self._last is None or self._last[1] != "hold"):
+            self.holds += 1
+        self._last = (now, decision)
+        return decision
+
+
 class ServoJob(SteppedJob):
     def __init__(self, b: Servo, p: Any) -> None:
         super().__init__("servo")
@@ -131,6 +188,10 @@ class ServoJob(SteppedJob):
         self.reference: float | None = None
         self.lifts: list[dict] = []  # episodes of raised goals: when, until, most (m)
         self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
+        self.watch: MarkerWatch | None = None  # made on the first step (its start time)
+        self.holding = False  # the arm was stopped on a stale marker pose
+        self.camera_fault = ""  # why the last look had no usable frame ('' when it had)
+        self.camera_faults = 0  # looks without a usable frame
 
     def _tool_geometry(self) -> tuple[np.ndarray, float] | None:
         """The tool's points in its own frame and the table's height, from the scene
@@ -146,10 +207,40 @@ class ServoJob(SteppedJob):
             self._geometry = (pts, float(svc.tracker.model.table_z))
         return self._geometry
 
-    def _look(self) -> np.ndarray | None:
-        f = self.camera.read()
+    def _look(self) -> tuple[float, np.ndarray | None] | CameraFault:
+        """(capture time, ``T_world_marker`` or None when not seen) of the camera's
+        newest frame, or the camera fault that left nothing to look at."""
+        try:
+            f = check_image(self.camera.read())
+        except CameraFault as exc:
+            return exc
         T_cm = detect_marker(f.left, f.intrinsics.K, self.p.marker_id, self.p.marker_size)
-        return None if T_cm is None else f.T_world_camera @ T_cm
+        return f.t, None if T_cm is None else f.T_world_camera @ T_cm
+
+    def _take_look(self, look: ThreadJob) -> None:
+        """A finished look's news: the marker's pose and when it was seen, or a fault."""
+        res = look.result
+        if res is None:
+            return
+        if isinstance(res, CameraFault):
+            self.camera_fault = str(res)
+            self.camera_faults += 1
+            report_camera(self.b, self.p.camera, res)
+            return
+        self.camera_fault = ""
+        report_camera(self.b, self.p.camera, None)
+        t, T_world_marker = res
+        if T_world_marker is not None and self.watch is not None:
+            self.T_world_marker = T_world_marker
+            self.watch.seen(t)
+
+    def _lost_message(self, now: float) -> str:
+        assert self.watch is not None
+        p = self.p
+        where = f"marker {p.marker_id} not seen by the {p.camera} camera"
+        if self.watch.seen_t is not None:
+            where += f" for {self.watch.age(now):.1f} s (marker_lost_s {p.marker_lost_s:g})"
+        return where + (f"; {self.camera_fault}" if self.camera_fault else "")
 
     def _tool_pose(self) -> np.ndarray:
         """The tool in the world: tracked when tracking is sure, else from the grasp."""
@@ -172,22 +263,36 @@ class ServoJob(SteppedJob):
 
     def step(self, now: float) -> bool:
         p = self.p
-        if self.t0 is None:
+        if self.t0 is None or self.watch is None:
             self.t0 = now
+            self.watch = MarkerWatch(p.marker_max_age_s, p.marker_lost_s, now)
         if self.look is not None and self.look.state.done:
-            if self.look.result is not None:
-                self.T_world_marker = self.look.result
+            self._take_look(self.look)
             self.look = None
         if self.look is None and now >= self.next_look:
             self.next_look = now + 1.0 / p.camera_hz
             self.look = ThreadJob("look for marker", lambda ctx: self._look())
             self.b.rt.jobs.add(self.look)
             self.look.start()
-        if self.T_world_marker is None:
-            if now - self.t0 > 3.0:
-                raise JobFailed(f"marker {p.marker_id} not seen by the {p.camera} camera")
+        decision = self.watch.update(now)
+        if decision == "lost":
+            self.robot.end_servo()
+            raise JobFailed(self._lost_message(now))
+        if decision == "wait":
             self.message = "looking for the marker"
             return False
+        if decision == "hold":
+            if not self.holding:  # no new targets: the arm comes to rest within its limits
+                self.robot.end_servo()
+                self.holding = True
+            self.message = (
+                f"holding still: marker {p.marker_id} last seen {self.watch.age(now):.2f} s "
+                f"ago by the {p.camera} camera"
+                + (f" ({self.camera_fault})" if self.camera_fault else "")
+            )
+            return self._end_if_due(now, inside=False)
+        self.holding = False
+        assert self.T_world_marker is not None
         M = self.T_world_marker
         goal_tip = M[:3, :3] @ np.asarray(p.offset) + M[:3, 3]
         goal_axis = M[:3, :3] @ (np.asarray(p.direction) / np.linalg.norm(p.direction))
@@ -214,7 +319,10 @@ class ServoJob(SteppedJob):
         T_goal[:3, 3] = goal_tip - R_goal @ self.tip
         q = self._goal_joints(T_goal, now)
         if q is not None:
-            self.robot.servo(q)
+            try:
+                self.robot.servo(q)
+            except PogsError as exc:  # the gate refused a sample or the arm faulted: stopped
+                raise JobFailed(f"servo stopped: {exc}") from None
         inside = err < p.tolerance and ang < p.tolerance_deg
         if inside:
             if self.left_at is not None:
@@ -226,16 +334,21 @@ class ServoJob(SteppedJob):
                 self.left_at = now
             self.inside_since = None
         self.message = f"tip {err * 100:.1f} cm, axis {ang:.1f} deg from the goal"
-        self.progress = min(1.0, (now - self.t0) / p.duration_s)
-        if now - self.t0 >= p.duration_s:
-            self.robot.end_servo()
-            if self.left_at is not None:
-                self.unrecovered += 1
-            self.result = self.summary(inside)
-            if not inside:
-                raise JobFailed(f"servo ended off target: {self.message}")
-            return True
-        return False
+        return self._end_if_due(now, inside)
+
+    def _end_if_due(self, now: float, inside: bool) -> bool:
+        """After ``duration_s``: stop, and succeed when the tip ended inside the tolerance."""
+        assert self.t0 is not None
+        self.progress = min(1.0, (now - self.t0) / self.p.duration_s)
+        if now - self.t0 < self.p.duration_s:
+            return False
+        self.robot.end_servo()
+        if self.left_at is not None:
+            self.unrecovered += 1
+        self.result = self.summary(inside)
+        if not inside:
+            raise JobFailed(f"servo ended off target: {self.message}")
+        return True
 
     def _goal_joints(self, T_goal: np.ndarray, now: float) -> np.ndarray | None:
         """The joints that put the tool at ``T_goal``, raised where the held tool would
@@ -294,7 +407,9 @@ class ServoJob(SteppedJob):
             "recoveries_s": [round(r, 3) for r in self.recoveries],
             "unrecovered": self.unrecovered,
             "final_inside": inside,
-            "mean_error_cm": round(100 * float(np.mean([e[1] for e in self.errors])), 2),
+            "mean_error_cm": (
+                round(100 * float(np.mean([e[1] for e in self.errors])), 2) if self.errors else None
+            ),
             "judged_on": "true" if self.true_errors else "tracked",
             "clearance_lifted_ticks": self.lifted_ticks,
             "tracked_grip_adopted_ticks": self.adopted_ticks,
@@ -317,6 +432,10 @@ class ServoJob(SteppedJob):
                 for e in self.lifts[:40]
             ],
             "perturbations": per,
+            # holding still on a marker pose older than marker_max_age_s
+            "marker_held_s": round(self.watch.held_s, 3) if self.watch else 0.0,
+            "marker_holds": self.watch.holds if self.watch else 0,
+            "camera_faults": self.camera_faults,  # looks without a usable frame
         }
         if self.true_errors:
             out["mean_true_error_cm"] = round(
@@ -364,11 +483,35 @@ class Servo(JobBehaviour):
             description="Keep the held tool's lowest point this far above the table, m "
             "(the goal is raised meanwhile); 0: no rule.",
         )
+        marker_max_age_s: float = Field(
+            0.5,
+            gt=0,
+            description="Follow the marker pose while it is at most this old, s; older, "
+            "hold still (longer than a look's period, 1 / camera_hz).",
+        )
+        marker_lost_s: float = Field(
+            2.0,
+            gt=0,
+            description="Fail when the marker stays unseen this long, s (at least "
+            "marker_max_age_s).",
+        )
 
     def make_job(self) -> Job:
         if not self.rt.services.get("held"):
             raise JobFailed("servo needs a held tool (grasp it first)")
-        return ServoJob(self, self.params())
+        p = self.params()
+        if p.marker_max_age_s <= 1.0 / p.camera_hz:
+            raise JobFailed(
+                f"servo: marker_max_age_s ({p.marker_max_age_s:g} s) must be longer than a "
+                f"look's period (1 / camera_hz = {1.0 / p.camera_hz:g} s), or it holds "
+                "between looks"
+            )
+        if p.marker_lost_s < p.marker_max_age_s:
+            raise JobFailed(
+                f"servo: marker_lost_s ({p.marker_lost_s:g} s) must be at least "
+                f"marker_max_age_s ({p.marker_max_age_s:g} s)"
+            )
+        return ServoJob(self, p)
 
     def on_success(self, result: Any) -> Status:
         self.rt.metrics.setdefault("servo", []).append({**result, "ok": True})

@@ -17,6 +17,7 @@ from pydantic import Field
 
 from pogs_bt import blackboard
 from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
+from pogs_bt.behaviors.cameras import report_camera
 from pogs_bt.blackboard import declare_key
 from pogs_bt.plugins import behavior
 
@@ -98,6 +99,15 @@ class Track(PogsBehaviour):
             le=90,
             description="... and how far (deg) it may tilt the grip axis in the object.",
         )
+        max_frame_age_s: float = Field(
+            0.5, gt=0, description="A frame older than this when read is not fitted, s."
+        )
+        camera_timeout_s: float = Field(
+            1.0,
+            gt=0,
+            description="No frame from the camera for this long is a camera fault, s "
+            "(tracking_ok and camera_ok fail until a good frame is fitted).",
+        )
 
     def initialise(self) -> None:
         p = self.params()
@@ -136,12 +146,19 @@ class Track(PogsBehaviour):
             self.rt.jobs,
             self.rt.clock,
             publish,
-            ServiceSettings(p.rate_hz, p.camera, p.auto_relocalize),
+            ServiceSettings(
+                p.rate_hz,
+                p.camera,
+                p.auto_relocalize,
+                max_frame_age_s=p.max_frame_age_s,
+                camera_timeout_s=p.camera_timeout_s,
+            ),
             TrackerConfig(iterations=p.iterations, width=p.width),
             p.objects,
         )
         svc.truth = sim_truth_fn(model, self.rt.world)
         svc.hint = self._held_hint
+        svc.on_camera = lambda camera, fault: report_camera(self, camera, fault)
         if p.self_filter:
             svc.exclude = self._robot_pixels
         self.rt.services["tracking"] = svc
@@ -163,7 +180,8 @@ class Track(PogsBehaviour):
             self.feedback_message = self._error
             return Status.FAILURE
         if svc is None or not svc.started or not svc.history:
-            self.feedback_message = "waiting for the first frame"
+            fault = f": {svc.camera_fault}" if svc is not None and svc.camera_fault else ""
+            self.feedback_message = "waiting for the first frame" + fault
             return Status.RUNNING
         states = {t.name: t.state for t in svc.tracker.tracks}
         self.feedback_message = ", ".join(f"{n}: {s}" for n, s in states.items())
@@ -237,7 +255,14 @@ class Track(PogsBehaviour):
         svc = service_of(self)
         services = [*self.rt.services.get("tracking_before", []), *([svc] if svc else [])]
         history = [h for s in services for h in s.history]
+        # steps that fitted nothing, by why (not_new, no_frame, stale, black, saturated)
+        skipped: dict[str, int] = {}
+        for s in services:
+            for kind, n in s.skipped.items():
+                skipped[kind] = skipped.get(kind, 0) + n
         if not history:
+            if skipped:  # never started: the camera gave nothing to fit
+                self.rt.metrics["tracking"] = {"frames": 0, "skipped_frames": skipped}
             return
         from pogs_bt.viz.tracking_plot import tracking_errors, tracking_plot
 
@@ -260,6 +285,7 @@ class Track(PogsBehaviour):
             "look_levelled": sum(s.tracker.close_look.levelled_found for s in services),
             # frames fitted with more iterations after an object was seen moving
             "catch_up_frames": sum(s.tracker.catch_ups for s in services),
+            "skipped_frames": skipped,
         }
         if any(s.truth is not None for s in services):
             metrics["truth"] = tracking_errors(history)
@@ -277,7 +303,10 @@ class Track(PogsBehaviour):
 @behavior
 class TrackingOk(Condition):
     type_name = "tracking_ok"
-    summary = "Holds while the object is tracked with at least the given confidence."
+    summary = (
+        "Holds while the object is tracked with at least the given confidence, from a "
+        "camera without a fault."
+    )
 
     class Params(NodeParams):
         object: str = Field(description="Object name, e.g. '{target.name}'.")
@@ -299,6 +328,9 @@ class TrackingOk(Condition):
             return Status.FAILURE
         if svc.refute_pending(p.object):
             self.feedback_message = f"{p.object}: not where tracked (a grasp found nothing)"
+            return Status.FAILURE
+        if svc.camera_fault:
+            self.feedback_message = f"{p.object}: not followed now, {svc.camera_fault}"
             return Status.FAILURE
         ok_states = {"tracking", "uncertain"} if p.allow_uncertain else {"tracking"}
         ok = tr.state in ok_states and (

@@ -14,25 +14,54 @@ Tree syntax: each node is a one-key mapping ``{type: {params...}}`` (or a bare
 from __future__ import annotations
 
 import copy
+import math
 import re
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from pogs_bt.behaviors.base import OUTPUT, _KeyMarker, field_adapter, field_marker
+from pogs_bt.behaviors.base import (
+    OUTPUT,
+    _KeyMarker,
+    field_adapter,
+    field_marker,
+    path_marker,
+)
 from pogs_bt.blackboard import ROOT_SCOPE, Scope, is_well_known, storage_key
 from pogs_bt.errors import Loc, MissionError, Problem, did_you_mean
+from pogs_bt.mission.limits import InputLimits, input_limits
 from pogs_bt.mission.model import Mission, NodeDef
-from pogs_bt.mission.sections import sections
-from pogs_bt.mission.yamlpos import PosDict, PosList, load_yaml_file, parse_scalar
+from pogs_bt.mission.sections import checks, sections
+from pogs_bt.mission.yamlpos import (
+    PosDict,
+    PosList,
+    load_yaml_file,
+    locate,
+    locate_errors,
+    non_finite_numbers,
+    parse_scalar,
+    plain,
+)
+from pogs_bt.paths import PathPolicy, output_path_problem
 from pogs_bt.plugins import REGISTRY, NodeType, Registry
-from pogs_bt.refs import Ref, RefList, Template, looks_like_ref, parse_ref, parse_template
+from pogs_bt.refs import (
+    KEY_PATTERN,
+    Ref,
+    RefList,
+    Template,
+    looks_like_ref,
+    parse_ref,
+    parse_template,
+)
 
 PACKAGE_TREES = Path(__file__).resolve().parent.parent / "trees"
 _PARAM_WHOLE = re.compile(r"^\$\{\s*([A-Za-z_]\w*)\s*\}$")
 _PARAM_PART = re.compile(r"\$\{\s*([A-Za-z_]\w*)\s*\}")
+_KEY_NAME = re.compile(KEY_PATTERN)
+_MODULE_NAME = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*")
+_CONTROL_CHARS = re.compile(r"[\x00-\x1f\x7f]")
 CORE_KEYS = ("mission", "description", "params", "blackboard", "plugins", "tree")
 STRUCTURE_KEYS = ("name", "children", "child", "condition")
 
@@ -42,8 +71,13 @@ class MissionHeader(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    mission: str = Field(min_length=1, description="Mission name (used for run directories).")
-    description: str = Field("", description="What the mission does, for people.")
+    mission: str = Field(
+        min_length=1,
+        max_length=200,
+        description="Mission name: printable text; its run directories are named after it "
+        "(letters, digits, '.', '_' and '-' kept, the rest replaced).",
+    )
+    description: str = Field("", max_length=20_000, description="What the mission does.")
     params: dict[str, Any] = Field(
         default_factory=dict, description="Values substituted as ${name}; overridable with --set."
     )
@@ -51,8 +85,26 @@ class MissionHeader(BaseModel):
         default_factory=dict, description="Initial blackboard values (keys at the root scope)."
     )
     plugins: list[str] = Field(
-        default_factory=list, description="Python modules to import for their behaviours."
+        default_factory=list,
+        description="Behaviour packages the mission needs: names of installed pogs-bt plugins "
+        "(entry point group pogs_bt.behaviors), or modules allowed with --plugin. Nothing "
+        "else is imported.",
     )
+
+    @field_validator("mission")
+    @classmethod
+    def _printable(cls, value: str) -> str:
+        if _CONTROL_CHARS.search(value) or not value.strip():
+            raise ValueError("a mission name is printable text, without control characters")
+        return value
+
+    @field_validator("plugins")
+    @classmethod
+    def _module_names(cls, value: list[str]) -> list[str]:
+        for name in value:
+            if not _MODULE_NAME.fullmatch(name) or len(name) > 200:
+                raise ValueError(f"{name!r} is not a plugin name (a Python module name)")
+        return value
 
 
 class SubtreeHeader(BaseModel):
@@ -63,9 +115,16 @@ class SubtreeHeader(BaseModel):
     params: dict[str, Any] = Field(default_factory=dict)
 
 
+class _TooBig(Exception):
+    """The mission passed a bound of :class:`InputLimits`: the load stops here."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+
+
 @dataclass
 class _Ctx:
-    """State of one load: problems found, include stack, blackboard reads/writes."""
+    """State of one load: problems found, include stack, blackboard reads/writes, bounds."""
 
     registry: Registry
     problems: list[Problem] = field(default_factory=list)
@@ -73,9 +132,24 @@ class _Ctx:
     writes: set[str] = field(default_factory=set)
     reads: list[tuple[str, Loc, str]] = field(default_factory=list)
     mission_dir: Path = Path(".")
+    limits: InputLimits = field(default_factory=InputLimits)
+    paths: PathPolicy = field(default_factory=PathPolicy)
+    includes: int = 0
+    nodes: int = 0
 
     def problem(self, message: str, loc: Loc | None, path: str = "", hint: str = "") -> None:
         self.problems.append(Problem(message, loc, path, hint))
+
+    def count_node(self, loc: Loc) -> None:
+        self.nodes += 1
+        if self.nodes > self.limits.max_tree_nodes:
+            raise _TooBig(
+                Problem(
+                    f"the tree has more than {self.limits.max_tree_nodes} nodes: refused",
+                    loc,
+                    hint="POGS_BT_MAX_TREE_NODES raises the bound",
+                )
+            )
 
 
 # --- public API ------------------------------------------------------------------------
@@ -85,12 +159,36 @@ def load(
     path: str | Path,
     overrides: list[str] | None = None,
     registry: Registry = REGISTRY,
+    *,
+    plugin_modules: tuple[str, ...] | list[str] = (),
+    trust_paths: bool = False,
 ) -> Mission:
-    """Load and validate a mission file; raises :class:`MissionError` listing every problem."""
+    """Load and validate a mission file; raises :class:`MissionError` listing every problem.
+
+    ``plugin_modules`` are Python modules the person running the mission allows and
+    imports (``--plugin``); a mission's own ``plugins:`` list only names installed plugin
+    packages or those modules. ``trust_paths`` lifts the containment of the files a
+    mission reads (``--trust-paths``)."""
     path = Path(path)
-    raw = load_yaml_file(path)
-    ctx = _Ctx(registry=registry, mission_dir=path.resolve().parent)
+    limits = input_limits()
+    raw = load_yaml_file(path, limits)
+    policy = PathPolicy(mission_file=path, trusted=trust_paths)
+    ctx = _Ctx(
+        registry=registry,
+        mission_dir=path.resolve().parent,
+        limits=limits,
+        paths=policy,
+    )
     ctx.include_stack.append(path.resolve())
+    try:
+        return _load(path, raw, overrides or [], ctx, tuple(plugin_modules))
+    except _TooBig as exc:
+        raise MissionError([*ctx.problems, exc.problem]) from None
+
+
+def _load(
+    path: Path, raw: Any, overrides: list[str], ctx: _Ctx, plugin_modules: tuple[str, ...]
+) -> Mission:
     file_loc = Loc(str(path), 1, 1)
     if not isinstance(raw, PosDict):
         raise MissionError([Problem("a mission file must be a mapping of sections", file_loc)])
@@ -112,22 +210,24 @@ def load(
     if header is None:
         raise MissionError(ctx.problems)
 
-    for i, module in enumerate(header.plugins):
-        try:
-            registry.load_modules([module])
-        except ImportError as exc:
-            ctx.problem(
-                f"plugin module '{module}' cannot be imported: {exc}",
-                raw["plugins"].item_loc(i),
-                hint="install the plugin package, or check the module name",
-            )
-    registry.ensure_loaded()
+    _check_plugins(header.plugins, raw, ctx, plugin_modules)
 
     params = dict(header.params)
     bb_values = dict(header.blackboard)
     doc = raw
-    for text in overrides or []:
+    for text in overrides:
         _apply_override(text, doc, params, bb_values, ctx, known_sections)
+    for loc, value in non_finite_numbers(doc, file_loc):
+        ctx.problem(
+            f"{value} is not a finite number: a mission holds no NaN or infinity",
+            loc,
+            hint="write the number itself (a limit of NaN would pass every check)",
+        )
+    for name, value in [*params.items(), *bb_values.items()]:
+        if isinstance(value, float) and not math.isfinite(value):
+            ctx.problem(f"{name}: {value} is not a finite number", Loc("--set"))
+    if ctx.problems:
+        raise MissionError(ctx.problems)
 
     settings: dict[str, Any] = {}
     substituted: dict[str, Any] = {}  # sections as they run, for the run's record
@@ -142,11 +242,30 @@ def load(
         model = _validate_model(section.model, value, value, ctx, "", prefix=name)
         if model is not None:
             settings[name] = model
+    if len(settings) == len(known_sections):
+        for check in checks():
+            try:
+                found = check(settings, ctx.paths)
+            except MissionError as exc:  # a file the check reads is wrong (the site file)
+                ctx.problems.extend(exc.problems)
+                continue
+            for key, message in found:
+                section, _, rest = key.partition(".")
+                container = substituted.get(section)
+                where = (
+                    locate(container, tuple(rest.split(".")) if rest else (), file_loc)
+                    if container is not None
+                    else file_loc
+                )
+                ctx.problem(f"{key}: {message}", where)
 
     raw_bb = doc.get("blackboard")
     for key in list(bb_values):  # blackboard defaults may use parameters too
         loc = raw_bb.value_loc(key) if isinstance(raw_bb, PosDict) and key in raw_bb else file_loc
         bb_values[key] = _substitute(bb_values[key], params, ctx, loc)
+        if not isinstance(key, str) or not _KEY_NAME.fullmatch(key):
+            ctx.problem(f"blackboard key {key!r} is not a key name", loc)
+            continue
         ctx.writes.add(storage_key(ROOT_SCOPE.resolve(str(key))))
 
     root = None
@@ -159,10 +278,10 @@ def load(
         raise MissionError(ctx.problems)
     assert root is not None
 
-    resolved = _plain(doc)
-    resolved.update({k: _plain(v) for k, v in substituted.items()})
-    resolved["params"] = _plain(params)
-    resolved["blackboard"] = _plain(bb_values)
+    resolved = plain(doc)
+    resolved.update({k: plain(v) for k, v in substituted.items()})
+    resolved["params"] = plain(params)
+    resolved["blackboard"] = plain(bb_values)
     return Mission(
         name=header.mission,
         description=header.description,
@@ -173,15 +292,54 @@ def load(
         settings=settings,
         root=root,
         resolved=resolved,
+        plugin_modules=tuple(plugin_modules),
+        trust_paths=ctx.paths.trusted,
     )
 
 
-def validate_files(paths: list[Path]) -> dict[Path, list[Problem]]:
+def _check_plugins(
+    names: list[str], raw: PosDict, ctx: _Ctx, plugin_modules: tuple[str, ...]
+) -> None:
+    """Import what the person running the mission allowed (``plugin_modules``); check,
+    without importing anything, that each of the mission's ``plugins:`` is an installed
+    plugin package or one of those modules."""
+    for module in plugin_modules:
+        try:
+            ctx.registry.load_modules([module])
+        except ImportError as exc:
+            ctx.problem(
+                f"--plugin {module}: cannot be imported ({exc})",
+                Loc("--plugin"),
+                hint="check the module name and that its folder is on PYTHONPATH",
+            )
+    installed = ctx.registry.installed_plugins()
+    for i, name in enumerate(names):
+        if name in installed or name in plugin_modules:
+            continue
+        known = sorted({*installed, *plugin_modules})
+        ctx.problem(
+            f"plugin '{name}' is not an installed pogs-bt plugin package: nothing was imported",
+            raw["plugins"].item_loc(i),
+            hint=(
+                "install the package that registers it under the entry point group "
+                "pogs_bt.behaviors, or allow a module with --plugin "
+                + name
+                + (f" (installed: {', '.join(known)})" if known else "")
+            ),
+        )
+    ctx.registry.ensure_loaded()
+
+
+def validate_files(
+    paths: list[Path],
+    plugin_modules: tuple[str, ...] | list[str] = (),
+    trust_paths: bool = False,
+) -> dict[Path, list[Problem]]:
     """Load each file; the problems of each (empty when valid)."""
     results: dict[Path, list[Problem]] = {}
     for path in paths:
         try:
-            load(path)
+            load(path, plugin_modules=plugin_modules, trust_paths=trust_paths)
             results[path] = []
         except MissionError as exc:
             results[path] = exc.problems
@@ -276,21 +434,6 @@ def _substitute(value: Any, params: dict[str, Any], ctx: _Ctx, loc: Loc) -> Any:
 # --- pydantic errors -> located problems -----------------------------------------------
 
 
-def _locate(container: Any, err_loc: tuple[Any, ...], fallback: Loc) -> Loc:
-    loc = getattr(container, "loc", fallback)
-    node = container
-    for part in err_loc:
-        if isinstance(node, PosDict) and part in node:
-            loc = node.value_loc(part)
-            node = node[part]
-        elif isinstance(node, PosList) and isinstance(part, int) and part < len(node):
-            loc = node.item_loc(part)
-            node = node[part]
-        else:
-            break
-    return loc
-
-
 def _validate_model(
     model: type[BaseModel],
     data: Any,
@@ -300,44 +443,10 @@ def _validate_model(
     prefix: str = "",
 ) -> BaseModel | None:
     try:
-        return model.model_validate(_plain(data))
+        return model.model_validate(plain(data))
     except ValidationError as exc:
-        for err in exc.errors():
-            where = ".".join(str(p) for p in (prefix, *err["loc"]) if p != "")
-            loc = _locate(container, tuple(err["loc"]), getattr(container, "loc", Loc("?")))
-            if err["type"] == "extra_forbidden":
-                bad = str(err["loc"][-1])
-                options = list(model.model_fields)
-                parent = _locate(container, tuple(err["loc"][:-1]), loc)
-                if isinstance(_dig(container, err["loc"][:-1]), PosDict):
-                    loc = _dig(container, err["loc"][:-1]).key_loc(bad)
-                else:
-                    loc = parent
-                ctx.problem(f"unknown key '{where}'", loc, path, hint=did_you_mean(bad, options))
-            elif err["type"] == "missing":
-                ctx.problem(f"missing required key '{where}'", loc, path)
-            else:
-                msg = err["msg"].removeprefix("Value error, ")
-                ctx.problem(f"{where}: {msg} (got {err.get('input')!r})", loc, path)
+        ctx.problems.extend(locate_errors(exc, container, prefix, path, model))
         return None
-
-
-def _dig(container: Any, parts: tuple[Any, ...]) -> Any:
-    node = container
-    for part in parts:
-        try:
-            node = node[part]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return node
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
 
 
 # --- the tree --------------------------------------------------------------------------
@@ -397,10 +506,14 @@ def _default_names(raws: list[Any]) -> list[str | None]:
 def _parse_node(
     raw: Any, loc: Loc, parent_path: str, scope: Scope, ctx: _Ctx, default_name: str | None = None
 ) -> NodeDef | None:
+    ctx.count_node(loc)
     split = _split_node(raw, loc, parent_path, ctx)
     if split is None:
         return None
     type_name, body = split
+    if len(type_name) > 200:
+        ctx.problem("a node type name is at most 200 characters", body.loc, parent_path)
+        return None
     real = ctx.registry.resolve_name(type_name)
     if real is None:
         ctx.problem(
@@ -412,9 +525,17 @@ def _parse_node(
         return None
     node_type = ctx.registry.get(real)
     name = body.get("name", default_name or type_name)
-    if not isinstance(name, str) or not name or "/" in name:
+    if (
+        not isinstance(name, str)
+        or not name
+        or "/" in name
+        or len(name) > 200
+        or _CONTROL_CHARS.search(name)
+    ):
+        shown = repr(name) if len(repr(name)) < 60 else repr(name)[:57] + "..."
         ctx.problem(
-            f"node name must be a non-empty string without '/': {name!r}", body.value_loc("name")
+            f"node name must be printable text of at most 200 characters, without '/': {shown}",
+            body.value_loc("name"),
         )
         name = type_name
     path = f"{parent_path}/{name}" if parent_path else name
@@ -521,7 +642,7 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
                 hint=did_you_mean(str(key), fields) or f"'{node_type.name}' takes no parameters",
             )
             continue
-        node.display[key] = _plain(value)
+        node.display[key] = plain(value)
         marker = field_marker(model, key)
         if marker is OUTPUT or isinstance(marker, _KeyMarker):
             _parse_key_param(node, key, value, loc, marker, ctx)
@@ -529,7 +650,7 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
         if isinstance(value, list) and any(parse_ref(v) is not None for v in value):
             if control:
                 ctx.problem(
-                    f"'{key}' of '{node_type.name}' cannot read the blackboard ({_plain(value)})",
+                    f"'{key}' of '{node_type.name}' cannot read the blackboard ({plain(value)})",
                     loc,
                     node.path,
                     hint="control-node parameters are fixed when the tree is built; use ${param}",
@@ -539,7 +660,7 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
             for v in value:
                 r = parse_ref(v)
                 if r is None:
-                    items.append(_plain(v))
+                    items.append(plain(v))
                     continue
                 absolute = node.scope.resolve(r.key)
                 items.append(Ref(r.key, absolute))
@@ -575,13 +696,23 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
                 hint="a reference is {key_name} (letters, digits, _ - . /)",
             )
             continue
+        path_kind = path_marker(model, key)
+        if path_kind is not None and isinstance(value, str) and value:
+            problem = (
+                output_path_problem(value)
+                if path_kind.kind == "output"
+                else ctx.paths.read_problem(value)
+            )
+            if problem:
+                ctx.problem(f"'{key}' of '{node_type.name}': {problem}", loc, node.path)
+                continue
         try:
-            node.values[key] = field_adapter(model, key).validate_python(_plain(value))
+            node.values[key] = field_adapter(model, key).validate_python(plain(value))
             literals[key] = node.values[key]
         except ValidationError as exc:
             err = exc.errors()[0]
             ctx.problem(
-                f"parameter '{key}' of '{node_type.name}': {err['msg']} (got {_plain(value)!r})",
+                f"parameter '{key}' of '{node_type.name}': {err['msg']} (got {plain(value)!r})",
                 loc,
                 node.path,
                 hint=fields[key].description or "",
@@ -647,6 +778,9 @@ def _parse_key_param(node: NodeDef, key: str, value: Any, loc: Loc, marker: Any,
 
 
 def _subtree_candidates(file_text: str, ctx: _Ctx) -> list[Path]:
+    """Where ``file_text`` may be, in search order: beside the including file, its
+    ``trees/``, the mission's folder and its ``trees/``, the project's ``trees/``, the
+    bundled trees. Not resolved: a link is judged by :func:`_include_problem`."""
     names = (
         [file_text] if file_text.endswith((".yaml", ".yml")) else [f"{file_text}.yaml", file_text]
     )
@@ -662,10 +796,45 @@ def _subtree_candidates(file_text: str, ctx: _Ctx) -> list[Path]:
     out: list[Path] = []
     for base in bases:
         for name in names:
-            candidate = (base / name).resolve()
+            candidate = base / name
             if candidate not in out:
                 out.append(candidate)
     return out
+
+
+def _include_roots(ctx: _Ctx) -> list[Path]:
+    """The folders a subtree file may lie in, once links are resolved."""
+    roots = [ctx.mission_dir, ctx.mission_dir.parent / "trees", PACKAGE_TREES]
+    return [r.resolve() for r in roots]
+
+
+def _name_problem(file_text: str) -> str:
+    """Why ``file_text`` cannot name a subtree file ('' when it can)."""
+    if "\x00" in file_text or len(file_text) > 255:
+        return "not a usable file name"
+    if PurePath(file_text).is_absolute() or file_text.startswith("~"):
+        return "a subtree is named relative to the mission's folders, not by an absolute path"
+    if ".." in PurePath(file_text).parts:
+        return "a subtree file may not climb out of the mission's folders ('..')"
+    return ""
+
+
+def _include_problem(found: Path, ctx: _Ctx) -> str:
+    """Why the found subtree file may not be read ('' when it may): a link that leads
+    outside the mission's folder, the project's trees/ and the bundled trees."""
+    if ctx.paths.trusted:
+        return ""
+    real = found.resolve()
+    for root in _include_roots(ctx):
+        try:
+            real.relative_to(root)
+            return ""
+        except ValueError:
+            continue
+    return (
+        f"{found} leads outside the mission's folders (to {real}); "
+        "--trust-paths allows it for a trusted layout"
+    )
 
 
 def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx) -> NodeDef | None:
@@ -683,11 +852,39 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
     if not isinstance(file_text, str) or not file_text:
         ctx.problem("'subtree' needs 'file': the subtree file to include", body.loc, path)
         return None
+    problem = _name_problem(file_text)
+    if problem:
+        ctx.problem(f"subtree file '{file_text[:80]}': {problem}", body.value_loc("file"), path)
+        return None
+    if len(ctx.include_stack) > ctx.limits.max_include_depth:
+        ctx.problem(
+            f"subtrees nested more than {ctx.limits.max_include_depth} deep: refused",
+            body.value_loc("file"),
+            path,
+            hint="POGS_BT_MAX_INCLUDE_DEPTH raises the bound",
+        )
+        return None
+    ctx.includes += 1
+    if ctx.includes > ctx.limits.max_includes:
+        raise _TooBig(
+            Problem(
+                f"more than {ctx.limits.max_includes} subtree includes: refused",
+                body.value_loc("file"),
+                path,
+                hint="POGS_BT_MAX_INCLUDES raises the bound",
+            )
+        )
     if "name" not in body:
         name = Path(file_text).stem
         path = f"{path.rsplit('/', 1)[0]}/{name}" if "/" in path else name
     candidates = _subtree_candidates(file_text, ctx)
     found = next((c for c in candidates if c.is_file()), None)
+    if found is not None:
+        problem = _include_problem(found, ctx)
+        if problem:
+            ctx.problem(f"subtree file '{file_text}': {problem}", body.value_loc("file"), path)
+            return None
+        found = found.resolve()
     if found is None:
         searched = ", ".join(dict.fromkeys(str(c.parent) for c in candidates))
         ctx.problem(
@@ -707,7 +904,11 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
         )
         return None
 
-    raw = load_yaml_file(found)
+    try:
+        raw = load_yaml_file(found, ctx.limits)
+    except MissionError as exc:
+        ctx.problems.extend(exc.problems)
+        return None
     if not isinstance(raw, PosDict) or "tree" not in raw:
         ctx.problem(
             f"{found.name} is not a subtree file (needs 'subtree:' and 'tree:')",
@@ -737,7 +938,7 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
             continue
         ref = parse_ref(value)
         # A reference passed as an argument reads the *caller's* key: pin it absolute.
-        values[key] = f"{{{scope.resolve(ref.key)}}}" if ref is not None else _plain(value)
+        values[key] = f"{{{scope.resolve(ref.key)}}}" if ref is not None else plain(value)
     for key, (default, required) in declared.items():
         if key not in values:
             if required:
@@ -784,7 +985,7 @@ def _parse_subtree(body: PosDict, name: str, path: str, scope: Scope, ctx: _Ctx)
         display={
             "file": file_text,
             **({"args": values} if values else {}),
-            **({"remap": _plain(remap_raw)} if remap_raw else {}),
+            **({"remap": plain(remap_raw)} if remap_raw else {}),
         },
         source=str(found),
     )

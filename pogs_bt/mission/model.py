@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,10 +82,13 @@ class ViewNode:
 
 
 def _jsonable(value: Any) -> Any:
+    """Plain JSON data: NaN and infinities become null (strict JSON has neither)."""
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
     if isinstance(value, str | int | float | bool) or value is None:
         return value
     return str(value)
@@ -102,6 +107,15 @@ class Mission:
     settings: dict[str, Any]  # section name -> validated pydantic model
     root: NodeDef
     resolved: dict[str, Any]  # the mission after includes, ${params} and --set, as plain data
+    plugin_modules: tuple[str, ...] = ()  # modules the person running it allowed (--plugin)
+    trust_paths: bool = False  # --trust-paths: reads not contained to the mission's folders
 
     def section(self, name: str) -> Any:
         return self.settings.get(name)
+
+    @property
+    def slug(self) -> str:
+        """The name as it appears in file names: letters, digits, '.', '_' and '-', at
+        most 64 characters (a name of '../../x' or with a NUL names no other folder)."""
+        text = re.sub(r"[^A-Za-z0-9._-]+", "-", self.name).strip(".-")[:64].strip(".-")
+        return text or "mission"

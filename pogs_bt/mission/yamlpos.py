@@ -1,19 +1,33 @@
-"""YAML loading that remembers where every key and value came from.
+"""YAML loading that remembers where every key and value came from, within bounds.
 
 PyYAML's safe loader drops positions and silently lets a duplicated key win;
 missions need both: errors must point at ``file:line:col`` and a duplicated
 key is almost always a mistake. Mappings load as :class:`PosDict` and lists as
 :class:`PosList`; they behave like ``dict``/``list`` and carry marks.
+
+A mission is untrusted data, so reading one is bounded (:class:`InputLimits`): only a
+regular file, at most ``max_file_bytes``, strict UTF-8 without control characters,
+nesting at most ``max_depth`` deep, at most ``max_aliases`` alias uses and
+``max_expanded_nodes`` nodes once aliases are expanded (a billion-laughs document is
+refused before anything is built from it), scalar mapping keys only. Every refusal is
+a :class:`MissionError` naming the file, line and column.
 """
 
 from __future__ import annotations
 
+import math
+import os
+import re
+import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import ValidationError
 
-from pogs_bt.errors import Loc, MissionError, Problem
+from pogs_bt.errors import Loc, MissionError, Problem, did_you_mean
+from pogs_bt.mission.limits import InputLimits, input_limits
 
 
 class PosDict(dict):
@@ -50,8 +64,46 @@ def _loc(file: str, node: yaml.Node) -> Loc:
     return Loc(file, node.start_mark.line + 1, node.start_mark.column + 1)
 
 
+class _Refused(yaml.MarkedYAMLError):
+    """A bound of :class:`InputLimits` or a rule of ours, at a position in the text."""
+
+    def __init__(self, problem: str, mark: Any) -> None:
+        super().__init__(problem=problem, problem_mark=mark)
+
+
+_SCALAR_KEY = (str, int, float, bool, type(None))
+
+
 class _PosLoader(yaml.SafeLoader):
     file_name = "<string>"
+    limits = InputLimits()
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > self.limits.max_aliases:
+                raise _Refused(
+                    f"more than {self.limits.max_aliases} alias uses (*name): refused "
+                    "(POGS_BT_MAX_ALIASES raises the bound)",
+                    self.peek_event().start_mark,
+                )
+            return super().compose_node(parent, index)
+        self._depth += 1
+        try:
+            if self._depth > self.limits.max_depth:
+                raise _Refused(
+                    f"nested more than {self.limits.max_depth} levels deep: refused "
+                    "(POGS_BT_MAX_DEPTH raises the bound)",
+                    self.peek_event().start_mark,
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> PosDict:
         self.flatten_mapping(node)
@@ -61,6 +113,14 @@ class _PosLoader(yaml.SafeLoader):
         result.value_locs = {}
         for key_node, value_node in node.value:
             key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, _SCALAR_KEY):
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"a mapping key must be a plain value (a name or a number), not a "
+                    f"{'list' if isinstance(key, list) else 'mapping'}",
+                    key_node.start_mark,
+                )
             if key in result:
                 raise yaml.constructor.ConstructorError(
                     None, None, f"duplicate key {key!r}", key_node.start_mark
@@ -85,38 +145,251 @@ _PosLoader.add_constructor(
 )
 
 
-def load_yaml_text(text: str, file_name: str) -> Any:
-    """Parse YAML text; syntax errors become a :class:`MissionError` with a location."""
+def _expanded_size_check(root: yaml.Node, limit: int) -> None:
+    """Refuse a node graph whose aliases expand past ``limit`` nodes, naming the
+    innermost node that does (sizes are memoised: the graph is a DAG, never walked
+    out)."""
+    sizes: dict[int, int] = {}
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, children_done = stack.pop()
+        if id(node) in sizes:
+            continue
+        if isinstance(node, yaml.SequenceNode):
+            children = list(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            children = [n for pair in node.value for n in pair]
+        else:
+            sizes[id(node)] = 1
+            continue
+        if not children_done:
+            stack.append((node, True))
+            stack.extend((c, False) for c in children if id(c) not in sizes)
+            continue
+        size = 1 + sum(sizes[id(c)] for c in children)
+        if size > limit:
+            raise _Refused(
+                f"expands to more than {limit} nodes once its aliases are expanded: refused "
+                "(POGS_BT_MAX_EXPANDED_NODES raises the bound)",
+                node.start_mark,
+            )
+        sizes[id(node)] = size
+
+
+# C0 controls but tab, newline and carriage return; DEL; the C1 controls but NEL
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\x80-\x84\x86-\x9f]")
+
+
+def _line_col(text: str, index: int) -> tuple[int, int]:
+    line = text.count("\n", 0, index) + 1
+    col = index - (text.rfind("\n", 0, index) + 1) + 1
+    return line, col
+
+
+def load_yaml_text(text: str, file_name: str, limits: InputLimits | None = None) -> Any:
+    """Parse YAML text within ``limits``; every error is a located :class:`MissionError`."""
+    bad = _CONTROL.search(text)
+    if bad:
+        line, col = _line_col(text, bad.start())
+        code = ord(bad.group())
+        raise MissionError(
+            [
+                Problem(
+                    f"control character U+{code:04X} in the text: a mission is plain UTF-8 text",
+                    Loc(file_name, line, col),
+                )
+            ]
+        )
     loader = _PosLoader(text)
     loader.file_name = file_name
+    loader.limits = limits or input_limits()
     try:
-        return loader.get_single_data()
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_size_check(node, loader.limits.max_expanded_nodes)
+        return loader.construct_document(node)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         loc = Loc(file_name, mark.line + 1, mark.column + 1) if mark else Loc(file_name)
         what = exc.problem or str(exc)
-        raise MissionError([Problem(f"YAML syntax error: {what}", loc)]) from None
+        prefix = "" if isinstance(exc, _Refused) else "YAML syntax error: "
+        if isinstance(exc, yaml.constructor.ConstructorError) and "duplicate" not in what:
+            prefix = "YAML error: "
+        raise MissionError([Problem(f"{prefix}{what}", loc)]) from None
     except yaml.YAMLError as exc:
         raise MissionError([Problem(f"YAML error: {exc}", Loc(file_name))]) from None
     finally:
         loader.dispose()
 
 
-def load_yaml_file(path: Path) -> Any:
-    """Read and parse a YAML file; a missing or unreadable file is a clean error."""
+def read_text_file(path: Path, limits: InputLimits | None = None, what: str = "file") -> str:
+    """The text of a regular file of at most ``max_file_bytes``, strictly UTF-8.
+
+    A FIFO, a device, a directory, an oversized file or bytes that are not UTF-8 are
+    a :class:`MissionError` naming the file (and, for bad bytes, the line and
+    column), raised before more than the cap is read."""
+    limits = limits or input_limits()
+    where = Loc(str(path))
     try:
-        text = path.read_text(encoding="utf-8")
+        st = os.stat(path)
+        if stat.S_ISDIR(st.st_mode):
+            raise MissionError([Problem(f"{path} is a directory, not a {what}", where)])
+        if not stat.S_ISREG(st.st_mode):
+            raise MissionError(
+                [Problem(f"{path} is not a regular file (a pipe, device or socket)", where)]
+            )
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
+        raise MissionError([Problem(f"cannot read {path}: {exc.strerror}", where)]) from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):  # replaced since the stat
+            raise MissionError([Problem(f"{path} is not a regular file", where)])
+        data = fh.read(limits.max_file_bytes + 1)
+    if len(data) > limits.max_file_bytes:
         raise MissionError(
-            [Problem(f"cannot read {path}: {exc.strerror}", Loc(str(path)))]
+            [
+                Problem(
+                    f"{path} is larger than {limits.max_file_bytes} bytes: refused "
+                    "(POGS_BT_MAX_FILE_BYTES raises the bound)",
+                    where,
+                )
+            ]
+        )
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise MissionError(
+            [
+                Problem(
+                    f"{path} is UTF-16 (it starts with a byte-order mark); save it as UTF-8", where
+                )
+            ]
+        )
+    data = data.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark is harmless
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        head = data[: exc.start].decode("utf-8", errors="replace")
+        line, col = _line_col(head, len(head))
+        raise MissionError(
+            [
+                Problem(
+                    f"byte 0x{data[exc.start]:02x} is not UTF-8: save the file as UTF-8 text",
+                    Loc(str(path), line, col),
+                )
+            ]
         ) from None
-    return load_yaml_text(text, str(path))
+
+
+def load_yaml_file(path: Path, limits: InputLimits | None = None) -> Any:
+    """Read and parse a YAML file within ``limits``; every problem is a clean error."""
+    limits = limits or input_limits()
+    return load_yaml_text(read_text_file(path, limits, "YAML file"), str(path), limits)
 
 
 def parse_scalar(text: str) -> Any:
     """Interpret a command-line value the way YAML would (numbers, bools, lists, strings)."""
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
+        value = load_yaml_text(text, "--set", InputLimits(max_depth=8, max_aliases=0))
+    except MissionError:
         return text
-    return text if value is None and text.strip() not in ("null", "~") else value
+    return text if value is None and text.strip() not in ("null", "~") else plain(value)
+
+
+def plain(value: Any) -> Any:
+    """Plain dicts and lists, without positions (for validation and records)."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    return value
+
+
+def non_finite_numbers(doc: Any, fallback: Loc) -> Iterator[tuple[Loc, float]]:
+    """Where a document holds NaN or an infinity (missions never need either, and a
+    NaN limit would pass every comparison)."""
+    stack: list[tuple[Any, Loc]] = [(doc, fallback)]
+    while stack:
+        value, loc = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            yield loc, value
+        elif isinstance(value, PosDict):
+            stack.extend((v, value.value_loc(k)) for k, v in value.items())
+        elif isinstance(value, PosList):
+            stack.extend((v, value.item_loc(i)) for i, v in enumerate(value))
+        elif isinstance(value, dict):
+            stack.extend((v, loc) for v in value.values())
+        elif isinstance(value, list):
+            stack.extend((v, loc) for v in value)
+
+
+# --- pydantic errors -> located problems -----------------------------------------------
+
+
+def locate(container: Any, err_loc: tuple[Any, ...], fallback: Loc) -> Loc:
+    """The position of the value at ``err_loc`` inside a PosDict/PosList document."""
+    loc = getattr(container, "loc", fallback)
+    node = container
+    for part in err_loc:
+        if isinstance(node, PosDict) and part in node:
+            loc = node.value_loc(part)
+            node = node[part]
+        elif isinstance(node, PosList) and isinstance(part, int) and part < len(node):
+            loc = node.item_loc(part)
+            node = node[part]
+        else:
+            break
+    return loc
+
+
+def _dig(container: Any, parts: tuple[Any, ...]) -> Any:
+    node = container
+    for part in parts:
+        try:
+            node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return node
+
+
+def _fields_at(model: Any, parts: tuple[Any, ...]) -> list[str]:
+    """The field names of the (nested) model that ``parts`` leads to, for hints."""
+    for part in parts:
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return []
+        model = fields[part].annotation
+    return list(getattr(model, "model_fields", None) or [])
+
+
+def locate_errors(
+    exc: ValidationError,
+    container: Any,
+    prefix: str = "",
+    path: str = "",
+    model: Any = None,
+) -> list[Problem]:
+    """One located :class:`Problem` per pydantic error, keys written ``prefix.a.b``;
+    ``model`` (the validated class) gives 'did you mean' hints for unknown keys."""
+    problems = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in (prefix, *err["loc"]) if p != "")
+        loc = locate(container, tuple(err["loc"]), getattr(container, "loc", Loc("?")))
+        if err["type"] == "extra_forbidden":
+            bad = str(err["loc"][-1])
+            parent = _dig(container, err["loc"][:-1])
+            if isinstance(parent, PosDict):
+                loc = parent.key_loc(bad)
+            options = _fields_at(model, tuple(err["loc"][:-1]))
+            problems.append(
+                Problem(f"unknown key '{where}'", loc, path, hint=did_you_mean(bad, options))
+            )
+        elif err["type"] == "missing":
+            problems.append(Problem(f"missing required key '{where}'", loc, path))
+        else:
+            msg = err["msg"].removeprefix("Value error, ")
+            value = err.get("input")
+            shown = repr(value)
+            if len(shown) > 80:
+                shown = shown[:77] + "..."
+            problems.append(Problem(f"{where}: {msg} (got {shown})", loc, path))
+    return problems

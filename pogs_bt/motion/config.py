@@ -6,12 +6,15 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from pogs_bt.mission.sections import register_section
+from pogs_bt.mission.sections import register_check, register_section
+from pogs_bt.motion.gate import SafetyGate
 from pogs_bt.motion.kinematics import UR_MODELS, URKinematics
-from pogs_bt.motion.safety import SafetyLimits
+from pogs_bt.motion.safety import HardwareEnvelope, SafetyLimits, SafetyViolation
 from pogs_bt.motion.trajectory import MotionPlanner
+from pogs_bt.paths import PathPolicy
 
 Vec6 = tuple[float, float, float, float, float, float]
 
@@ -40,24 +43,46 @@ def pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float]
 class Mount(BaseModel):
     """A rigid offset: position (m) and roll-pitch-yaw (rad)."""
 
-    model_config = ConfigDict(extra="forbid")
-    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    xyz: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="Position, m (each within ±2 m)."
+    )
+    rpy: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="Roll, pitch, yaw, rad (fixed axes X, Y, Z)."
+    )
+
+    @field_validator("xyz")
+    @classmethod
+    def _near(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
+        if any(abs(v) > 2.0 for v in value):
+            raise ValueError(f"an offset of {value} m is not a tool or camera mount")
+        return value
 
     def matrix(self) -> np.ndarray:
         return pose_matrix(self.xyz, self.rpy)
 
 
 class GripperSettings(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     type: Literal["sim", "robotiq"] = Field("sim", description="sim, or robotiq (URCap socket).")
     model: Literal["2f85", "2f140"] = Field("2f85", description="Robotiq 2F-85 or 2F-140.")
-    host: str = Field("", description="Robotiq URCap host (default: the robot's host).")
-    port: int = Field(63352, description="Robotiq URCap socket port.")
-    max_width: float | None = Field(None, gt=0, description="Stroke, m (default by model).")
-    speed: float = Field(0.1, gt=0, description="Finger closing speed, m/s.")
+    host: str = Field("", max_length=253, description="Robotiq URCap host (default: the robot's).")
+    port: int = Field(63352, ge=1, le=65535, description="Robotiq URCap socket port.")
+    max_width: float | None = Field(None, gt=0, le=0.2, description="Stroke, m (default by model).")
+    speed: float = Field(0.1, gt=0, le=0.25, description="Finger closing speed, m/s.")
     force: float = Field(0.5, ge=0, le=1, description="Grip force, 0..1 of maximum.")
-    timeout_s: float = Field(2.0, gt=0, description="Socket timeout, s.")
+    timeout_s: float = Field(
+        2.0, gt=0, le=30, description="Robotiq: the deadline of one whole command exchange, s."
+    )
+    motion_timeout_s: float = Field(
+        5.0, gt=0, le=60, description="Robotiq: how long a move may take to stop, s."
+    )
+    closed_pos: int = Field(
+        255,
+        ge=200,
+        le=255,
+        description="Robotiq: the position register with the fingers fully closed (0-255).",
+    )
 
     @property
     def stroke(self) -> float:
@@ -67,13 +92,18 @@ class GripperSettings(BaseModel):
 class RobotSettings(BaseModel):
     """The arm: which UR, where its TCP and camera are, its poses, limits and driver."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     model: str = Field("ur5e", description="ur5, ur5e or ur10e.")
     driver: Literal["sim", "ur_rtde"] = Field("sim", description="sim, or ur_rtde (real arm).")
-    host: str = Field("192.168.1.102", description="UR controller address (ur_rtde).")
+    host: str = Field(
+        "192.168.1.102", max_length=253, description="UR controller address (ur_rtde)."
+    )
     frequency_hz: float | None = Field(
-        None, gt=0, description="Streaming rate (default 500 Hz e-series, 125 Hz CB3)."
+        None,
+        ge=10,
+        le=1000,
+        description="Streaming rate, Hz (default 500 Hz e-series, 125 Hz CB3).",
     )
     tcp: Mount = Field(
         default_factory=lambda: Mount(xyz=(0.0, 0.0, 0.155)),
@@ -94,7 +124,9 @@ class RobotSettings(BaseModel):
     initial_pose: str | Vec6 = Field("home", description="Where the sim arm starts.")
     safety: SafetyLimits = Field(default_factory=SafetyLimits)
     gripper: GripperSettings = Field(default_factory=GripperSettings)
-    watchdog_hz: float = Field(10.0, gt=0, description="ur_rtde watchdog: min kick rate, Hz.")
+    watchdog_hz: float = Field(
+        10.0, ge=1, le=500, description="ur_rtde watchdog: the least kick rate, Hz."
+    )
     servo_lookahead_s: float = Field(0.1, ge=0.03, le=0.2, description="servoJ lookahead, s.")
     servo_gain: float = Field(300.0, ge=100, le=2000, description="servoJ gain.")
 
@@ -106,6 +138,49 @@ class RobotSettings(BaseModel):
             raise ValueError(f"unknown robot model '{value}'; known: {', '.join(UR_MODELS)}")
         return key
 
+    @model_validator(mode="after")
+    def _safe_as_configured(self) -> RobotSettings:
+        """The limits inside the arm's own, the named poses inside the joint range, and
+        the pose the arm starts from inside the workspace box and above the table."""
+        errors: list[InitErrorDetails] = []
+
+        def problem(loc: tuple, message: str, value: object) -> None:
+            errors.append(
+                InitErrorDetails(type=PydanticCustomError("unsafe", message), loc=loc, input=value)
+            )
+
+        envelope = HardwareEnvelope.of(UR_MODELS[self.model])
+        for name, why in envelope.problems(self.safety):
+            problem(("safety", name), why, getattr(self.safety, name))
+        if errors:
+            raise ValidationError.from_exception_data("RobotSettings", errors)
+        kin = self.kinematics()
+        for name, q in self.named_poses.items():
+            if not kin.within_limits(np.asarray(q)):
+                problem(("named_poses", name), "outside the joint limits", q)
+        if isinstance(self.initial_pose, str) and self.initial_pose not in self.named_poses:
+            problem(("initial_pose",), "names no pose under named_poses", self.initial_pose)
+        if errors:
+            raise ValidationError.from_exception_data("RobotSettings", errors)
+        gate = SafetyGate(kin, self.safety, self.gripper.stroke / 2)
+        starts = {"initial_pose": self.pose(self.initial_pose)}
+        if "home" in self.named_poses and self.initial_pose != "home":
+            starts["home"] = self.pose("home")
+        for what, q in starts.items():
+            try:
+                gate.check_pose(q)
+            except SafetyViolation as exc:
+                loc = ("initial_pose",) if what == "initial_pose" else ("named_poses", "home")
+                problem(
+                    loc,
+                    f"the arm could not stand there within the safety limits ({exc.limit}: "
+                    f"{exc.value:.3f}, limit {exc.bound:.3f})",
+                    tuple(q),
+                )
+        if errors:
+            raise ValidationError.from_exception_data("RobotSettings", errors)
+        return self
+
     def kinematics(self) -> URKinematics:
         kin = URKinematics.named(
             self.model, T_flange_tcp=self.tcp.matrix(), T_flange_camera=self.camera_mount.matrix()
@@ -114,6 +189,7 @@ class RobotSettings(BaseModel):
         return kin
 
     def planner(self, kin: URKinematics | None = None) -> MotionPlanner:
+        """A planner whose gate holds these limits (robots take the planner's gate)."""
         kin = kin or self.kinematics()
         dt = 1.0 / self.frequency_hz if self.frequency_hz else None
         return MotionPlanner(
@@ -135,3 +211,37 @@ class RobotSettings(BaseModel):
 register_section(
     "robot", RobotSettings, "The arm: model, TCP, camera mount, poses, limits, drivers."
 )
+
+
+def real_cell_check(settings: dict[str, BaseModel], paths: PathPolicy) -> list[tuple[str, str]]:
+    """A real arm is driven by ur_rtde, and within the site's floors (the site file,
+    :mod:`pogs_bt.motion.site`); the robot section is replaced by the tightened one."""
+    from pogs_bt.motion.site import load_site, site_file, tighten
+
+    world, robot = settings["world"], settings["robot"]
+    assert isinstance(robot, RobotSettings)
+    backend = getattr(world, "backend", "sim")
+    if backend == "real" and robot.driver != "ur_rtde":
+        return [("robot.driver", "world.backend real drives a real arm: set robot.driver: ur_rtde")]
+    if robot.driver == "ur_rtde" and backend != "real":
+        return [
+            (
+                "robot.driver",
+                f"ur_rtde drives a real arm: it needs world.backend real, not {backend}",
+            )
+        ]
+    if robot.driver != "ur_rtde":
+        return []
+    path = site_file()
+    if path is None:
+        return []
+    site = load_site(path)
+    tightened, problems = tighten(robot, site.limits)
+    if problems:
+        cell = f" ({site.limits.cell})" if site.limits.cell else ""
+        return [(f"robot.{key}", f"{why}: site file {site.path}{cell}") for key, why in problems]
+    settings["robot"] = tightened
+    return []
+
+
+register_check(real_cell_check)

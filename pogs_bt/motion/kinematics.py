@@ -34,6 +34,10 @@ class URModel:
     max_velocity: tuple[float, ...]  # rad/s, hardware
     reach: float  # m, nominal
     controller_hz: float  # RTDE rate
+    # rad/s^2: the controller's joint acceleration bound (URSim's joint configuration, a_max)
+    max_acceleration: tuple[float, ...] = (40.0,) * 6
+    # m/s: the rated TCP speed of the datasheet; no setting may ask for more
+    max_tcp_speed: float = 1.0
 
 
 _ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
@@ -137,6 +141,31 @@ class URKinematics:
             self.model.joint_max if self.joint_max is None else self.joint_max, float
         )
         self.T_tcp_flange = invert(self.T_flange_tcp)
+        m = self.model
+        self._d, self._a = np.asarray(m.d, float), np.asarray(m.a, float)
+        self._ca = np.array([math.cos(x) for x in m.alpha])
+        self._sa = np.array([math.sin(x) for x in m.alpha])
+
+    def _links(self, q: np.ndarray) -> np.ndarray:
+        """The six DH link transforms for joints q (..., 6), shape (..., 6, 4, 4): the
+        same numbers as :func:`_dh` per joint, built in one pass (the safety gate runs
+        forward kinematics every servo cycle)."""
+        ct, st = np.cos(q), np.sin(q)
+        ca, sa = self._ca, self._sa
+        T = np.zeros((*q.shape, 4, 4))
+        T[..., 0, 0] = ct
+        T[..., 0, 1] = -st * ca
+        T[..., 0, 2] = st * sa
+        T[..., 0, 3] = self._a * ct
+        T[..., 1, 0] = st
+        T[..., 1, 1] = ct * ca
+        T[..., 1, 2] = -ct * sa
+        T[..., 1, 3] = self._a * st
+        T[..., 2, 1] = sa
+        T[..., 2, 2] = ca
+        T[..., 2, 3] = self._d
+        T[..., 3, 3] = 1.0
+        return T
 
     @classmethod
     def named(cls, name: str, **kwargs: object) -> URKinematics:
@@ -148,22 +177,20 @@ class URKinematics:
     # --- forward ------------------------------------------------------------------------
     def link_frames(self, q: np.ndarray) -> np.ndarray:
         """T_base_link_i for i = 1..6, shape (..., 6, 4, 4)."""
-        q = np.asarray(q, float)
-        m = self.model
+        links = self._links(np.asarray(q, float))
         frames = []
-        T = np.broadcast_to(np.eye(4), (*q.shape[:-1], 4, 4))
+        T = np.broadcast_to(np.eye(4), (*links.shape[:-3], 4, 4))
         for i in range(6):
-            T = T @ _dh(q[..., i], m.d[i], m.a[i], m.alpha[i])
+            T = T @ links[..., i, :, :]
             frames.append(T)
         return np.stack(frames, axis=-3)
 
     def fk_flange(self, q: np.ndarray) -> np.ndarray:
         """T_base_flange for joints q (..., 6)."""
-        q = np.asarray(q, float)
-        m = self.model
-        T = _dh(q[..., 0], m.d[0], m.a[0], m.alpha[0])
+        links = self._links(np.asarray(q, float))
+        T = links[..., 0, :, :]
         for i in range(1, 6):
-            T = T @ _dh(q[..., i], m.d[i], m.a[i], m.alpha[i])
+            T = T @ links[..., i, :, :]
         return T
 
     def fk(self, q: np.ndarray) -> np.ndarray:

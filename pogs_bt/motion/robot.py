@@ -1,7 +1,9 @@
 """The robot interface and the simulated arm.
 
 A :class:`Robot` reads its state, executes checked trajectories as cancellable
-jobs, stops within its limits, streams servo targets and reports faults. The
+jobs, stops within its limits, streams servo targets and reports faults. Every
+command passes the robot's own :class:`~pogs_bt.motion.gate.SafetyGate` as it is
+sent: a trajectory before it starts, each servo sample before it is applied. The
 simulator's :class:`SimRobot` integrates on the simulated clock; the real one
 (:mod:`pogs_bt.motion.ur_rtde_driver`) streams to the controller.
 """
@@ -15,8 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pogs_bt.clock import SimClock
+from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobFailed, SteppedJob
+from pogs_bt.motion.gate import SafetyGate
 from pogs_bt.motion.kinematics import URKinematics
+from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo
 
 
@@ -34,6 +39,10 @@ class Robot(ABC):
 
     kin: URKinematics
     planner: MotionPlanner
+    gate: SafetyGate
+    # why the last servo session ended on its own (a refused sample, a fault); raised by
+    # the next servo() call, so the servoing behaviour fails with the reason
+    servo_error: PogsError | None = None
 
     @abstractmethod
     def state(self) -> RobotState: ...
@@ -57,7 +66,10 @@ class Robot(ABC):
 
     @abstractmethod
     def servo(self, q_target: np.ndarray) -> None:
-        """Set the servo target; the arm tracks it with online ruckig every control cycle."""
+        """Set the servo target; the arm tracks it with online ruckig every control cycle,
+        each sample checked by the gate. Raises :class:`SafetyViolation` for a target that
+        is not six finite joints, and the reason the previous servo session stopped on
+        its own (a sample the gate refused, a fault), once."""
 
     @abstractmethod
     def end_servo(self) -> None: ...
@@ -113,6 +125,7 @@ class SimRobot(Robot):
     def __init__(self, kin: URKinematics, planner: MotionPlanner, clock: SimClock, q0: np.ndarray):
         self.kin = kin
         self.planner = planner
+        self.gate = planner.gate
         self.clock = clock
         self.q = np.asarray(q0, float).copy()
         self.qd = np.zeros(6)
@@ -151,7 +164,8 @@ class SimRobot(Robot):
                 "away from the current joints; plan from the current state"
             )
         # checked again as sent: a force-guarded move may be planned into contact
-        self.planner.check(traj, into_contact=stop_at_force is not None)
+        self.gate.check_trajectory(traj, into_contact=stop_at_force is not None)
+        self.servo_error = None
         return TrajectoryJob(self, traj, name, stop_at_force)
 
     def stop(self) -> None:
@@ -162,12 +176,20 @@ class SimRobot(Robot):
         self._begin(stop)
 
     def servo(self, q_target: np.ndarray) -> None:
+        if self.servo_error is not None:
+            error, self.servo_error = self.servo_error, None
+            raise error
+        try:
+            target = self.gate.check_target(q_target)
+        except SafetyViolation:
+            self.end_servo()
+            raise
         if self._servo is None:
             self._traj = None
             self._servo = OnlineServo(self.planner, self.q)
             self._servo.reset(self.q, self.qd)
             self._active_token += 1
-        self._servo_target = np.asarray(q_target, float)
+        self._servo_target = target
 
     def end_servo(self) -> None:
         if self._servo is not None:
@@ -204,6 +226,14 @@ class SimRobot(Robot):
                 self._traj_start = t1
         elif self._servo is not None and self._servo_target is not None:
             self._servo_accum += t1 - t0
-            while self._servo_accum >= self._servo.dt - 1e-12:
+            while self._servo is not None and self._servo_accum >= self._servo.dt - 1e-12:
                 self._servo_accum -= self._servo.dt
-                self.q, self.qd, _ = self._servo.step(self._servo_target)
+                q, qd, qdd = self._servo.step(self._servo_target)
+                try:
+                    self.gate.check_servo_step(self.q, q, qd, qdd, self._servo.dt, t1)
+                except SafetyViolation as exc:
+                    # refused: the arm brakes from the last sample it was given
+                    self.servo_error = exc
+                    self._begin(self.planner.stop_from(self.q, self.qd))
+                    return
+                self.q, self.qd = q, qd

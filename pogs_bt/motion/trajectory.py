@@ -2,9 +2,10 @@
 
 Trajectories are data (:class:`JointTrajectory`: sampled times, joints, velocities,
 accelerations) so they can be checked, drawn and sent. :class:`MotionPlanner`
-emits only trajectories that pass :func:`~pogs_bt.motion.safety.check_trajectory`;
-when a limit that ruckig does not know about (TCP speed) would be broken, it slows
-the motion down and plans again rather than handing back something unsafe.
+emits only trajectories that pass its :class:`~pogs_bt.motion.gate.SafetyGate` (the
+robot driver checks them again as it sends them); when a limit that ruckig does not
+know about (TCP speed) would be broken, it slows the motion down and plans again
+rather than handing back something unsafe.
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ from ruckig import (
     Result,
     Ruckig,
     RuckigError,
+    Synchronization,
     Trajectory,
 )
 
+from pogs_bt.motion.gate import SafetyGate
 from pogs_bt.motion.kinematics import UnreachableError, URKinematics
-from pogs_bt.motion.safety import Payload, SafetyLimits, SafetyViolation, check_trajectory
+from pogs_bt.motion.safety import Payload, SafetyLimits, SafetyViolation
 
 
 class PlanningError(ValueError):
@@ -122,7 +125,11 @@ def _ruckig_offline(
 
 
 class MotionPlanner:
-    """Plans arm motions within safety limits, scaled by ``speed_scale`` in (0, 1]."""
+    """Plans arm motions within safety limits, scaled by ``speed_scale`` in (0, 1].
+
+    Every trajectory it returns has passed its :class:`SafetyGate` (``gate``: made from
+    ``limits`` when not given; :meth:`scaled` copies share it, and with it the held
+    payload)."""
 
     def __init__(
         self,
@@ -133,16 +140,21 @@ class MotionPlanner:
         finger_half_width: float = 0.0425,
         max_replans: int = 8,
         payload: Payload | None = None,
+        gate: SafetyGate | None = None,
     ) -> None:
         if not 0.0 < speed_scale <= 1.0:
             raise ValueError("speed_scale must be in (0, 1]")
-        self.kin = kin
-        self.limits = limits
-        self.speed_scale = speed_scale
         self.dt = sample_dt or 1.0 / kin.model.controller_hz
+        if not 1e-4 <= self.dt <= 0.1:
+            raise ValueError(f"sample period {self.dt:g} s is outside [0.0001, 0.1] s")
+        self.gate = gate or SafetyGate(kin, limits, finger_half_width, payload)
+        self.kin = kin
+        self.limits = self.gate.limits
+        self.speed_scale = speed_scale
         self.finger_half_width = finger_half_width
         self.max_replans = max_replans
-        self.payload = payload if payload is not None else Payload()  # shared by scaled()
+        self.payload = self.gate.payload  # shared by scaled() and the robot's gate
+        limits = self.limits
         self.v = np.minimum(
             np.asarray(limits.max_joint_velocity), np.asarray(kin.model.max_velocity)
         )
@@ -158,13 +170,12 @@ class MotionPlanner:
             self.dt,
             self.finger_half_width,
             self.max_replans,
-            self.payload,
+            gate=self.gate,
         )
 
     def check(self, traj: JointTrajectory, into_contact: bool = False) -> JointTrajectory:
-        check_trajectory(
-            traj, self.kin, self.limits, self.finger_half_width, self.payload, into_contact
-        )
+        """The trajectory, once it has passed the gate (else :class:`SafetyViolation`)."""
+        self.gate.check_trajectory(traj, into_contact)
         return traj
 
     def _online_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -225,7 +236,8 @@ class MotionPlanner:
         The path s in [0, 1] is timed with ruckig under TCP linear/angular limits; joints
         come from IK at knots every ``knot_spacing`` m (or 0.5 degree), each nearest the
         previous, so the arm never flips configuration on the way. ``into_contact``: a
-        force-guarded move planned past the surface (see :func:`check_trajectory`).
+        force-guarded move planned past the surface (see
+        :func:`~pogs_bt.motion.safety.check_trajectory`).
         """
         q0 = np.asarray(q0, float)
         T0 = self.kin.fk(q0)
@@ -310,11 +322,14 @@ class MotionPlanner:
     def stop_from(
         self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None = None
     ) -> JointTrajectory:
-        """Decelerate to rest within the acceleration and jerk limits (not scaled down)."""
+        """Decelerate to rest within the acceleration and jerk limits (not scaled down),
+        each joint as fast as it can (not synchronised): the shortest stop, and the one
+        the gate's braking distance assumes."""
         dofs = 6
         otg = Ruckig(dofs)
         inp = InputParameter(dofs)
         inp.control_interface = ControlInterface.Velocity
+        inp.synchronization = Synchronization.No
         inp.current_position = list(map(float, q))
         inp.current_velocity = list(map(float, qd))
         inp.current_acceleration = list(map(float, qdd)) if qdd is not None else [0.0] * dofs
@@ -335,8 +350,14 @@ class OnlineServo:
     """Per-cycle ruckig toward a target that may change every cycle (servoing).
 
     ``step(target_q)`` returns the next (q, qd, qdd) one control period later, always
-    within the velocity, acceleration and jerk limits, whatever the target does.
+    within the velocity, acceleration and jerk limits, whatever the target does. Ruckig
+    knows joint limits only, so each cycle the joint speed limit is scaled down where
+    heading for the target at full joint speed would move the TCP faster than
+    ``tcp_speed_margin`` of its limit (the gate refuses a sample over the limit itself).
     """
+
+    tcp_speed_margin = 0.8  # of the TCP speed limit, what the servo aims to stay under
+    rescale_every = 10  # cycles between speed scales for one target (it varies slowly)
 
     def __init__(self, planner: MotionPlanner, q: np.ndarray, dt: float | None = None) -> None:
         self.dt = dt or planner.dt
@@ -345,6 +366,9 @@ class OnlineServo:
         self.inp = InputParameter(6)
         self.out = OutputParameter(6)
         v, a, j = planner._online_limits()
+        self._v = np.asarray(v, float)
+        self._cycle = 0
+        self._scaled_for: np.ndarray | None = None
         self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
             list(map(float, v)),
             list(map(float, a)),
@@ -365,10 +389,35 @@ class OnlineServo:
             np.array(self.inp.current_acceleration),
         )
 
+    def speed_scale_for(self, q: np.ndarray, target: np.ndarray) -> float:
+        """The joint speed scale in (0, 1] that keeps the TCP under the margin on the way
+        from ``q`` to ``target`` (rad): time-synchronised joints cruise with velocities
+        in proportion to their distances, the slowest at its limit; the TCP speed that
+        gives is the kinematics' directional derivative, found by one finite step."""
+        d = target - q
+        cruise_time = float(np.max(np.abs(d) / self._v))
+        if cruise_time < 1e-9:
+            return 1.0
+        w = d / cruise_time  # rad/s per joint at cruise
+        h = 1e-4 / float(np.max(np.abs(w)))  # s: a step of 0.1 mrad on the fastest joint
+        p = self.planner.kin.fk(np.stack([q, q + h * w]))[:, :3, 3]
+        tcp = float(np.linalg.norm(p[1] - p[0])) / h
+        allowed = self.tcp_speed_margin * self.planner.limits.max_tcp_speed
+        return 1.0 if tcp <= allowed else allowed / tcp
+
     def step(self, target_q: np.ndarray, target_qd: np.ndarray | None = None):
-        target = np.clip(
-            np.asarray(target_q, float), self.planner.kin.joint_min, self.planner.kin.joint_max
-        )
+        """The next sample toward ``target_q`` (six finite joints, else
+        :class:`SafetyViolation`; clipped to the joint range)."""
+        gate = self.planner.gate
+        target = np.clip(gate.check_target(target_q), gate.kin.joint_min, gate.kin.joint_max)
+        if target_qd is not None and not np.all(np.isfinite(target_qd)):
+            raise SafetyViolation.non_finite("servo target velocity", 0.0)
+        self._cycle += 1
+        if self._cycle >= self.rescale_every or not np.array_equal(target, self._scaled_for):
+            q = np.asarray(self.inp.current_position, float)
+            scale = self.speed_scale_for(q, target)
+            self.inp.max_velocity = list(map(float, self._v * scale))
+            self._cycle, self._scaled_for = 0, target
         self.inp.target_position = list(map(float, target))
         self.inp.target_velocity = (
             list(map(float, target_qd)) if target_qd is not None else [0.0] * 6

@@ -1,12 +1,18 @@
 """The real UR arm over ur-rtde: servoJ streaming of checked ruckig samples.
 
-Safety habits (../shared/research/perf_reliability_anchors.md, section 4):
+Safety habits:
+* every sample sent with servoJ has passed the robot's
+  :class:`~pogs_bt.motion.gate.SafetyGate`: a planned move is checked whole, as
+  resampled for the controller, before its first sample; a servo sample each
+  control cycle (a refused one stops the arm with the controller's own stop); a
+  streamed stop is checked whole, else the controller's stop is used;
 * the ur-rtde watchdog is enabled whenever we stream and kicked every control
   cycle, so a stalled process stops the arm instead of leaving it on its last
   command;
 * servoJ (holds the last target) rather than speedJ (repeats the last speed);
-* protective stop, emergency stop, robot mode and program state are read before
-  and during every motion; a fault ends the motion with FAILURE;
+* protective stop, emergency stop, robot and safety mode and program state are
+  read before and during every motion; a fault, a refused command or a lost
+  connection ends the motion with FAILURE and the arm stopped;
 * a dropped connection is retried with back-off; a failed connect names the host
   and what to check.
 
@@ -28,6 +34,7 @@ from pogs_bt.errors import DriverError
 from pogs_bt.jobs import JobContext, JobFailed, ThreadJob
 from pogs_bt.motion.kinematics import URKinematics
 from pogs_bt.motion.robot import Robot, RobotState
+from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo
 
 log = logging.getLogger("pogs_bt.motion.ur")
@@ -73,6 +80,7 @@ class URRobot(Robot):
         self.host = host
         self.kin = kin
         self.planner = planner
+        self.gate = planner.gate
         self.frequency = frequency_hz or kin.model.controller_hz
         self.dt = 1.0 / self.frequency
         self.watchdog_hz = watchdog_hz
@@ -161,7 +169,40 @@ class URRobot(Robot):
         samples: np.ndarray,
         name: str,
         stop_at_force: float | None = None,
-    ) -> dict[str, bool]:
+    ) -> dict[str, Any]:
+        try:
+            return self._stream_checked(ctx, samples, name, stop_at_force)
+        except JobFailed:
+            self._try_safe_stop()  # a fault, or a sample the controller did not take
+            raise
+        except Exception as exc:  # ur-rtde raises RuntimeError when the link drops
+            self._try_safe_stop()
+            raise JobFailed(
+                f"{name}: UR {self.host}: {type(exc).__name__}: {exc}; the motion was "
+                "abandoned (the controller's watchdog stops the arm). Check the network "
+                "cable and the pendant."
+            ) from None
+
+    def _send(self, q: np.ndarray, what: str) -> None:
+        ok = self.rtde_c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
+        if ok is False:  # ur-rtde answers False when the controller did not take it
+            raise JobFailed(f"{what}: UR {self.host} refused servoJ; {self._fault_text()}")
+        self.rtde_c.kickWatchdog()
+
+    def _fault_text(self) -> str:
+        try:
+            faults = self.faults()
+        except Exception as exc:
+            return f"its state cannot be read ({exc})"
+        return "; ".join(faults) if faults else "no fault reported"
+
+    def _stream_checked(
+        self,
+        ctx: JobContext | None,
+        samples: np.ndarray,
+        name: str,
+        stop_at_force: float | None,
+    ) -> dict[str, Any]:
         c = self.rtde_c
         c.setWatchdog(self.watchdog_hz)
         if stop_at_force is not None:
@@ -176,12 +217,10 @@ class URRobot(Robot):
                 self._decelerate_and_stop()
                 return {"contact": True, "q_contact": q_contact}
             t_start = c.initPeriod()
-            c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
-            c.kickWatchdog()
+            self._send(q, name)
             if i % 10 == 0 or i == n - 1:
                 faults = self.faults()
                 if faults:
-                    self._safe_stop()
                     raise JobFailed(f"{name}: " + "; ".join(faults))
                 if ctx is not None:
                     ctx.report((i + 1) / n, f"{name} {i + 1}/{n}")
@@ -190,20 +229,22 @@ class URRobot(Robot):
         return {"contact": False}
 
     def _decelerate_and_stop(self) -> None:
-        """Stream a within-limits deceleration from the current state, then end servo mode."""
+        """Stream a within-limits deceleration from the current state, then end servo
+        mode; where the gate refuses that stop (or it cannot be planned), the
+        controller's own stop instead."""
         try:
             st = self.state()
             stop = self.planner.stop_from(st.q, st.qd)
+            self.gate.check_trajectory(stop)
             c = self.rtde_c
             for q in stop.q:
                 t_start = c.initPeriod()
-                c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
-                c.kickWatchdog()
+                self._send(q, "stop")
                 c.waitPeriod(t_start)
             c.servoStop()
         except Exception as exc:
-            log.error("UR %s: streamed stop failed (%s); using stopJ", self.host, exc)
-            self._safe_stop()
+            log.error("UR %s: streamed stop not used (%s); using stopJ", self.host, exc)
+            self._try_safe_stop()
 
     def _safe_stop(self) -> None:
         try:
@@ -211,11 +252,18 @@ class URRobot(Robot):
         finally:
             self.rtde_c.stopJ(2.0)
 
+    def _try_safe_stop(self) -> None:
+        """The controller's stop, where the controller can still be told anything."""
+        try:
+            self._safe_stop()
+        except Exception as exc:
+            log.error("UR %s: stop command failed (%s)", self.host, exc)
+
     def execute(
         self, traj: JointTrajectory, name: str = "move", stop_at_force: float | None = None
     ) -> _StreamJob:
-        # checked again as sent: a force-guarded move may be planned into contact
-        self.planner.check(traj, into_contact=stop_at_force is not None)
+        into_contact = stop_at_force is not None  # a guarded move may be planned into contact
+        self.gate.check_trajectory(traj, into_contact)
         self.ensure_connected()
         faults = self.faults()
         if faults:
@@ -225,15 +273,24 @@ class URRobot(Robot):
         if gap > 0.01:
             raise JobFailed(f"{name}: trajectory starts {gap:.3f} rad from the arm's joints")
         resampled = self._resample(traj)
-        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled, name, stop_at_force))
+        self.gate.check_trajectory(resampled, into_contact)  # checked as it will be sent
+        self.servo_error = None
+        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled.q, name, stop_at_force))
         with self._lock:
             self._streaming = job
         return job
 
-    def _resample(self, traj: JointTrajectory) -> np.ndarray:
+    def _resample(self, traj: JointTrajectory) -> JointTrajectory:
+        """The trajectory at the controller's period, linear between its samples."""
         n = max(2, int(np.ceil(traj.duration / self.dt)) + 1)
         times = np.linspace(0.0, traj.duration, n)
-        return np.stack([traj.at(float(t))[0] for t in times])
+        src = np.clip(traj.t, 0.0, traj.duration)
+        q, qd, qdd = (
+            np.stack([np.interp(times, src, arr[:, j]) for j in range(6)], axis=1)
+            for arr in (traj.q, traj.qd, traj.qdd)
+        )
+        qd[-1] = qdd[-1] = 0.0
+        return JointTrajectory(times, q, qd, qdd, traj.kind)
 
     def stop(self) -> None:
         self.end_servo()
@@ -246,7 +303,15 @@ class URRobot(Robot):
             self._safe_stop()
 
     def servo(self, q_target: np.ndarray) -> None:
-        self._servo_target = np.asarray(q_target, float)
+        if self.servo_error is not None:
+            error, self.servo_error = self.servo_error, None
+            raise error
+        try:
+            target = self.gate.check_target(q_target)
+        except SafetyViolation:
+            self.end_servo()
+            raise
+        self._servo_target = target
         if self._servo_thread is None or not self._servo_thread.is_alive():
             self._servo_stop.clear()
             self._servo_thread = threading.Thread(
@@ -255,18 +320,46 @@ class URRobot(Robot):
             self._servo_thread.start()
 
     def _servo_loop(self) -> None:
+        """Follow the servo target at the controller's rate until told to stop, each
+        sample passed by the gate; a refused sample, a fault or a lost link stops the
+        arm and ends the session with ``servo_error`` set."""
         c = self.rtde_c
-        c.setWatchdog(self.watchdog_hz)
-        otg = OnlineServo(self.planner, np.asarray(self.rtde_r.getActualQ(), float), dt=self.dt)
-        while not self._servo_stop.is_set():
-            t_start = c.initPeriod()
-            q, _, _ = otg.step(self._servo_target)
-            c.servoJ(list(map(float, q)), 0.0, 0.0, self.dt, self.lookahead_s, self.gain)
-            c.kickWatchdog()
-            if self.rtde_r.isProtectiveStopped() or self.rtde_r.isEmergencyStopped():
-                self._safe_stop()
-                return
-            c.waitPeriod(t_start)
+        try:
+            c.setWatchdog(self.watchdog_hz)
+            q_sent = np.asarray(self.rtde_r.getActualQ(), float)
+            otg = OnlineServo(self.planner, q_sent, dt=self.dt)
+            otg.reset(q_sent, np.asarray(self.rtde_r.getActualQd(), float))
+            cycle = 0
+            while not self._servo_stop.is_set():
+                t_start = c.initPeriod()
+                q, qd, qdd = otg.step(self._servo_target)
+                self.gate.check_servo_step(q_sent, q, qd, qdd, self.dt, cycle * self.dt)
+                self._send(q, "servo")
+                q_sent = q
+                cycle += 1
+                if (
+                    self.rtde_r.isProtectiveStopped()
+                    or self.rtde_r.isEmergencyStopped()
+                    or (cycle % 10 == 0 and self.faults())
+                ):
+                    self._try_safe_stop()
+                    self.servo_error = DriverError(f"servo stopped: {self._fault_text()}")
+                    return
+                c.waitPeriod(t_start)
+        except SafetyViolation as exc:
+            self._try_safe_stop()
+            self.servo_error = exc
+            return
+        except JobFailed as exc:
+            self._try_safe_stop()
+            self.servo_error = DriverError(str(exc))
+            return
+        except Exception as exc:  # the link dropped, the controller refused
+            self._try_safe_stop()
+            self.servo_error = DriverError(
+                f"servo stopped: UR {self.host}: {type(exc).__name__}: {exc}"
+            )
+            return
         self._decelerate_and_stop()
 
     def end_servo(self) -> None:

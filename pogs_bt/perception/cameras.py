@@ -5,6 +5,12 @@ A camera has pinhole intrinsics, a stereo baseline, a pose ``T_world_camera``
 and ``read()``, which returns the newest timestamped stereo frame. A ZED (pyzed:
 ``grab`` + ``retrieve_image(LEFT/RIGHT)``, calibration parameters) and a pair of
 OpenCV cameras (two ``VideoCapture``s and a stereo calibration) both fit it.
+
+Frames are *latest-only*: ``read()`` hands out the newest frame the camera has, and
+two reads within one frame period give the same frame (the same object, the same
+``t``). A consumer that needs a new frame compares ``frame.t`` with the last one it
+used; one that needs a recent frame checks its age (:mod:`pogs_bt.perception.frame_checks`).
+A camera that stops delivering is a :class:`CameraFault`, never a silently old frame.
 """
 
 from __future__ import annotations
@@ -13,6 +19,23 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from pogs_bt.errors import DriverError
+
+
+class CameraFault(DriverError):
+    """A camera gives no usable frame: none within its timeout (stopped, unplugged,
+    frozen), or one a consumer refuses (too old, black, saturated).
+
+    ``camera`` names it, ``why`` says what is wrong, ``kind`` is a short tag for counts
+    and events (``no_frame`` here; subclasses in :mod:`pogs_bt.perception.frame_checks`
+    add ``stale``, ``black`` and ``saturated``). A :class:`~pogs_bt.errors.DriverError`:
+    it names the device and what to check, and reaches a user without a traceback.
+    """
+
+    def __init__(self, camera: str, why: str, kind: str = "no_frame") -> None:
+        self.camera, self.why, self.kind = camera, why, kind
+        super().__init__(f"camera '{camera}': {why}")
 
 
 @dataclass(frozen=True)
@@ -36,7 +59,8 @@ class Intrinsics:
 
 @dataclass
 class StereoFrame:
-    """One stereo capture. Images are uint8 HxWx3 RGB, depth float32 metres (0 = no depth)."""
+    """One stereo capture at ``t`` (s on the run's clock). Images are uint8 HxWx3 RGB,
+    depth float32 metres (0 = no depth)."""
 
     t: float
     left: np.ndarray
@@ -74,15 +98,31 @@ def look_at(
 
 
 class Camera(ABC):
+    """A stereo camera on the run's clock (seconds); see the module docstring for
+    the latest-only frame semantics."""
+
     name: str
     intrinsics: Intrinsics
     baseline: float
     fps: float
+    timeout_s: float = 1.0  # read()'s default: the oldest newest-frame it hands out, s
 
     @abstractmethod
     def T_world_camera(self) -> np.ndarray:
         """The left camera's pose now (a wrist camera moves with the arm)."""
 
     @abstractmethod
-    def read(self) -> StereoFrame:
-        """The newest frame; a frame is never returned twice as new (stale frames dropped)."""
+    def read(self, timeout_s: float | None = None) -> StereoFrame:
+        """The newest frame, provided it is at most ``timeout_s`` old (default
+        :attr:`timeout_s`); else :class:`CameraFault`, also before the first frame.
+
+        Latest-only: a second read within one frame period returns the same frame
+        with the same ``t``; older frames are dropped, never queued. A real driver's
+        grab thread keeps the newest frame and ``read`` may wait for one, never past
+        ``timeout_s`` after the newest; a simulated camera never waits (simulated time
+        stands still while it is read)."""
+
+    @abstractmethod
+    def newest_t(self) -> float | None:
+        """The capture time (s, run clock) of the newest frame, None before the first;
+        at once and without producing an image, for health checks on every tick."""

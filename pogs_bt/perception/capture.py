@@ -19,7 +19,8 @@ import numpy as np
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob, ThreadJob
 from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import PlanningError
-from pogs_bt.perception.cameras import StereoFrame
+from pogs_bt.perception.cameras import CameraFault, StereoFrame
+from pogs_bt.perception.frame_checks import check_image
 from pogs_bt.perception.fusion import FusionSettings, fuse
 from pogs_bt.perception.masks import MaskSource, TabletopMasks
 from pogs_bt.perception.scan_plan import ScanPlan, plan_scan
@@ -71,6 +72,16 @@ def self_pixels(frame: StereoFrame) -> np.ndarray | None:
 
             return cv2.dilate(robot.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     return None
+
+
+def capture(camera: Any, max_age_s: float | None = None) -> StereoFrame:
+    """The camera's newest frame for the dataset: at most ``max_age_s`` old (s; default
+    the camera's timeout) and neither black nor saturated, else a JobFailed naming the
+    camera (a stale or blind view would poison the scene model)."""
+    try:
+        return check_image(camera.read(max_age_s))
+    except CameraFault as exc:
+        raise JobFailed(str(exc)) from None
 
 
 class ScanJob(SteppedJob):
@@ -163,7 +174,9 @@ class ScanJob(SteppedJob):
                 cam = self.cameras["wrist"]
                 q = self.robot.state().q
                 T = self.robot.kin.fk_camera(q)  # the pose from kinematics, not from the sim
-                self._start(ThreadJob("capture", lambda ctx: (cam.read(), T)))
+                # a frame from before the arm came to rest would get this view's pose
+                age = self.s.settle_s + 1.0 / cam.fps
+                self._start(ThreadJob("capture", lambda ctx: (capture(cam, age), T)))
             if self._sub_state(now) is not JobState.SUCCEEDED:
                 return False
             frame, T = self.sub.result
@@ -178,7 +191,7 @@ class ScanJob(SteppedJob):
             if self.sub is None:
                 cam = self.cameras["static"]
                 self._start(
-                    ThreadJob("capture static", lambda ctx: (cam.read(), cam.T_world_camera()))
+                    ThreadJob("capture static", lambda ctx: (capture(cam), cam.T_world_camera()))
                 )
             if self._sub_state(now) is not JobState.SUCCEEDED:
                 return False

@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pogs_bt.motion.kinematics import URKinematics, invert
-from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_trajectory
-from pogs_bt.motion.trajectory import JointTrajectory
+from pogs_bt.motion.safety import SafetyLimits, SafetyViolation, check_pose
 from pogs_bt.perception.cameras import look_at
 
 
@@ -62,13 +61,9 @@ def hemisphere_eyes(
 def static_problem(
     kin: URKinematics, q: np.ndarray, limits: SafetyLimits, half_width: float
 ) -> str:
-    """Why the arm may not stand at ``q`` (the safety check of a motionless trajectory),
-    or '' where it may."""
-    traj = JointTrajectory(
-        np.array([0.0, 0.01]), np.stack([q, q]), np.zeros((2, 6)), np.zeros((2, 6))
-    )
+    """Why the arm may not stand at ``q`` (:func:`check_pose`), or '' where it may."""
     try:
-        check_trajectory(traj, kin, limits, half_width)
+        check_pose(q, kin, limits, half_width)
     except SafetyViolation as exc:
         return exc.limit
     return ""

@@ -7,6 +7,7 @@ and for the simulated detector, kept apart under ``truth``/``extras``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal
@@ -15,13 +16,16 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pogs_bt.clock import Clock, SimClock
+from pogs_bt.mission.sections import register_check
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import SimGripper
 from pogs_bt.motion.robot import SimRobot
 from pogs_bt.motion.robot_shape import robot_parts
-from pogs_bt.perception.cameras import Camera, Intrinsics, StereoFrame, look_at
+from pogs_bt.paths import PathPolicy, PathRefused
+from pogs_bt.perception.cameras import Camera, CameraFault, Intrinsics, StereoFrame, look_at
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim import physics
+from pogs_bt.sim.faults import CameraFaults, Fault
 from pogs_bt.sim.human import HumanScript
 from pogs_bt.sim.render import ROBOT_ID, Geometry, Renderer, SensorModel
 from pogs_bt.sim.scene import (
@@ -35,7 +39,11 @@ from pogs_bt.world import WorldBackend, register_backend
 
 
 class SimSettings(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """The ``world:`` section of a simulated mission. Injected camera faults live here,
+    not in the scene: they belong to one run, the scene to many (see
+    :mod:`pogs_bt.sim.faults`)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     scene: str = Field("jigsaw_shelf", description="Built-in scene name or a scene YAML file.")
     depth: Literal["stereo", "sensor", "none"] = Field(
@@ -47,10 +55,21 @@ class SimSettings(BaseModel):
     resolution_scale: float = Field(1.0, gt=0, le=2, description="Scale every camera's resolution.")
     friction: float = Field(0.5, gt=0, description="Finger-object friction coefficient.")
     show_robot: bool = Field(True, description="Render the arm and gripper (they occlude).")
+    faults: list[Fault] = Field(
+        default_factory=list,
+        description="Camera faults to inject (drop, freeze, black, saturated, hide_marker), "
+        "each naming its camera and a window: see pogs_bt.sim.faults.",
+    )
 
 
 class SimCamera(Camera):
-    """A simulated stereo camera: static on a stand, or on the wrist (moves with the arm)."""
+    """A simulated stereo camera: static on a stand, or on the wrist (moves with the arm).
+
+    Frame ``i`` is captured at ``i / fps`` s of simulated time, unless an injected fault
+    (:mod:`pogs_bt.sim.faults`) drops it or freezes the camera. A frame is rendered
+    when first read, from the world as it is then, and kept: reads until the next
+    frame arrives return that same frame (latest-only, see :class:`Camera`).
+    """
 
     def __init__(self, name: str, spec: CameraSpec, world: SimWorld, scale: float) -> None:
         self.name = name
@@ -61,6 +80,7 @@ class SimCamera(Camera):
         )
         self.baseline = spec.baseline
         self.fps = spec.fps
+        self.timeout_s = spec.timeout_s
         self._cache: tuple[int, StereoFrame] | None = None
         min_depth = 0.15 if spec.mount == "wrist" else 0.35
         self._stereo = SGBMStereo(
@@ -89,9 +109,28 @@ class SimCamera(Camera):
         m = margin * K.width
         return (m + r_px <= u <= K.width - m - r_px) and (m + r_px <= v <= K.height - m - r_px)
 
-    def read(self) -> StereoFrame:
-        """The frame of the current frame period; rendering costs no simulated time."""
+    def _newest_index(self) -> int | None:
         index = math.floor(self.world.clock.now() * self.fps + 1e-9)
+        return self.world.faults.newest_delivered(self.name, index, self.fps)
+
+    def newest_t(self) -> float | None:
+        index = self._newest_index()
+        return None if index is None else index / self.fps
+
+    def read(self, timeout_s: float | None = None) -> StereoFrame:
+        """The newest frame that arrived, at most ``timeout_s`` old (default
+        :attr:`timeout_s`), else :class:`CameraFault`; rendering costs no simulated time."""
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        index = self._newest_index()
+        if index is None:
+            raise CameraFault(self.name, "no frame yet; is the camera streaming?")
+        age = self.world.clock.now() - index / self.fps
+        if age > timeout:
+            raise CameraFault(
+                self.name,
+                f"no new frame for {age:.2f} s (timeout {timeout:.2f} s); "
+                "check that it is connected and streaming",
+            )
         if self._cache is not None and self._cache[0] == index:
             return self._cache[1]
         frame = self.world.render_frame(self, index / self.fps)
@@ -126,6 +165,7 @@ class SimWorld:
         clock: Clock,
         settings: SimSettings | None = None,
         seed: int = 0,
+        paths: PathPolicy | None = None,
     ) -> None:
         if not isinstance(clock, SimClock):
             raise ValueError("the sim world needs the simulated clock (world.clock: auto or sim)")
@@ -144,9 +184,9 @@ class SimWorld:
         self.gripper = SimGripper(
             clock, robot_settings.gripper.stroke, robot_settings.gripper.speed
         )
-        self.spec, path = load_scene(self.settings.scene)
+        self.spec, path = load_scene(self.settings.scene, paths)
         self.scene_name = self.spec.scene
-        self.objects: list[SimObject] = build_objects(self.spec, path.parent)
+        self.objects: list[SimObject] = build_objects(self.spec, path.parent, paths)
         t = self.spec.table
         self.table_z = t.height
         self.table_bounds = (
@@ -160,6 +200,8 @@ class SimWorld:
             name: SimCamera(name, spec, self, self.settings.resolution_scale)
             for name, spec in self.spec.cameras.items()
         }
+        self.faults = CameraFaults(self.settings.faults, seed)
+        self.faults.check_cameras(list(self.cameras), self.scene_name)
         self.human = HumanScript(np.random.default_rng(seed + 1000))
         self.truth = GroundTruth(self)
         self.held: SimObject | None = None
@@ -366,18 +408,27 @@ class SimWorld:
         return self.human.move(obj, goal, self.clock.now(), lift=0.0 if tier >= 2 else 0.02)
 
     # --- rendering -----------------------------------------------------------------------
-    def geometry(self) -> Geometry:
+    def geometry(self, hide_markers: bool = False) -> Geometry:
+        """The world's triangles now; ``hide_markers``: ArUco markers drawn covered
+        (the platform's plain top), for a camera a fault hides them from."""
         g = Geometry()
         g.set_table(self.table_z, self.table_bounds)
         for obj in self.objects:
-            g.add(obj.world_vertices(), obj.mesh.faces, obj.instance_id, obj.mesh, obj.T_world_obj)
+            mesh = obj.mesh
+            if hide_markers and mesh.top_image is not None:
+                mesh = dataclasses.replace(mesh, top_image=None)
+            g.add(obj.world_vertices(), mesh.faces, obj.instance_id, mesh, obj.T_world_obj)
         if self.settings.show_robot:
             for v, f in robot_parts(self.robot.kin, self.robot.q, self.gripper.width()):
                 g.add(v, f, ROBOT_ID)
         return g
 
     def render_frame(self, camera: SimCamera, t: float) -> StereoFrame:
-        g = self.geometry()
+        """The frame ``camera`` captures at ``t`` (s), with the faults injected then."""
+        exposure = self.faults.exposure(camera.name, t)
+        if exposure is not None:
+            return self._bad_exposure_frame(camera, t, exposure)
+        g = self.geometry(hide_markers=self.faults.hides_marker(camera.name, t))
         T_left = camera.T_world_camera()
         T_right = T_left.copy()
         T_right[:3, 3] += T_left[:3, 0] * camera.baseline
@@ -419,6 +470,31 @@ class SimWorld:
             },
         )
 
+    def _bad_exposure_frame(self, camera: SimCamera, t: float, kind: str) -> StereoFrame:
+        """A black (no light) or saturated (far past full scale) frame through the sensor
+        model: nothing is seen, so there is no depth, no instance and no true depth."""
+        K = camera.intrinsics
+        level = 0.0 if kind == "black" else 1000.0
+        rgb = np.full((K.height, K.width, 3), level, np.float32)
+        zeros = np.zeros((K.height, K.width), np.float32)
+        return StereoFrame(
+            t=t,
+            left=self.sensor.apply(rgb),
+            right=self.sensor.apply(rgb),
+            intrinsics=K,
+            baseline=camera.baseline,
+            T_world_camera=camera.T_world_camera(),
+            depth=None if self.settings.depth == "none" else zeros.copy(),
+            camera=camera.name,
+            extras={
+                "true_depth": zeros,
+                "instance": np.full((K.height, K.width), -1, np.int32),
+                "labels": {o.instance_id: o.label for o in self.objects},
+                "T_world_obj": self.truth.object_poses(),
+                "fault": kind,
+            },
+        )
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
@@ -429,7 +505,29 @@ def _make(settings: SimSettings, mission: Any, clock: Clock) -> SimWorld:
     robot = mission.section("robot") if mission is not None else None
     world_settings = mission.section("world") if mission is not None else None
     seed = world_settings.seed if world_settings is not None else 0
-    return SimWorld(robot or RobotSettings(), clock, settings, seed)
+    paths = None
+    if mission is not None:
+        paths = PathPolicy(mission.file, trusted=getattr(mission, "trust_paths", False))
+    return SimWorld(robot or RobotSettings(), clock, settings, seed, paths)
 
 
-register_backend(WorldBackend("sim", SimSettings, _make, "The built-in simulator (CPU)."))
+def scene_check(settings: dict[str, BaseModel], paths: PathPolicy) -> list[tuple[str, str]]:
+    """At validation: a simulated mission's scene exists, parses and lies inside the
+    mission's folders (its meshes are read when the world is made)."""
+    world = settings["world"]
+    if getattr(world, "backend", None) != "sim":
+        return []
+    scene = world.settings.scene  # type: ignore[attr-defined]
+    try:
+        load_scene(scene, paths)
+    except (FileNotFoundError, PathRefused) as exc:
+        return [("world.scene", str(exc).strip("'\""))]
+    return []
+
+
+register_check(scene_check)
+
+
+register_backend(
+    WorldBackend("sim", SimSettings, _make, "The built-in simulator (CPU).", clocks=("auto", "sim"))
+)

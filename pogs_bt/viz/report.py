@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from pogs_bt.errors import PogsError
+
 TIMELINE_EVENTS = {
     "job_failed": "failed",
     "motion_rejected": "motion rejected",
@@ -50,12 +52,15 @@ def summarise(metrics: dict[str, Any]) -> dict[str, Any]:
     if placements or grasps:
         oks = [p["ok"] for p in placements]
         streaks = _streaks(oks)
-        tracked = np.array([p["tracked_error_m"] for p in placements]) * 100
-        true = np.array([p["true_error_m"] for p in placements if "true_error_m" in p]) * 100
+        tracked = np.array([p["tracked_error_m"] for p in placements], dtype=float) * 100
+        true = (
+            np.array([p["true_error_m"] for p in placements if "true_error_m" in p], dtype=float)
+            * 100
+        )
         on_target = [
             p["true_error_on_target_m"] for p in placements if "true_error_on_target_m" in p
         ]
-        on_target = np.array(on_target) * 100
+        on_target = np.array(on_target, dtype=float) * 100
         # in simulation, the same streaks judged on where the object truly is on the true
         # target: a placement verify passed on a wrong belief does not count
         judged = [p for p in placements if "true_error_on_target_m" in p]
@@ -111,8 +116,13 @@ def report_text(run_dir: str | Path) -> str:
     run_dir = Path(run_dir)
     path = run_dir / "metrics.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} is not a finished run (no metrics.json)")
-    metrics = json.loads(path.read_text(encoding="utf-8"))
+        raise PogsError(f"{run_dir} is not a pogs-bt run directory (no metrics.json)")
+    try:
+        metrics = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PogsError(f"{path} cannot be read as a run's metrics ({exc})") from None
+    if not isinstance(metrics, dict):
+        raise PogsError(f"{path} is not a run's metrics (not a JSON object)")
     s = summarise(metrics)
     lines = [
         f"{metrics.get('mission')}: {metrics.get('outcome')} - {metrics.get('message')}",

@@ -10,6 +10,14 @@ stale frames are dropped, never queued.
 Per object it publishes ``/tracking/<name>``: pose, xyz, yaw, time, confidence, state.
 Lost objects are searched for on the service's own (``auto_relocalize``); the tree can
 also ask (:meth:`request_relocalize`, the ``relocalize`` behaviour).
+
+Only a new, fresh, usable frame is fitted. A step fits nothing, and counts why in
+``skipped``, when the frame is no newer than the last one fitted (``not_new``: the
+camera had nothing new), when no frame came within ``camera_timeout_s`` (``no_frame``),
+when it is older than ``max_frame_age_s`` (``stale``), black or saturated. A fault stays
+in ``camera_fault`` until a good frame is fitted, and every verdict goes to
+``on_camera``: the tree's ``tracking_ok`` and ``camera_ok`` fail meanwhile, and the
+estimates keep their old time.
 """
 
 from __future__ import annotations
@@ -20,9 +28,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pogs_bt.jobs import JobContext, ThreadJob
+from pogs_bt.perception.cameras import CameraFault
+from pogs_bt.perception.frame_checks import ImageQuality, check_fresh, check_image
 from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Tracker, TrackerConfig
 
 Publish = Callable[[str, dict[str, Any]], None]
+# (camera, the fault, or None for a good frame), on the tick thread
+CameraReport = Callable[[str, CameraFault | None], None]
 
 
 @dataclass
@@ -40,10 +52,13 @@ class TrackingRecord:
 
 @dataclass
 class ServiceSettings:
-    rate_hz: float = 5.0
+    rate_hz: float = 5.0  # tracking steps per second, on the run's clock
     camera: str = "static"
     auto_relocalize: bool = True
     relocalize_every_s: float = 1.0  # at most this often per lost object, on its own
+    max_frame_age_s: float = 0.5  # a frame older than this when read is not fitted, s
+    camera_timeout_s: float = 1.0  # no frame for this long: the camera is at fault, s
+    quality: ImageQuality = field(default_factory=ImageQuality)  # black/saturated frames
 
 
 @dataclass
@@ -75,6 +90,11 @@ class TrackingService:
     hint: Callable[[], dict[str, Any]] | None = None
     # pixels of a frame that show no object (the robot itself), or None
     exclude: Callable[[Any], Any] | None = None
+    # frames not fitted, by why: not_new, no_frame, stale, black, saturated
+    skipped: dict[str, int] = field(default_factory=dict)
+    camera_fault: str = ""  # why the last frame was skipped ('' once one is fitted)
+    on_camera: CameraReport | None = None  # told each verdict on a tracking camera's frame
+    _last_frame_t: float | None = None
 
     # --- control from the tree --------------------------------------------------------
     @property
@@ -150,6 +170,7 @@ class TrackingService:
             reloc, view = self._reloc_request, self._reloc_view
             refine = self._reloc_refine
             self._reloc_request, self._reloc_view, self._reloc_refine = None, None, False
+        asked = reloc is not None  # the tree's request: kept for the next frame if skipped
         if reloc is None and self.settings.auto_relocalize and self.started:
             lost = [
                 t.name
@@ -160,9 +181,26 @@ class TrackingService:
             reloc = set(lost) if lost else None
         for n in reloc or ():
             self._last_reloc[n] = now
-        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc, view, refine))
+        self.job = ThreadJob("track", lambda ctx: self._step(ctx, reloc, view, refine, asked))
         self.track_jobs.add(self.job)
         self.job.start()
+
+    def _skip(
+        self,
+        kind: str,
+        fault: CameraFault | None,
+        asked: bool,
+        reloc: set[str] | None,
+        view: Callable[[], Any] | None,
+        refine: bool,
+    ) -> dict[str, Any]:
+        """A step that fits nothing; the tree's search request waits for the next one."""
+        if asked:
+            with self._lock:
+                if self._reloc_request is None:
+                    self._reloc_request, self._reloc_view = reloc, view
+                    self._reloc_refine = refine
+        return {"t": self.clock.now(), "skipped": kind, "fault": fault}
 
     def _step(
         self,
@@ -170,11 +208,21 @@ class TrackingService:
         reloc: set[str] | None,
         view: Callable[[], Any] | None = None,
         refine: bool = False,
+        asked: bool = False,
     ) -> dict[str, Any]:
         import time
 
         t0 = time.perf_counter()
-        frame = self.camera.read()
+        s = self.settings
+        try:
+            frame = self.camera.read(s.camera_timeout_s)
+            check_fresh(frame, self.clock.now(), s.max_frame_age_s, "tracking")
+            if self._last_frame_t is not None and frame.t <= self._last_frame_t:
+                return self._skip("not_new", None, asked, reloc, view, refine)
+            self._last_frame_t = frame.t
+            check_image(frame, s.quality)
+        except CameraFault as exc:
+            return self._skip(exc.kind, exc, asked, reloc, view, refine)
         depth = frame.depth
         if depth is None:
             raise RuntimeError(f"camera {frame.camera} gives no depth; tracking needs depth")
@@ -196,14 +244,20 @@ class TrackingService:
                     reloc = (reloc or set()) | {name}
             self.tracker.step(obs, self.hint() if self.hint is not None else None)
             if reloc and view is not None:
-                other = view()
-                if other.depth is None:
-                    raise RuntimeError(f"camera {other.camera} gives no depth; search needs it")
-                ex = self.exclude(other) if self.exclude is not None else None
-                seen = self.tracker.observe(other, other.depth, t=obs.t, exclude=ex)
-                search = self.tracker.refine if refine else self.tracker.relocalize
-                out["relocalized"] = search(seen, sorted(reloc))
-                out["relocalized_in"] = other.camera
+                try:
+                    other = check_image(view(), s.quality)
+                except CameraFault as exc:  # nothing to search in: found nowhere there
+                    out["relocalized"] = {n: False for n in sorted(reloc)}
+                    out["relocalized_in"] = exc.camera
+                    out["view_fault"] = exc
+                else:
+                    if other.depth is None:
+                        raise RuntimeError(f"camera {other.camera} gives no depth; search needs it")
+                    ex = self.exclude(other) if self.exclude is not None else None
+                    seen = self.tracker.observe(other, other.depth, t=obs.t, exclude=ex)
+                    search = self.tracker.refine if refine else self.tracker.relocalize
+                    out["relocalized"] = search(seen, sorted(reloc))
+                    out["relocalized_in"] = other.camera
             elif reloc:
                 out["relocalized"] = self.tracker.relocalize(obs, sorted(reloc))
         out["seconds"] = time.perf_counter() - t0
@@ -215,6 +269,19 @@ class TrackingService:
         res = job.result
         if res is None:
             return
+        if "skipped" in res:
+            kind, fault = res["skipped"], res["fault"]
+            self.skipped[kind] = self.skipped.get(kind, 0) + 1
+            if fault is not None:
+                self.camera_fault = str(fault)
+                if self.on_camera is not None:
+                    self.on_camera(self.settings.camera, fault)
+            return
+        self.camera_fault = ""
+        if self.on_camera is not None:
+            self.on_camera(self.settings.camera, None)
+            if "view_fault" in res:
+                self.on_camera(res["relocalized_in"], res["view_fault"])
         self.step_seconds.append(res["seconds"])
         if "relocalized" in res:
             self.reloc_results.append({"t": res["t"], **res["relocalized"]})
