@@ -101,11 +101,10 @@ class RunRecorder:
     Made before the world (it records the mission and the tree at once), attached to
     the runtime once there is one, then called after every tick."""
 
-    snapshot_period_s = 5.0  # wall seconds between refreshes of metrics.json and node_stats.json
-
-    def __init__(self, run_dir: Path, mission: Mission) -> None:
+    def __init__(self, run_dir: Path, mission: Mission, snapshot_s: float = 5.0) -> None:
         self.run_dir = run_dir
         self.mission = mission
+        self.snapshot_s = snapshot_s  # wall s between refreshes of metrics and node stats
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / MISSION_FILE).write_text(
             yaml.safe_dump(_yaml_safe(mission.resolved), sort_keys=False, allow_unicode=True),
@@ -141,7 +140,7 @@ class RunRecorder:
             if changes:
                 self._ticks.flush()
         now = time.monotonic()
-        if now - self._last_snapshot >= self.snapshot_period_s:
+        if now - self._last_snapshot >= self.snapshot_s:
             self._last_snapshot = now
             self.snapshot(executive)
 

@@ -77,7 +77,8 @@ def prepare(
 
     The mission and its tree are recorded first, so a start-up that fails or is
     interrupted (:class:`Interrupted`) still leaves a run directory that says so."""
-    recorder = RunRecorder(run_dir, mission) if run_dir is not None else None
+    settings: ExecutiveSettings = mission.section("executive")
+    recorder = RunRecorder(run_dir, mission, settings.snapshot_s) if run_dir is not None else None
     world = None
     try:
         world_settings = mission.section("world")
@@ -90,7 +91,6 @@ def prepare(
         for key, value in mission.blackboard.items():
             blackboard.write(blackboard.ROOT_SCOPE.resolve(str(key)), value)
         root = build(mission)
-        settings: ExecutiveSettings = mission.section("executive")
         executive = Executive(
             root=root,
             runtime=runtime,

@@ -11,7 +11,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from pogs_bt.clock import Clock, SimClock, WallClock
 from pogs_bt.errors import did_you_mean
@@ -72,10 +73,20 @@ class WorldSettings(BaseModel):
                 f"unknown world backend '{self.backend}'; "
                 + did_you_mean(self.backend, backend_names())
             )
-        if self.clock not in found.clocks:
-            raise ValueError(
-                f"world.clock {self.clock} does not suit world.backend {self.backend}: "
-                f"use {' or '.join(found.clocks)}"
+        if self.clock not in found.clocks:  # located at the clock, which may be a --set
+            raise ValidationError.from_exception_data(
+                "WorldSettings",
+                [
+                    InitErrorDetails(
+                        type=PydanticCustomError(
+                            "clock",
+                            "does not suit world.backend {backend}: use {use}",
+                            {"backend": self.backend, "use": " or ".join(found.clocks)},
+                        ),
+                        loc=("clock",),
+                        input=self.clock,
+                    )
+                ],
             )
         extra = dict(self.model_extra or {})
         self.__dict__["backend_settings"] = found.settings.model_validate(extra)

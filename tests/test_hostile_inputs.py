@@ -385,7 +385,7 @@ def test_hostile_input(case_id: str, tmp_path: Path, preloaded: None) -> None:
     new_watched = [p for p in _watched(case, sandbox) if p not in watched]
     escaped = sorted(set(escaped) | {f"+{p}" for p in new_watched})
     failures = _judge(case, res, escaped, tmp_path)
-    if case.expect_run_dir and res["exit"] == 0:
+    if case.expect_run_dir and res["exit"] == 0 and case.argv[0] == "run":
         records = list((sandbox / "runs").glob("*/mission.resolved.yaml"))
         if len(records) != 1:
             failures.append(f"records: no run directory with records under runs/ ({records})")

@@ -60,6 +60,7 @@ PACKAGE_TREES = Path(__file__).resolve().parent.parent / "trees"
 _PARAM_WHOLE = re.compile(r"^\$\{\s*([A-Za-z_]\w*)\s*\}$")
 _PARAM_PART = re.compile(r"\$\{\s*([A-Za-z_]\w*)\s*\}")
 _KEY_NAME = re.compile(KEY_PATTERN)
+_SETTING_NAME = re.compile(r"[A-Za-z_][\w-]*")
 _MODULE_NAME = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*")
 _CONTROL_CHARS = re.compile(r"[\x00-\x1f\x7f]")
 CORE_KEYS = ("mission", "description", "params", "blackboard", "plugins", "tree")
@@ -217,9 +218,9 @@ def _load(
     doc = raw
     for text in overrides:
         _apply_override(text, doc, params, bb_values, ctx, known_sections)
-    for loc, value in non_finite_numbers(doc, file_loc):
+    for loc, where, value in non_finite_numbers(doc, file_loc):
         ctx.problem(
-            f"{value} is not a finite number: a mission holds no NaN or infinity",
+            f"{where}: {value} is not a finite number (a mission holds no NaN or infinity)",
             loc,
             hint="write the number itself (a limit of NaN would pass every check)",
         )
@@ -370,20 +371,29 @@ def _apply_override(
         bb_values[key] = value
     elif "." in key and key.split(".", 1)[0] in known_sections:
         section, *parts = key.split(".")
-        target = doc.setdefault(section, PosDict())
+        if not all(_SETTING_NAME.fullmatch(part) for part in parts):
+            ctx.problem(f"--set {key}: each part of a setting's name is a key name", where)
+            return
+        if section not in doc:
+            doc[section] = PosDict(loc=where)
+            doc.key_locs[section] = doc.value_locs[section] = where
+        target = doc[section]
         if not isinstance(target, PosDict):
             ctx.problem(f"--set {key}: section '{section}' is not a mapping", where)
             return
         for part in parts[:-1]:
             nxt = target.get(part)
             if nxt is None:
-                nxt = PosDict()
+                nxt = PosDict(loc=where)
                 target[part] = nxt
-            if not isinstance(nxt, dict):
+                target.key_locs[part] = target.value_locs[part] = where
+            if not isinstance(nxt, PosDict):
                 ctx.problem(f"--set {key}: '{part}' is not a mapping", where)
                 return
             target = nxt
         target[parts[-1]] = value
+        target.value_locs[parts[-1]] = where  # a problem with it is the --set's
+        target.key_locs.setdefault(parts[-1], where)
     else:
         ctx.problem(
             f"--set {key}: no mission parameter or blackboard value of that name",

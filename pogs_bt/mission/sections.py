@@ -87,6 +87,13 @@ class ExecutiveSettings(BaseModel):
     max_ticks: int | None = Field(
         None, ge=1, le=10**9, description="Fail the run after this many ticks."
     )
+    snapshot_s: float = Field(
+        5.0,
+        ge=0.1,
+        le=3600,
+        description="How often metrics.json and node_stats.json are refreshed while the run "
+        "goes, wall s (what a killed run keeps).",
+    )
     cancel_grace_s: float = Field(
         30.0,
         gt=0,

@@ -304,22 +304,22 @@ def plain(value: Any) -> Any:
     return value
 
 
-def non_finite_numbers(doc: Any, fallback: Loc) -> Iterator[tuple[Loc, float]]:
-    """Where a document holds NaN or an infinity (missions never need either, and a
-    NaN limit would pass every comparison)."""
-    stack: list[tuple[Any, Loc]] = [(doc, fallback)]
+def non_finite_numbers(doc: Any, fallback: Loc) -> Iterator[tuple[Loc, str, float]]:
+    """Where a document holds NaN or an infinity, as ``(location, dotted key, value)``
+    (missions never need either, and a NaN limit would pass every comparison)."""
+    stack: list[tuple[Any, Loc, str]] = [(doc, fallback, "")]
     while stack:
-        value, loc = stack.pop()
+        value, loc, where = stack.pop()
         if isinstance(value, float) and not math.isfinite(value):
-            yield loc, value
-        elif isinstance(value, PosDict):
-            stack.extend((v, value.value_loc(k)) for k, v in value.items())
-        elif isinstance(value, PosList):
-            stack.extend((v, value.item_loc(i)) for i, v in enumerate(value))
+            yield loc, where or "value", value
         elif isinstance(value, dict):
-            stack.extend((v, loc) for v in value.values())
+            for k, v in value.items():
+                here = value.value_loc(k) if isinstance(value, PosDict) else loc
+                stack.append((v, here, f"{where}.{k}" if where else str(k)))
         elif isinstance(value, list):
-            stack.extend((v, loc) for v in value)
+            for i, v in enumerate(value):
+                here = value.item_loc(i) if isinstance(value, PosList) else loc
+                stack.append((v, here, f"{where}[{i}]"))
 
 
 # --- pydantic errors -> located problems -----------------------------------------------

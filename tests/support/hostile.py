@@ -342,24 +342,33 @@ def _path_cases(cases: list[Case], sandbox: Path) -> None:
     tok = token(sandbox)
     empty = "world: {backend: empty}\ntree: succeed\n"
 
-    def name(id_: str, value: str, watch: list[str] | None = None) -> None:
+    def name(id_: str, value: str, watch: list[str] | None = None, printable: bool = False) -> None:
+        """A name that is printable text is fine (its run directory is named after a
+        slug of it, inside runs/); one with a NUL or 300 characters is refused."""
         text = f"mission: {value}\n" + empty
-        _validate_and_run(
-            cases,
-            id_,
-            "paths",
-            text,
-            needle="mission:",
-            must_say=["mission"],
-            must_not_exist=watch or [],
+        expect: dict[str, Any] = (
+            {"exit_codes": (0,), "located": None, "expect_run_dir": True}
+            if printable
+            else {"needle": "mission:", "must_say": ["mission"]}
         )
+        _validate_and_run(cases, id_, "paths", text, must_not_exist=watch or [], **expect)
 
-    name("name-dotdot", f"../../escape_{tok}", [str(sandbox.parent / f"escape_{tok}*")])
-    name("name-absolute", f"/tmp/pogs-hostile-{tok}-abs", [f"/tmp/pogs-hostile-{tok}-abs*"])
+    name(
+        "name-dotdot",
+        f"../../escape_{tok}",
+        [str(sandbox.parent / f"escape_{tok}*")],
+        printable=True,
+    )
+    name(
+        "name-absolute",
+        f"/tmp/pogs-hostile-{tok}-abs",
+        [f"/tmp/pogs-hostile-{tok}-abs*"],
+        printable=True,
+    )
     name("name-nul", '"bad\\0name"')
     name("name-300-chars", "n" * 300)
-    name("name-slashes", "a/b/c")
-    name("name-dot", "'.'")
+    name("name-slashes", "a/b/c", printable=True)
+    name("name-dot", "'.'", printable=True)
 
     # behaviours that write a folder: never outside the run directory
     sim = "mission: writer\nworld: {backend: sim}\n"

@@ -6,11 +6,12 @@ import time
 from pathlib import Path
 
 from py_trees.common import Status
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
 from pogs_bt.jobs import JobContext, ThreadJob
 from pogs_bt.plugins import behavior
+from pogs_bt.world import WorldBackend, register_backend
 
 
 @behavior
@@ -77,3 +78,34 @@ class TrainLike(JobBehaviour):
             return "model"
 
         return ThreadJob("train", work)
+
+
+class SlowStartSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    started: str = Field(description="File written when the world starts being set up.")
+    delay_s: float = Field(30.0, ge=0, description="How long setting it up takes, s.")
+
+
+class SlowStartWorld:
+    """A world that takes ``delay_s`` to set up (a camera that is slow to open)."""
+
+    def __init__(self, settings: SlowStartSettings, clock) -> None:
+        self.clock = clock
+        Path(settings.started).write_text(str(time.monotonic()))
+        deadline = time.monotonic() + settings.delay_s
+        while time.monotonic() < deadline:
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+register_backend(
+    WorldBackend(
+        "slow_start",
+        SlowStartSettings,
+        lambda settings, mission, clock: SlowStartWorld(settings, clock),
+        "Test only: a world slow to set up.",
+    )
+)
