@@ -74,45 +74,20 @@ class _Refused(yaml.MarkedYAMLError):
 _SCALAR_KEY = (str, int, float, bool, type(None))
 
 
-class _PosLoader(yaml.SafeLoader):
+class _PosConstructor:
+    """Constructors that keep positions and refuse duplicate and non-scalar keys."""
+
     file_name = "<string>"
     limits = InputLimits()
 
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
-        self._depth = 0
-        self._aliases = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            self._aliases += 1
-            if self._aliases > self.limits.max_aliases:
-                raise _Refused(
-                    f"more than {self.limits.max_aliases} alias uses (*name): refused "
-                    "(POGS_BT_MAX_ALIASES raises the bound)",
-                    self.peek_event().start_mark,
-                )
-            return super().compose_node(parent, index)
-        self._depth += 1
-        try:
-            if self._depth > self.limits.max_depth:
-                raise _Refused(
-                    f"nested more than {self.limits.max_depth} levels deep: refused "
-                    "(POGS_BT_MAX_DEPTH raises the bound)",
-                    self.peek_event().start_mark,
-                )
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> PosDict:
-        self.flatten_mapping(node)
+        self.flatten_mapping(node)  # type: ignore[attr-defined]
         result = PosDict()
         result.loc = _loc(self.file_name, node)
         result.key_locs = {}
         result.value_locs = {}
         for key_node, value_node in node.value:
-            key = self.construct_object(key_node, deep=True)
+            key = self.construct_object(key_node, deep=True)  # type: ignore[attr-defined]
             if not isinstance(key, _SCALAR_KEY):
                 raise yaml.constructor.ConstructorError(
                     None,
@@ -125,24 +100,107 @@ class _PosLoader(yaml.SafeLoader):
                 raise yaml.constructor.ConstructorError(
                     None, None, f"duplicate key {key!r}", key_node.start_mark
                 )
-            result[key] = self.construct_object(value_node, deep=True)
+            result[key] = self.construct_object(value_node, deep=True)  # type: ignore[attr-defined]
             result.key_locs[key] = _loc(self.file_name, key_node)
             result.value_locs[key] = _loc(self.file_name, value_node)
         return result
 
     def construct_sequence(self, node: yaml.SequenceNode, deep: bool = False) -> PosList:
-        result = PosList(self.construct_object(child, deep=True) for child in node.value)
+        result = PosList(
+            self.construct_object(child, deep=True)  # type: ignore[attr-defined]
+            for child in node.value
+        )
         result.loc = _loc(self.file_name, node)
         result.item_locs = [_loc(self.file_name, child) for child in node.value]
         return result
 
 
-_PosLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _PosLoader.construct_mapping
-)
-_PosLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _PosLoader.construct_sequence
-)
+def _too_deep(limits: InputLimits, mark: Any) -> _Refused:
+    return _Refused(
+        f"nested more than {limits.max_depth} levels deep: refused "
+        "(POGS_BT_MAX_DEPTH raises the bound)",
+        mark,
+    )
+
+
+def _too_many_aliases(limits: InputLimits, mark: Any) -> _Refused:
+    return _Refused(
+        f"more than {limits.max_aliases} alias uses (*name): refused "
+        "(POGS_BT_MAX_ALIASES raises the bound)",
+        mark,
+    )
+
+
+class _PosLoader(_PosConstructor, yaml.SafeLoader):
+    """The pure-Python loader: the bounds are checked while composing."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > self.limits.max_aliases:
+                raise _too_many_aliases(self.limits, self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        self._depth += 1
+        try:
+            if self._depth > self.limits.max_depth:
+                raise _too_deep(self.limits, self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+_FAST = bool(getattr(yaml, "__with_libyaml__", False))
+_C_LOADER = getattr(yaml, "CSafeLoader", None)
+
+if _FAST and _C_LOADER is not None:
+
+    class _CPosLoader(_PosConstructor, _C_LOADER):  # type: ignore[misc, valid-type]
+        """libyaml's parser and composer (many times faster): the bounds are checked on
+        its events first (:func:`_check_events`), so it never composes past them."""
+
+    _LOADERS: tuple[type, ...] = (_PosLoader, _CPosLoader)
+else:
+    _LOADERS = (_PosLoader,)
+for _cls in _LOADERS:
+    _cls.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _cls.construct_mapping)
+    _cls.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _cls.construct_sequence)
+
+
+def _check_events(text: str, limits: InputLimits) -> None:
+    """The nesting, alias and node bounds on libyaml's event stream (no recursion, nothing
+    built): a document past them is refused before it is composed."""
+    assert _C_LOADER is not None
+    parser = _C_LOADER(text)
+    depth = aliases = nodes = 0
+    try:
+        while parser.check_event():
+            event = parser.get_event()
+            if isinstance(event, yaml.MappingStartEvent | yaml.SequenceStartEvent):
+                depth += 1
+                nodes += 1
+                if depth > limits.max_depth:
+                    raise _too_deep(limits, event.start_mark)
+            elif isinstance(event, yaml.MappingEndEvent | yaml.SequenceEndEvent):
+                depth -= 1
+            elif isinstance(event, yaml.AliasEvent):
+                aliases += 1
+                if aliases > limits.max_aliases:
+                    raise _too_many_aliases(limits, event.start_mark)
+            elif isinstance(event, yaml.ScalarEvent):
+                nodes += 1
+            if nodes > limits.max_expanded_nodes:
+                raise _Refused(
+                    f"more than {limits.max_expanded_nodes} nodes: refused "
+                    "(POGS_BT_MAX_EXPANDED_NODES raises the bound)",
+                    event.start_mark,
+                )
+    finally:
+        parser.dispose()
 
 
 def _expanded_size_check(root: yaml.Node, limit: int) -> None:
@@ -200,14 +258,18 @@ def load_yaml_text(text: str, file_name: str, limits: InputLimits | None = None)
                 )
             ]
         )
-    loader = _PosLoader(text)
-    loader.file_name = file_name
-    loader.limits = limits or input_limits()
+    limits = limits or input_limits()
+    loader: Any = None
     try:
+        if len(_LOADERS) > 1:
+            _check_events(text, limits)
+        loader = _LOADERS[-1](text)
+        loader.file_name = file_name
+        loader.limits = limits
         node = loader.get_single_node()
         if node is None:
             return None
-        _expanded_size_check(node, loader.limits.max_expanded_nodes)
+        _expanded_size_check(node, limits.max_expanded_nodes)
         return loader.construct_document(node)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
@@ -220,7 +282,8 @@ def load_yaml_text(text: str, file_name: str, limits: InputLimits | None = None)
     except yaml.YAMLError as exc:
         raise MissionError([Problem(f"YAML error: {exc}", Loc(file_name))]) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def read_text_file(path: Path, limits: InputLimits | None = None, what: str = "file") -> str:
