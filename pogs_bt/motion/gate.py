@@ -123,12 +123,21 @@ class SafetyGate:
             raise SafetyViolation.non_finite("servo target", 0.0)
         return q
 
+    @property
+    def stop_deceleration(self) -> float:
+        """rad/s^2: the deceleration a stop is assumed (and, on the UR, asked) to brake at,
+        every joint: the least of the joints' acceleration limits."""
+        return float(np.min(self._a))
+
     def braking_distance(self, qd: np.ndarray) -> tuple[np.ndarray, float]:
-        """Per-joint displacement (rad, signed) and time (s) to brake from ``qd`` with the
-        acceleration and jerk limits, each joint on its own (as the stop brakes)."""
+        """Per-joint displacement (rad, signed) and time (s) to brake from ``qd`` at
+        :attr:`stop_deceleration` with the jerk limits, each joint on its own. The
+        simulator's stop brakes each joint at its own limit, no less; the UR's stop
+        is asked for this deceleration."""
+        a = self.stop_deceleration
         speed = np.abs(qd)
-        d = speed * (speed / (2.0 * self._a) + self._a / (2.0 * self._j))
-        t = float(np.max(speed / self._a + self._a / self._j)) if np.any(speed > 0) else 0.0
+        d = speed * (speed / (2.0 * a) + a / (2.0 * self._j))
+        t = float(np.max(speed / a + a / self._j)) if np.any(speed > 0) else 0.0
         return np.sign(qd) * d, t
 
     def check_servo_step(

@@ -232,8 +232,13 @@ class SimRobot(Robot):
                 try:
                     self.gate.check_servo_step(self.q, q, qd, qdd, self._servo.dt, t1)
                 except SafetyViolation as exc:
-                    # refused: the arm brakes from the last sample it was given
+                    # refused: the arm brakes from the last sample it was given, from the
+                    # start of the period that sample would have filled
                     self.servo_error = exc
+                    dt = self._servo.dt
                     self._begin(self.planner.stop_from(self.q, self.qd))
+                    self._traj_start = t1 - dt
+                    assert self._traj is not None
+                    self.q, self.qd = self._traj.at(dt)
                     return
                 self.q, self.qd = q, qd

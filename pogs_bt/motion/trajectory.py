@@ -351,9 +351,10 @@ class OnlineServo:
 
     ``step(target_q)`` returns the next (q, qd, qdd) one control period later, always
     within the velocity, acceleration and jerk limits, whatever the target does. Ruckig
-    knows joint limits only, so each cycle the joint speed limit is scaled down where
-    heading for the target at full joint speed would move the TCP faster than
-    ``tcp_speed_margin`` of its limit (the gate refuses a sample over the limit itself).
+    knows joint limits only, so the joint speed limit is scaled down where heading for
+    the target at full joint speed would move the TCP faster than ``tcp_speed_margin``
+    of its limit, and each cycle the joints brake where the TCP would pass that margin
+    while the motion turns (the gate refuses a sample over the limit itself).
     """
 
     tcp_speed_margin = 0.8  # of the TCP speed limit, what the servo aims to stay under
@@ -367,6 +368,8 @@ class OnlineServo:
         self.out = OutputParameter(6)
         v, a, j = planner._online_limits()
         self._v = np.asarray(v, float)
+        self._v_cruise = self._v.copy()
+        self._j = np.asarray(j, float)
         self._cycle = 0
         self._scaled_for: np.ndarray | None = None
         self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
@@ -405,6 +408,25 @@ class OnlineServo:
         allowed = self.tcp_speed_margin * self.planner.limits.max_tcp_speed
         return 1.0 if tcp <= allowed else allowed / tcp
 
+    def _brake_if_fast(self, v_max: np.ndarray) -> np.ndarray:
+        """The joint speed limits for this cycle: ``v_max``, or lower where the TCP would
+        pass the margin. With jerk limits an acceleration takes time to reverse: the
+        joints keep speeding up by ``qdd^2 / (2 j)`` first, so the TCP speed is judged at
+        that peak (one finite step of the kinematics), not at the speed now."""
+        q, qd, qdd = (np.asarray(x, float) for x in self.state)
+        growing = np.sign(qdd) == np.sign(qd)
+        v_peak = qd + np.where(growing, np.sign(qdd) * qdd**2 / (2.0 * self._j), 0.0)
+        fastest = float(np.max(np.abs(v_peak)))
+        if fastest < 1e-6:
+            return v_max
+        h = 1e-4 / fastest
+        p = self.planner.kin.fk(np.stack([q, q + h * v_peak]))[:, :3, 3]
+        tcp = float(np.linalg.norm(p[1] - p[0])) / h
+        allowed = self.tcp_speed_margin * self.planner.limits.max_tcp_speed
+        if tcp <= allowed:
+            return v_max
+        return np.minimum(v_max, np.maximum(np.abs(qd) * (allowed / tcp), 1e-3))
+
     def step(self, target_q: np.ndarray, target_qd: np.ndarray | None = None):
         """The next sample toward ``target_q`` (six finite joints, else
         :class:`SafetyViolation`; clipped to the joint range)."""
@@ -415,9 +437,9 @@ class OnlineServo:
         self._cycle += 1
         if self._cycle >= self.rescale_every or not np.array_equal(target, self._scaled_for):
             q = np.asarray(self.inp.current_position, float)
-            scale = self.speed_scale_for(q, target)
-            self.inp.max_velocity = list(map(float, self._v * scale))
+            self._v_cruise = self._v * self.speed_scale_for(q, target)
             self._cycle, self._scaled_for = 0, target
+        self.inp.max_velocity = list(map(float, self._brake_if_fast(self._v_cruise)))
         self.inp.target_position = list(map(float, target))
         self.inp.target_velocity = (
             list(map(float, target_qd)) if target_qd is not None else [0.0] * 6

@@ -247,10 +247,13 @@ class URRobot(Robot):
             self._try_safe_stop()
 
     def _safe_stop(self) -> None:
+        """The controller's own stop, at the deceleration the gate's braking distance
+        assumes (a gentler one would carry the arm further than was checked)."""
+        a = self.gate.stop_deceleration
         try:
-            self.rtde_c.servoStop()
+            self.rtde_c.servoStop(a)
         finally:
-            self.rtde_c.stopJ(2.0)
+            self.rtde_c.stopJ(a)
 
     def _try_safe_stop(self) -> None:
         """The controller's stop, where the controller can still be told anything."""
