@@ -24,7 +24,11 @@ Three rules keep the servo honest about what it does not see well:
 * the marker pose is followed only while it is fresh (:class:`MarkerWatch`): older
   than ``marker_max_age_s`` (the marker unseen, the camera stopped or blind), the arm
   holds still; unseen for ``marker_lost_s``, the servo fails naming the marker and the
-  camera; seen again before that, it carries on.
+  camera; seen again before that, it carries on. A look that misses the marker where
+  the arm or the held tool stands between the camera and its last known corners
+  (:func:`~pogs_bt.perception.occlusion.hidden_behind`) is explained, not stale:
+  servoing the tool over the marker hides it from the static camera for most of an
+  episode, and the pose it had is kept (``marker_hidden_by_arm_or_tool_looks``).
 """
 
 from __future__ import annotations
@@ -42,8 +46,10 @@ from pogs_bt.behaviors.base import JobBehaviour, NodeParams, PogsBehaviour
 from pogs_bt.behaviors.cameras import report_camera
 from pogs_bt.errors import PogsError
 from pogs_bt.jobs import Job, JobFailed, SteppedJob, ThreadJob
+from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.cameras import CameraFault
 from pogs_bt.perception.frame_checks import check_image
+from pogs_bt.perception.occlusion import hidden_behind
 from pogs_bt.plugins import behavior
 
 
@@ -192,6 +198,7 @@ class ServoJob(SteppedJob):
         self.holding = False  # the arm was stopped on a stale marker pose
         self.camera_fault = ""  # why the last look had no usable frame ('' when it had)
         self.camera_faults = 0  # looks without a usable frame
+        self.occluded_looks = 0  # looks that missed the marker behind the arm or the tool
 
     def _tool_geometry(self) -> tuple[np.ndarray, float] | None:
         """The tool's points in its own frame and the table's height, from the scene
@@ -207,15 +214,38 @@ class ServoJob(SteppedJob):
             self._geometry = (pts, float(svc.tracker.model.table_z))
         return self._geometry
 
-    def _look(self) -> tuple[float, np.ndarray | None] | CameraFault:
-        """(capture time, ``T_world_marker`` or None when not seen) of the camera's
-        newest frame, or the camera fault that left nothing to look at."""
+    def _look(self) -> tuple[float, np.ndarray | None, bool] | CameraFault:
+        """(capture time, ``T_world_marker`` or None when not seen, whether a miss is
+        explained by the arm or the held tool standing between the camera and where the
+        marker was) of the camera's newest frame, or the camera fault that left nothing
+        to look at."""
         try:
             f = check_image(self.camera.read())
         except CameraFault as exc:
             return exc
         T_cm = detect_marker(f.left, f.intrinsics.K, self.p.marker_id, self.p.marker_size)
-        return f.t, None if T_cm is None else f.T_world_camera @ T_cm
+        if T_cm is not None:
+            return f.t, f.T_world_camera @ T_cm, False
+        return f.t, None, self._marker_hidden_by_us(f)
+
+    def _marker_hidden_by_us(self, frame: Any) -> bool:
+        """Whether the marker's last known corners lie behind the arm or the held tool
+        in ``frame``'s view: servoing the tool over a marker often hides it from a
+        static camera, and that miss is no sign the marker moved."""
+        M = self.T_world_marker
+        if M is None:
+            return False
+        h = self.p.marker_size / 2
+        corners = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]]) @ M[:3, :3].T
+        corners = corners + M[:3, 3]
+        q = self.robot.state().q
+        width = self.b.rt.service("gripper").width()
+        parts: list[tuple[np.ndarray, Any]] = list(robot_parts(self.robot.kin, q, width))
+        geometry = self._tool_geometry()
+        if geometry is not None and self.held is not None:
+            T_tool = self.robot.kin.fk(q) @ self.held["T_tcp_obj"]
+            parts.append((geometry[0] @ T_tool[:3, :3].T + T_tool[:3, 3], None))
+        return hidden_behind(corners, parts, frame.T_world_camera, frame.intrinsics)
 
     def _take_look(self, look: ThreadJob) -> None:
         """A finished look's news: the marker's pose and when it was seen, or a fault."""
@@ -229,9 +259,14 @@ class ServoJob(SteppedJob):
             return
         self.camera_fault = ""
         report_camera(self.b, self.p.camera, None)
-        t, T_world_marker = res
-        if T_world_marker is not None and self.watch is not None:
+        t, T_world_marker, hidden_by_us = res
+        if self.watch is None:
+            return
+        if T_world_marker is not None:
             self.T_world_marker = T_world_marker
+            self.watch.seen(t)
+        elif hidden_by_us:  # explained: the pose it had is kept, and does not age
+            self.occluded_looks += 1
             self.watch.seen(t)
 
     def _lost_message(self, now: float) -> str:
@@ -436,6 +471,7 @@ class ServoJob(SteppedJob):
             "marker_held_s": round(self.watch.held_s, 3) if self.watch else 0.0,
             "marker_holds": self.watch.holds if self.watch else 0,
             "camera_faults": self.camera_faults,  # looks without a usable frame
+            "marker_hidden_by_arm_or_tool_looks": self.occluded_looks,
         }
         if self.true_errors:
             out["mean_true_error_cm"] = round(

@@ -197,6 +197,16 @@ class URKinematics:
         """T_base_tcp for joints q (..., 6)."""
         return self.fk_flange(q) @ self.T_flange_tcp
 
+    def tcp_lever_arms(self, q: np.ndarray) -> np.ndarray:
+        """m per rad/s: how fast the TCP moves per unit speed of each joint alone at ``q``
+        (6,), the norms of the positional Jacobian's columns. Their sum weighted by the
+        joint speeds bounds the TCP speed whatever the joints do together."""
+        frames = self.link_frames(np.asarray(q, float))
+        p_tcp = (frames[5] @ self.T_flange_tcp)[:3, 3]
+        axes = np.vstack([[0.0, 0.0, 1.0], frames[:5, :3, 2]])  # joint i turns about z_{i-1}
+        origins = np.vstack([[0.0, 0.0, 0.0], frames[:5, :3, 3]])
+        return np.linalg.norm(np.cross(axes, p_tcp - origins), axis=1)
+
     def fk_camera(self, q: np.ndarray) -> np.ndarray:
         """T_base_camera: the wrist camera's pose (robot FK times the hand-eye transform)."""
         return self.fk_flange(q) @ self.T_flange_camera

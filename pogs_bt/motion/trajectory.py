@@ -352,13 +352,15 @@ class OnlineServo:
     ``step(target_q)`` returns the next (q, qd, qdd) one control period later, always
     within the velocity, acceleration and jerk limits, whatever the target does. Ruckig
     knows joint limits only, so the joint speed limit is scaled down where heading for
-    the target at full joint speed would move the TCP faster than ``tcp_speed_margin``
-    of its limit, and each cycle the joints brake where the TCP would pass that margin
-    while the motion turns (the gate refuses a sample over the limit itself).
+    the target at full joint speed could move the TCP faster than ``tcp_speed_margin``
+    of its limit, and each cycle the joints brake where the TCP could pass that margin
+    (a bound from the joints' lever arms, so joints that cancel each other's motion and
+    then brake apart cannot push it over; the gate refuses a sample over the limit).
     """
 
     tcp_speed_margin = 0.8  # of the TCP speed limit, what the servo aims to stay under
     rescale_every = 10  # cycles between speed scales for one target (it varies slowly)
+    arms_every = 5  # cycles between the joints' lever arms (within the margin meanwhile)
 
     def __init__(self, planner: MotionPlanner, q: np.ndarray, dt: float | None = None) -> None:
         self.dt = dt or planner.dt
@@ -370,6 +372,7 @@ class OnlineServo:
         self._v = np.asarray(v, float)
         self._v_cruise = self._v.copy()
         self._j = np.asarray(j, float)
+        self._arms: np.ndarray | None = None
         self._cycle = 0
         self._scaled_for: np.ndarray | None = None
         self.inp.max_velocity, self.inp.max_acceleration, self.inp.max_jerk = (
@@ -395,37 +398,34 @@ class OnlineServo:
     def speed_scale_for(self, q: np.ndarray, target: np.ndarray) -> float:
         """The joint speed scale in (0, 1] that keeps the TCP under the margin on the way
         from ``q`` to ``target`` (rad): time-synchronised joints cruise with velocities
-        in proportion to their distances, the slowest at its limit; the TCP speed that
-        gives is the kinematics' directional derivative, found by one finite step."""
+        in proportion to their distances, the slowest at its limit, and the TCP speed is
+        bounded by their speeds weighted with the joints' lever arms (whatever the joints
+        do together, braking one before another included)."""
         d = target - q
         cruise_time = float(np.max(np.abs(d) / self._v))
         if cruise_time < 1e-9:
             return 1.0
-        w = d / cruise_time  # rad/s per joint at cruise
-        h = 1e-4 / float(np.max(np.abs(w)))  # s: a step of 0.1 mrad on the fastest joint
-        p = self.planner.kin.fk(np.stack([q, q + h * w]))[:, :3, 3]
-        tcp = float(np.linalg.norm(p[1] - p[0])) / h
+        bound = float(self.planner.kin.tcp_lever_arms(q) @ np.abs(d / cruise_time))
         allowed = self.tcp_speed_margin * self.planner.limits.max_tcp_speed
-        return 1.0 if tcp <= allowed else allowed / tcp
+        return 1.0 if bound <= allowed else allowed / bound
 
     def _brake_if_fast(self, v_max: np.ndarray) -> np.ndarray:
-        """The joint speed limits for this cycle: ``v_max``, or lower where the TCP would
-        pass the margin. With jerk limits an acceleration takes time to reverse: the
-        joints keep speeding up by ``qdd^2 / (2 j)`` first, so the TCP speed is judged at
-        that peak (one finite step of the kinematics), not at the speed now."""
+        """The joint speed limits for this cycle: ``v_max``, or lower where the TCP speed
+        bound (lever arms times joint speeds) would pass the margin. With jerk limits an
+        acceleration takes time to reverse, the joints speeding up by ``qdd^2 / (2 j)``
+        first: the bound is judged at that peak. Braking any joint lowers the bound, so
+        the joints may brake each at its own pace (as ruckig does) and the TCP still
+        stays under it."""
         q, qd, qdd = (np.asarray(x, float) for x in self.state)
         growing = np.sign(qdd) == np.sign(qd)
-        v_peak = qd + np.where(growing, np.sign(qdd) * qdd**2 / (2.0 * self._j), 0.0)
-        fastest = float(np.max(np.abs(v_peak)))
-        if fastest < 1e-6:
-            return v_max
-        h = 1e-4 / fastest
-        p = self.planner.kin.fk(np.stack([q, q + h * v_peak]))[:, :3, 3]
-        tcp = float(np.linalg.norm(p[1] - p[0])) / h
+        v_peak = np.abs(qd) + np.where(growing, qdd**2 / (2.0 * self._j), 0.0)
+        if self._arms is None or self._cycle % self.arms_every == 0:
+            self._arms = self.planner.kin.tcp_lever_arms(q)  # they change slowly with q
+        bound = float(self._arms @ v_peak)
         allowed = self.tcp_speed_margin * self.planner.limits.max_tcp_speed
-        if tcp <= allowed:
+        if bound <= allowed:
             return v_max
-        return np.minimum(v_max, np.maximum(np.abs(qd) * (allowed / tcp), 1e-3))
+        return np.minimum(v_max, np.maximum(np.abs(qd) * (allowed / bound), 1e-3))
 
     def step(self, target_q: np.ndarray, target_qd: np.ndarray | None = None):
         """The next sample toward ``target_q`` (six finite joints, else
