@@ -12,6 +12,11 @@ params:
   turns: 1           # pairs of turns (clockwise, then back); for statistics, e.g. 12
   duration: 40       # s of servoing: at least 15 + 16 x turns (each turn takes ~0.8 s, then 7 s)
 world: {backend: sim, scene: drill_servo}
+robot:
+  safety:
+    # the servo swings the tool back fast after a turn: the arm's rated TCP speed, not the
+    # default 0.5 m/s, which slows recoveries (bench/RESULTS.md, "Servoing under the gate")
+    max_tcp_speed: 1.0
 executive: {rate_hz: 20, max_duration_s: 600}
 blackboard:
   model_dir: "${model}"

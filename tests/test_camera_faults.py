@@ -319,3 +319,23 @@ def test_the_servo_fails_naming_marker_and_camera_when_the_marker_stays_lost(wri
     assert summary["ok"] is False and "marker 7" in summary["why"]
     end = speeds[-1][0]
     assert 2.2 < end < 2.6 and math.isclose(speeds[-1][1], 0.0, abs_tol=1e-9)
+
+
+def test_a_point_behind_a_shape_is_hidden_one_beside_or_in_front_is_not():
+    from pogs_bt.perception.cameras import Intrinsics, look_at
+    from pogs_bt.perception.occlusion import hidden_behind
+    from pogs_bt.shapes import box
+
+    intr = Intrinsics.from_fov(320, 240, 60.0)
+    T_world_camera = look_at(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0]))
+    blocker = box((0.1, 0.1, 0.02), (0.0, 0.0, 0.5))
+    behind = np.array([[0.0, 0.0, 0.0]])
+    beside = np.array([[0.3, 0.0, 0.0]])
+    in_front = np.array([[0.0, 0.0, 0.8]])
+    assert hidden_behind(behind, [blocker], T_world_camera, intr)
+    assert not hidden_behind(beside, [blocker], T_world_camera, intr)
+    assert not hidden_behind(in_front, [blocker], T_world_camera, intr)
+    assert not hidden_behind(behind, [], T_world_camera, intr)
+    # a held object's points count as one convex part
+    points = np.random.default_rng(0).uniform(-0.05, 0.05, (50, 3)) + np.array([0.0, 0.0, 0.5])
+    assert hidden_behind(behind, [(points, None)], T_world_camera, intr)

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.kinematics import UnreachableError, URKinematics, pose_error
 
 MODELS = ["ur5", "ur5e", "ur10e"]
@@ -86,3 +87,18 @@ def test_camera_mount_composes_with_flange():
     q = np.array([0.1, -1.5, 1.2, -1.0, -1.57, 0.3])
     assert np.allclose(kin.fk_camera(q), kin.fk_flange(q) @ T_fc)
     assert np.allclose(kin.fk(np.stack([q, q]))[1], kin.fk(q))
+
+
+def test_tcp_lever_arms_are_the_jacobians_column_norms_and_bound_the_tcp_speed():
+    kin = RobotSettings().kinematics()
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(-3, 3, 6)
+        arms = kin.tcp_lever_arms(q)
+        h = 1e-6
+        J = np.stack(
+            [(kin.fk(q + h * np.eye(6)[i])[:3, 3] - kin.fk(q)[:3, 3]) / h for i in range(6)]
+        )
+        assert np.allclose(arms, np.linalg.norm(J, axis=1), atol=1e-5)
+        qd = rng.uniform(-1, 1, 6)
+        assert np.linalg.norm(J.T @ qd) <= arms @ np.abs(qd) + 1e-6
