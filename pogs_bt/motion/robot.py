@@ -74,6 +74,19 @@ class Robot(ABC):
     @abstractmethod
     def end_servo(self) -> None: ...
 
+    def _servo_target(self, q_target: np.ndarray) -> np.ndarray:
+        """What :meth:`servo` does first on every robot: raise why the last session
+        stopped on its own (once), refuse (and stop for) a target that is not six finite
+        joints, and hand back the target as checked."""
+        if self.servo_error is not None:
+            error, self.servo_error = self.servo_error, None
+            raise error
+        try:
+            return self.gate.check_target(q_target)
+        except SafetyViolation:
+            self.end_servo()
+            raise
+
     @abstractmethod
     def faults(self) -> list[str]:
         """Conditions that forbid motion now (protective stop, e-stop, disconnected ...)."""
@@ -133,7 +146,7 @@ class SimRobot(Robot):
         self._traj_start = 0.0
         self._active_token = 0
         self._servo: OnlineServo | None = None
-        self._servo_target: np.ndarray | None = None
+        self._servo_goal: np.ndarray | None = None
         self._servo_accum = 0.0
         self.injected_faults: list[str] = []
         # the force at the TCP (N), what a wrist force sensor or the UR's own estimate
@@ -176,20 +189,13 @@ class SimRobot(Robot):
         self._begin(stop)
 
     def servo(self, q_target: np.ndarray) -> None:
-        if self.servo_error is not None:
-            error, self.servo_error = self.servo_error, None
-            raise error
-        try:
-            target = self.gate.check_target(q_target)
-        except SafetyViolation:
-            self.end_servo()
-            raise
+        target = self._servo_target(q_target)
         if self._servo is None:
             self._traj = None
             self._servo = OnlineServo(self.planner, self.q)
             self._servo.reset(self.q, self.qd)
             self._active_token += 1
-        self._servo_target = target
+        self._servo_goal = target
 
     def end_servo(self) -> None:
         if self._servo is not None:
@@ -224,11 +230,11 @@ class SimRobot(Robot):
                 self._contact_q = self.q.copy()
                 self._traj = self.planner.stop_from(self.q, self.qd)
                 self._traj_start = t1
-        elif self._servo is not None and self._servo_target is not None:
+        elif self._servo is not None and self._servo_goal is not None:
             self._servo_accum += t1 - t0
             while self._servo is not None and self._servo_accum >= self._servo.dt - 1e-12:
                 self._servo_accum -= self._servo.dt
-                q, qd, qdd = self._servo.step(self._servo_target)
+                q, qd, qdd = self._servo.step(self._servo_goal)
                 try:
                     self.gate.check_servo_step(self.q, q, qd, qdd, self._servo.dt, t1)
                 except SafetyViolation as exc:

@@ -90,7 +90,7 @@ class URRobot(Robot):
         self._lock = threading.RLock()
         self._streaming: _StreamJob | None = None
         self._servo_thread: threading.Thread | None = None
-        self._servo_target: np.ndarray | None = None
+        self._servo_goal: np.ndarray | None = None
         self._servo_stop = threading.Event()
         self.rtde_c = self._connect(self._control_factory, "control")
         self.rtde_r = self._connect(self._receive_factory, "receive")
@@ -306,15 +306,7 @@ class URRobot(Robot):
             self._safe_stop()
 
     def servo(self, q_target: np.ndarray) -> None:
-        if self.servo_error is not None:
-            error, self.servo_error = self.servo_error, None
-            raise error
-        try:
-            target = self.gate.check_target(q_target)
-        except SafetyViolation:
-            self.end_servo()
-            raise
-        self._servo_target = target
+        self._servo_goal = self._servo_target(q_target)
         if self._servo_thread is None or not self._servo_thread.is_alive():
             self._servo_stop.clear()
             self._servo_thread = threading.Thread(
@@ -335,7 +327,7 @@ class URRobot(Robot):
             cycle = 0
             while not self._servo_stop.is_set():
                 t_start = c.initPeriod()
-                q, qd, qdd = otg.step(self._servo_target)
+                q, qd, qdd = otg.step(self._servo_goal)
                 self.gate.check_servo_step(q_sent, q, qd, qdd, self.dt, cycle * self.dt)
                 self._send(q, "servo")
                 q_sent = q
