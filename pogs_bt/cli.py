@@ -86,11 +86,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
                 live = LiveTreeView(ViewNode.from_def(mission.root))
                 observers.append(live)
-            run = prepare(mission, run_dir, observers)
+            run = prepare(mission, run_dir, observers, on_ready=router.attach)
         except Interrupted as exc:
             print(f"{exc}", file=sys.stderr)
             return 130
-        router.executive = run.executive
         log.info("mission %s -> %s", mission.name, run_dir)
         result, metrics = execute(run, live)
     summary = getattr(run.world, "summary", None)

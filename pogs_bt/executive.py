@@ -135,6 +135,10 @@ class Executive:
         return getattr(node, "pogs_path", node.name)
 
     # -- control -------------------------------------------------------------------
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
     def request_stop(self, reason: str = "stop requested") -> None:
         """Thread- and signal-safe: the loop halts the tree before the next tick."""
         self._stop_reason = reason
@@ -168,9 +172,9 @@ class Executive:
     @staticmethod
     def _wait_for(jobs: list[ThreadJob]) -> None:
         """Wait for cancelled compute jobs that have not yet reached a cancellation check,
-        saying so. Seen: a training job on a loaded 2-core machine still running 30 s
-        after Ctrl-C; the run returned and the interpreter exit aborted the process. The
-        signal handlers are the caller's again, so a second Ctrl-C stops the wait."""
+        saying so: a job left running when the run returns is aborted with the
+        interpreter, mid-write. The signal handlers are the caller's again, so a second
+        Ctrl-C stops the wait."""
         names = ", ".join(f"'{j.name}'" for j in jobs)
         log.warning("waiting for %s to stop (it checks between steps; Ctrl-C again: leave)", names)
         for job in jobs:

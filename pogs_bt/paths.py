@@ -4,10 +4,10 @@ A mission is data: it names folders to read (a saved model, a scene file) and to
 write (a dataset, a trained model), and neither may leave the places it belongs to.
 
 * Reads resolve (symlinks followed) inside the *read roots*: the mission's folder, the
-  project around it (the folder above, where ``trees/``, ``runs/`` and ``data/`` live),
-  the base of the run directories and the current run directory. ``--trust-paths`` (a
-  person's choice on the command line, never a mission's) lifts this for trusted
-  layouts, e.g. models on a shared drive.
+  project's ``runs/``, ``data/`` and ``trees/`` beside it, the base of the run
+  directories and the current run directory (never ``/`` or the home folder).
+  ``--trust-paths`` (a person's choice on the command line, never a mission's) lifts
+  this for trusted layouts, e.g. models on a shared drive.
 * Writes go under the run directory: an output folder is a relative path without
   ``..``, joined to the run directory.
 """
@@ -21,6 +21,7 @@ from pathlib import Path, PurePath
 from pogs_bt.errors import PogsError
 
 MAX_PATH_CHARS = 1024
+PROJECT_FOLDERS = ("runs", "data", "trees")  # beside the mission's folder, readable too
 
 
 class PathRefused(PogsError):
@@ -60,13 +61,17 @@ class PathPolicy:
     extra_roots: list[Path] = field(default_factory=list)
 
     def read_roots(self) -> list[Path]:
+        """The folders reads may resolve into: the mission's folder and the project's
+        ``runs/``, ``data/`` and ``trees/`` beside it, the base of the run directories,
+        the run directory; never the file system's root or the home folder."""
         roots = [*self.extra_roots, self.runs_base]
         if self.mission_file is not None:
             folder = Path(self.mission_file).resolve().parent
-            roots += [folder, folder.parent]
+            roots += [folder, *(folder.parent / name for name in PROJECT_FOLDERS)]
         if self.run_dir is not None:
             roots.append(self.run_dir)
-        return [Path(r).resolve() for r in roots]
+        too_wide = {Path("/").resolve(), Path.home().resolve()}
+        return [r for r in (Path(x).resolve() for x in roots) if r not in too_wide]
 
     def read_problem(self, text: str | Path) -> str:
         """Why a mission may not read ``text`` ('' when it may)."""

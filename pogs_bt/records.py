@@ -37,7 +37,7 @@ METRICS_FILE = "metrics.json"
 STATS_FILE = "node_stats.json"
 TREE_FILE = "tree.json"
 MISSION_FILE = "mission.resolved.yaml"
-RECORD_FILES = (TICKS_FILE, EVENTS_FILE, METRICS_FILE, STATS_FILE, TREE_FILE, MISSION_FILE)
+RUN_MARKER = ".pogs-bt-run"  # written first into every run directory: only pogs-bt writes it
 
 
 class RunDirError(PogsError):
@@ -63,8 +63,8 @@ def default_run_dir(mission: Mission, base: Path = Path("runs")) -> Path:
 
 
 def is_run_dir(path: Path) -> bool:
-    """Whether ``path`` holds the records of a run (its tree or its resolved mission)."""
-    return (path / TREE_FILE).is_file() or (path / MISSION_FILE).is_file()
+    """Whether ``path`` is a run directory pogs-bt made (it holds the run marker)."""
+    return (path / RUN_MARKER).is_file()
 
 
 def prepare_out_dir(path: Path, overwrite: bool = False) -> Path:
@@ -81,8 +81,8 @@ def prepare_out_dir(path: Path, overwrite: bool = False) -> Path:
                 )
             if not is_run_dir(path):
                 raise RunDirError(
-                    f"--out {path} is not a pogs-bt run directory (no {TREE_FILE} or "
-                    f"{MISSION_FILE}); --overwrite only replaces a previous run"
+                    f"--out {path} is not a pogs-bt run directory (no {RUN_MARKER}); "
+                    "--overwrite only replaces a previous run's records"
                 )
             for child in path.iterdir():
                 if child.is_dir() and not child.is_symlink():
@@ -106,6 +106,10 @@ class RunRecorder:
         self.mission = mission
         self.snapshot_s = snapshot_s  # wall s between refreshes of metrics and node stats
         run_dir.mkdir(parents=True, exist_ok=True)
+        started = dt.datetime.now().isoformat(timespec="seconds")
+        (run_dir / RUN_MARKER).write_text(
+            f"a pogs-bt run of '{mission.name}', {started}\n", encoding="utf-8"
+        )
         (run_dir / MISSION_FILE).write_text(
             yaml.safe_dump(_yaml_safe(mission.resolved), sort_keys=False, allow_unicode=True),
             encoding="utf-8",
@@ -162,6 +166,20 @@ class RunRecorder:
         failed during start-up)."""
         self._close_logs()
         return self._write_metrics({"outcome": outcome, "message": message, "ticks": 0})
+
+    def end_early(self, executive: Executive, message: str, outcome: str) -> dict[str, Any]:
+        """Close the records of a run that ended without a result (see
+        :func:`pogs_bt.runner.execute`), keeping what it did so far."""
+        self._close_logs()
+        self._write_stats(executive)
+        return self._write_metrics(
+            {
+                "outcome": outcome,
+                "message": message,
+                "ticks": executive.tick_count,
+                "sim_time_s": round(executive.runtime.clock.now(), 6),
+            }
+        )
 
     def finish(self, executive: Executive, result: RunResult) -> dict[str, Any]:
         self._close_logs()
@@ -227,7 +245,8 @@ def _yaml_safe(value: Any) -> Any:
 
 
 def read_ticks(run_dir: Path) -> list[dict[str, Any]]:
-    """The tick log; a last line cut short by a killed run is left out."""
+    """The tick log; a last line cut short by a killed run, and lines that are not
+    status changes, are left out."""
     path = run_dir / TICKS_FILE
     if not path.is_file():
         return []
@@ -236,9 +255,16 @@ def read_ticks(run_dir: Path) -> list[dict[str, Any]]:
         if not line:
             continue
         try:
-            lines.append(json.loads(line))
+            entry = json.loads(line)
         except json.JSONDecodeError:
             break
+        if (
+            isinstance(entry, dict)
+            and isinstance(entry.get("path"), str)
+            and isinstance(entry.get("new"), str)
+            and isinstance(entry.get("t"), int | float)
+        ):
+            lines.append(entry)
     return lines
 
 

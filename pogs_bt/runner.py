@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,9 +41,15 @@ class SignalRouter:
 
     def __call__(self, signum: int, frame: Any) -> None:
         if self.executive is not None:
+            if self.executive.stop_requested:  # a second signal: stop waiting, leave now
+                raise KeyboardInterrupt
             self.executive.request_stop(f"interrupted by {signal.Signals(signum).name}")
             return
         raise Interrupted(signum)
+
+    def attach(self, executive: Executive) -> None:
+        """From now on a signal stops ``executive`` instead of the start-up."""
+        self.executive = executive
 
     @contextmanager
     def installed(self) -> Iterator[SignalRouter]:
@@ -72,11 +78,14 @@ def prepare(
     mission: Mission,
     run_dir: Path | None,
     observers: list[TickObserver] | None = None,
+    on_ready: Callable[[Executive], None] | None = None,
 ) -> Run:
     """Everything up to the first tick: records, world, runtime, blackboard, tree.
 
     The mission and its tree are recorded first, so a start-up that fails or is
-    interrupted (:class:`Interrupted`) still leaves a run directory that says so."""
+    interrupted (:class:`Interrupted`) still leaves a run directory that says so, and
+    closes the world it made. ``on_ready`` is told the executive while a signal still
+    ends the start-up (:meth:`SignalRouter.attach`), so no signal falls in between."""
     settings: ExecutiveSettings = mission.section("executive")
     recorder = RunRecorder(run_dir, mission, settings.snapshot_s) if run_dir is not None else None
     world = None
@@ -101,6 +110,11 @@ def prepare(
             observers=list(observers or []),
             cancel_grace_s=settings.cancel_grace_s,
         )
+        if recorder is not None:
+            recorder.attach(runtime)
+            executive.observers.insert(0, recorder)
+        if on_ready is not None:
+            on_ready(executive)
     except BaseException as exc:
         _close(world)
         if recorder is not None:
@@ -111,9 +125,6 @@ def prepare(
                 "cancelled" if cancelled else "failed",
             )
         raise
-    if recorder is not None:
-        recorder.attach(runtime)
-        executive.observers.insert(0, recorder)
     return Run(mission, runtime, executive, recorder, world)
 
 
@@ -127,10 +138,24 @@ def _close(world: Any) -> None:
 
 
 def execute(run: Run, context: AbstractContextManager[Any] | None = None) -> tuple[RunResult, dict]:
-    """Run to the end (inside ``context``, e.g. a live view), close the world, write records."""
+    """Run to the end (inside ``context``, e.g. a live view), close the world, write records.
+
+    A run that does not come back with a result (a second Ctrl-C during the wait for a
+    compute job, an error outside the tree) still has its records closed, as cancelled
+    or failed, before the exception goes on."""
+    result: RunResult | None = None
     try:
         with context or nullcontext():
             result = run.executive.run()
+    except BaseException as exc:
+        if run.recorder is not None:
+            cancelled = isinstance(exc, KeyboardInterrupt | Interrupted)
+            run.recorder.end_early(
+                run.executive,
+                "interrupted again while stopping" if cancelled else f"the run broke: {exc!r}",
+                "cancelled" if cancelled else "failed",
+            )
+        raise
     finally:
         for fin in run.runtime.finalizers:
             try:
@@ -141,6 +166,7 @@ def execute(run: Run, context: AbstractContextManager[Any] | None = None) -> tup
         if callable(collisions):
             run.runtime.metrics["simulator"] = collisions()
         _close(run.world)
+    assert result is not None
     metrics = run.recorder.finish(run.executive, result) if run.recorder is not None else {}
     return result, metrics
 

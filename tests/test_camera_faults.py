@@ -257,6 +257,27 @@ def test_the_marker_watch_follows_a_fresh_pose_holds_a_stale_one_and_gives_up_wh
     assert never.held_s == 0.0  # waiting for a first sighting is not holding
 
 
+def test_a_marker_hidden_by_the_arm_or_tool_stays_fresh_only_within_its_bound():
+    watch = MarkerWatch(max_age_s=0.5, lost_s=2.0, started_t=0.0, hidden_max_s=3.0)
+    watch.hidden(0.1)  # never seen: a hidden look keeps nothing
+    assert watch.update(0.2) == "wait" and watch.kept_t is None
+    watch.seen(0.2)
+    for t in np.arange(0.4, 3.3, 0.2):  # the tool over the marker: every look misses it
+        watch.hidden(float(t))
+        assert watch.update(float(t) + 0.05) == "follow"
+    # past 0.2 + 3.0 s the hidden looks count no more: the pose ages from 3.2 s
+    watch.hidden(4.0)
+    assert watch.age(4.0) == pytest.approx(0.8) and watch.update(4.0) == "hold"
+    assert watch.unseen_for(4.0) == pytest.approx(3.8)
+    assert watch.update(5.25) == "lost"
+    watch.seen(5.3)  # seen again: the stretch bridged by hidden looks is recorded
+    assert watch.longest_hidden_s == pytest.approx(5.1) and watch.update(5.4) == "follow"
+    unbounded = MarkerWatch(max_age_s=0.5, lost_s=2.0, started_t=0.0)
+    unbounded.seen(0.0)
+    unbounded.hidden(60.0)
+    assert unbounded.update(60.1) == "follow"
+
+
 SERVO_MISSION = """
 mission: servo_marker_hidden
 world: {backend: sim, scene: drill_servo, depth: none}
@@ -339,3 +360,17 @@ def test_a_point_behind_a_shape_is_hidden_one_beside_or_in_front_is_not():
     # a held object's points count as one convex part
     points = np.random.default_rng(0).uniform(-0.05, 0.05, (50, 3)) + np.array([0.0, 0.0, 0.5])
     assert hidden_behind(behind, [(points, None)], T_world_camera, intr)
+
+
+def test_a_camera_is_at_fault_while_any_consumer_says_so_and_recovers_once():
+    from pogs_bt.perception.cameras import CameraFault
+    from pogs_bt.perception.frame_checks import CameraHealth
+
+    health = CameraHealth("static")
+    black = CameraFault("static", "black frame", "black")
+    assert health.report(1.0, black, "tracking") == "camera_fault"
+    assert health.report(1.1, None, "camera_ok") is None  # another's good frame: still at fault
+    assert health.kind == "black"
+    assert health.report(1.2, None, "tracking") == "camera_recovered"
+    stale = CameraFault("static", "0.8 s old", "stale")
+    assert health.report(1.3, stale, "tracking") is None and health.kind == ""  # its own limit

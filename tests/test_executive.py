@@ -211,6 +211,50 @@ tree:
     assert "terminate called" not in text
 
 
+def test_a_second_interrupt_leaves_the_wait_for_a_slow_job_and_the_records_say_so(tmp_path):
+    marker, started = tmp_path / "cancelled", tmp_path / "started"
+    mission = tmp_path / "m.yaml"
+    mission.write_text(
+        f"""
+mission: impatient
+world: {{backend: empty, clock: wall}}
+executive: {{rate_hz: 20, cancel_grace_s: 0.2}}
+tree:
+  spin_until_cancelled: {{name: spin, marker: "{marker}", started: "{started}", linger_s: 60}}
+"""
+    )
+    env = {**os.environ, "PYTHONPATH": str(SUPPORT)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pogs_bt.cli",
+            "run",
+            str(mission),
+            "--out",
+            str(tmp_path / "run"),
+            "--plugin",
+            "slow_jobs",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 30
+    while not started.exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert started.exists()
+    proc.send_signal(signal.SIGINT)
+    while not marker.exists() and time.monotonic() < deadline:  # cancelled, now lingering
+        time.sleep(0.02)
+    time.sleep(0.5)  # past the grace: waiting
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)  # not the job's 60 s
+    assert proc.returncode == 130, err.decode()
+    metrics = json.loads((tmp_path / "run/metrics.json").read_text())
+    assert metrics["outcome"] == "cancelled" and metrics["ticks"] >= 1
+
+
 def test_cancel_all_returns_the_jobs_still_running():
     from pogs_bt.jobs import JobContext, JobTracker, ThreadJob
 

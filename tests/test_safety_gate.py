@@ -380,3 +380,59 @@ def test_payload_points_that_are_not_finite_are_dropped():
 
 def test_the_unsafe_limits_error_is_a_clean_user_error():
     assert issubclass(UnsafeLimits, PogsError)
+
+
+def test_a_trajectory_that_declares_no_speed_but_jumps_is_refused():
+    n = 5
+    q = np.tile(HOME, (n, 1))
+    q[2:, 5] += 0.5  # 0.5 rad in one 2 ms step, declared motionless
+    traj = JointTrajectory(np.arange(n) * 0.002, q, np.zeros((n, 6)), np.zeros((n, 6)))
+    with pytest.raises(SafetyViolation, match="joint speed of joint 6 \\(the step sent\\)"):
+        check_trajectory(traj, KIN, LIMITS)
+    qd = np.zeros(6)
+    with pytest.raises(SafetyViolation, match="the step sent"):
+        SafetyGate(KIN, LIMITS, HALF).check_servo_step(HOME, q[2], qd, qd, 0.002)
+
+
+def test_a_move_that_does_not_start_where_the_arm_is_is_refused_on_the_ur():
+    fake = FakeRTDE(HOME)
+    robot = ur_robot(fake)
+    planned_from = HOME + np.array([0, 0, 0, 0, 0, 0.005])  # 5 mrad: 2.5 rad/s at 500 Hz
+    traj = robot.planner.joint_move(planned_from, planned_from + 0.1)
+    with pytest.raises(SafetyViolation, match="first sample of joint 6"):
+        robot.execute(traj)
+    assert fake.servo_targets == []
+
+
+def test_a_servo_target_beyond_the_joint_range_is_followed_to_the_edge_without_refusal():
+    clock = SimClock()
+    robot = SimRobot(KIN, SETTINGS.planner(KIN), clock, HOME)
+    for joint in (0, 5):
+        target = HOME.copy()
+        target[joint] = 50.0  # clipped to the joint range, then braked into it
+        robot.servo(target)
+        clock.advance(12.0)
+        robot.servo(target)  # not refused on the way
+        assert robot.q[joint] == pytest.approx(KIN.joint_max[joint], abs=1e-4)
+        robot.end_servo()
+        clock.advance(1.0)
+        robot.servo(HOME)
+        clock.advance(12.0)
+
+
+def test_the_stop_a_servo_sample_is_checked_with_starts_from_its_acceleration():
+    gate = SafetyGate(KIN, LIMITS, HALF)
+    qd = np.full(6, 1.0)
+    coasting = gate.stop_trajectory(HOME, qd, np.zeros(6))
+    speeding_up = gate.stop_trajectory(HOME, qd, np.full(6, 3.0))
+    slowing = gate.stop_trajectory(HOME, qd, np.full(6, -3.0))
+    far = [np.asarray(t.at_time(t.duration)[0]) - HOME for t in (coasting, speeding_up, slowing)]
+    assert np.all(far[1] > far[0]) and np.all(far[2] < far[0])
+
+
+def test_the_gate_keeps_to_the_limits_own_joint_range():
+    narrow = LIMITS.model_copy(update={"joint_min": (-1.0,) * 6, "joint_max": (1.0,) * 6})
+    from pogs_bt.motion.kinematics import URKinematics
+
+    gate = SafetyGate(URKinematics.named("ur5e"), narrow, HALF)  # the arm's ±2π kinematics
+    assert np.all(gate.kin.joint_max <= 1.0) and np.all(gate.kin.joint_min >= -1.0)

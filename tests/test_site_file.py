@@ -103,3 +103,37 @@ def test_a_real_arm_needs_the_real_world_and_back(write):
         load(write("a.yaml", "mission: a\nworld: {backend: real}\ntree: succeed\n"))
     with pytest.raises(MissionError, match=r"needs world\.backend real"):
         load(write("b.yaml", "mission: b\nrobot: {driver: ur_rtde}\ntree: succeed\n"))
+
+
+def test_a_mission_cannot_move_the_tcp_or_change_the_arm_the_site_names(
+    write, tmp_path, monkeypatch
+):
+    path = tmp_path / "site.yaml"
+    path.write_text("model: ur5e\ntcp_xyz: [0.0, 0.0, 0.155]\ngripper_stroke: 0.085\n")
+    monkeypatch.setenv("POGS_BT_SITE", str(path))
+    bad = write(
+        "m.yaml",
+        REAL + "  model: ur10e\n  tcp: {xyz: [0.0, 0.0, -0.3]}\n"
+        "  gripper: {max_width: 0.001}\ntree: succeed\n",
+    )
+    with pytest.raises(MissionError) as info:
+        load(bad)
+    found = " ".join(problems(info))
+    assert "robot.model" in found and "robot.tcp.xyz" in found and "robot.gripper" in found
+    robot = load(write("ok.yaml", REAL + "tree: succeed\n")).section("robot")
+    assert robot.model == "ur5e" and robot.tcp.xyz == (0.0, 0.0, 0.155)
+    assert robot.gripper.stroke == 0.085
+
+
+def test_the_run_records_the_limits_in_force_not_the_missions(write, site):
+    mission = load(
+        write(
+            "m.yaml",
+            REAL
+            + "  safety: {max_tcp_speed: 0.4}\n  speed_scale: 0.3\ntree: succeed\n".replace(
+                "0.4", "0.2"
+            ),
+        )
+    )
+    assert mission.resolved["robot"]["safety"]["max_tcp_speed"] == 0.2
+    assert mission.resolved["robot"]["safety"]["workspace_max"] == [0.8, 0.8, 0.9]  # the site's

@@ -13,6 +13,7 @@ from fake_rtde import SAFETY_SAFEGUARD_STOP, FakeRTDE
 from pogs_bt.errors import DriverError
 from pogs_bt.jobs import JobFailed, JobState
 from pogs_bt.motion.config import RobotSettings
+from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.ur_rtde_driver import URRobot
 
 SETTINGS = RobotSettings()
@@ -152,3 +153,40 @@ def test_stopping_a_servo_session_decelerates_within_the_limits():
     v = np.abs(np.diff(q, axis=0)) / robot.dt
     assert v.max() <= max(SETTINGS.safety.max_joint_velocity) * 1.01
     assert np.abs(q[-1] - q[-2]).max() / robot.dt < 0.01  # at rest at the end
+
+
+def test_a_servo_session_ends_before_a_planned_move_streams():
+    fake = FakeRTDE(HOME)
+    fake.waitPeriod = lambda t0: time.sleep(0.0005)
+    robot = ur_robot(fake)
+    robot.servo(HOME + np.array([0.2, 0, 0, 0, 0, 0]))
+    time.sleep(0.2)
+    q_then = np.asarray(fake.getActualQ())
+    with pytest.raises(SafetyViolation, match="first sample"):  # the servo's stop moved on
+        robot.execute(robot.planner.joint_move(q_then, q_then + 0.1))
+    assert robot._servo_thread is None  # only one command source drives the arm
+    q_now = np.asarray(fake.getActualQ())
+    job = robot.execute(robot.planner.joint_move(q_now, q_now + np.array([0.1, 0, 0, 0, 0, 0])))
+    job.start()
+    assert job.join(10) and job.state is JobState.SUCCEEDED, job.message
+    sent = np.array(fake.servo_targets)
+    steps = np.abs(np.diff(sent, axis=0)).max(axis=1) / robot.dt
+    assert steps.max() <= max(SETTINGS.safety.max_joint_velocity) * 1.01
+
+
+def test_a_servo_thread_that_does_not_stop_blocks_every_new_command():
+    fake = FakeRTDE(HOME)
+    release = threading.Event()
+    fake.waitPeriod = lambda t0: release.wait(10)  # a controller call that hangs
+    robot = ur_robot(fake)
+    robot.takeover_timeout_s = 0.2
+    robot.servo(GOAL)
+    time.sleep(0.1)
+    robot.end_servo()  # the thread is stuck: the arm is told to stop, the thread kept
+    assert "stopJ" in fake.calls and robot._servo_thread is not None
+    with pytest.raises(DriverError, match="has not stopped"):
+        robot.servo(GOAL)
+    with pytest.raises(JobFailed, match="has not stopped"):
+        robot.execute(robot.planner.joint_move(HOME, GOAL))
+    release.set()
+    robot._servo_thread.join(5)

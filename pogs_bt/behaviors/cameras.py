@@ -27,7 +27,7 @@ def camera_health(rt: Any, camera: str) -> CameraHealth:
 def report_camera(b: PogsBehaviour, camera: str, fault: CameraFault | None) -> None:
     """Record a consumer's verdict on a frame of ``camera`` (None: it was fine) and the
     event it starts or ends, attributed to ``b``."""
-    event = camera_health(b.rt, camera).report(b.rt.clock.now(), fault)
+    event = camera_health(b.rt, camera).report(b.rt.clock.now(), fault, b.pogs_path)
     if event == "camera_fault" and fault is not None:
         b.emit("camera_fault", camera=camera, fault=fault.kind, why=fault.why)
     elif event == "camera_recovered":

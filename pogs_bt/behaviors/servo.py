@@ -14,8 +14,9 @@ Three rules keep the servo honest about what it does not see well:
 
 * the tracked grip is adopted only while tracking is sure *for this tool*: its state is
   ``tracking`` and its confidence at least ``adopt_of_reference`` of the tool's reference
-  confidence (:func:`adopts_tracked_grip`). A fixed 0.55 left the drill's turns
-  uncorrected where it never scored above 0.45-0.55 (seed 1);
+  confidence (:func:`adopts_tracked_grip`): how well a tool's render matches its view
+  differs from tool to tool, so a fixed threshold adopts some never (bench/RESULTS.md,
+  2026-12-18);
 * the goal is raised while the held tool's lowest point, at its pose now, on the way
   (the joint-space line to the goal's joints, sampled) or at the goal, is closer than
   ``clearance`` to the table (:func:`clearance_lift`): a 30-degree turn in the fingers
@@ -28,7 +29,8 @@ Three rules keep the servo honest about what it does not see well:
   the arm or the held tool stands between the camera and its last known corners
   (:func:`~pogs_bt.perception.occlusion.hidden_behind`) is explained, not stale:
   servoing the tool over the marker hides it from the static camera for most of an
-  episode, and the pose it had is kept (``marker_hidden_by_arm_or_tool_looks``).
+  episode, and the pose it had is kept (``marker_hidden_by_arm_or_tool_looks``), for at
+  most ``marker_hidden_max_s`` after the marker was last seen.
 """
 
 from __future__ import annotations
@@ -128,26 +130,51 @@ class MarkerWatch:
 
     Never seen: ``wait`` (the first look is on its way) until ``lost_s`` after the
     start. Seen at most ``max_age_s`` ago: ``follow``. Older: ``hold`` (still), until it
-    is ``lost_s`` old: ``lost``. ``held_s`` adds up the time spent holding, ``holds``
-    counts the times a hold began.
+    is ``lost_s`` old: ``lost``. A look that misses the marker because the arm or the
+    held tool hides it (:meth:`hidden`) keeps the pose as fresh as that look, for at
+    most ``hidden_max_s`` after the marker was last seen; later the pose ages as if
+    unseen. ``held_s`` adds up the time spent holding, ``holds`` counts the times a
+    hold began, ``longest_hidden_s`` is the longest stretch between two sightings
+    bridged by hidden looks.
     """
 
     max_age_s: float
     lost_s: float
     started_t: float
-    seen_t: float | None = None
+    hidden_max_s: float = math.inf
+    seen_t: float | None = None  # capture time of the newest frame that showed it
+    kept_t: float | None = None  # capture time of the newest hidden look that counts
     held_s: float = 0.0
     holds: int = 0
+    longest_hidden_s: float = 0.0
     # the last update's time and answer
     _last: tuple[float, MarkerDecision] | None = field(default=None, init=False, repr=False)
 
     def seen(self, t: float) -> None:
         """The marker was seen in a frame captured at ``t`` (s)."""
+        if self.seen_t is not None and self.kept_t is not None:
+            self.longest_hidden_s = max(self.longest_hidden_s, t - self.seen_t)
         self.seen_t = t if self.seen_t is None else max(self.seen_t, t)
+        self.kept_t = None
 
-    def age(self, now: float) -> float:
+    def hidden(self, t: float) -> None:
+        """A frame captured at ``t`` (s) missed the marker behind the arm or the held
+        tool: no sign it moved, so its pose stays fresh (within ``hidden_max_s``)."""
+        if self.seen_t is None:
+            return
+        t = min(t, self.seen_t + self.hidden_max_s)
+        self.kept_t = t if self.kept_t is None else max(self.kept_t, t)
+
+    def unseen_for(self, now: float) -> float:
         """How long (s) the marker has not been seen: since the start when never."""
         return now - (self.started_t if self.seen_t is None else self.seen_t)
+
+    def age(self, now: float) -> float:
+        """The age (s) of the pose followed: since the marker was last seen or last
+        hidden within ``hidden_max_s``; since the start when never seen."""
+        if self.seen_t is None:
+            return now - self.started_t
+        return now - max(self.seen_t, self.kept_t if self.kept_t is not None else -math.inf)
 
     def update(self, now: float) -> MarkerDecision:
         """What to do at ``now``; call once per servo step."""
@@ -265,16 +292,20 @@ class ServoJob(SteppedJob):
         if T_world_marker is not None:
             self.T_world_marker = T_world_marker
             self.watch.seen(t)
-        elif hidden_by_us:  # explained: the pose it had is kept, and does not age
+        elif hidden_by_us:  # explained: the pose it had is kept (marker_hidden_max_s)
             self.occluded_looks += 1
-            self.watch.seen(t)
+            self.watch.hidden(t)
 
     def _lost_message(self, now: float) -> str:
         assert self.watch is not None
         p = self.p
         where = f"marker {p.marker_id} not seen by the {p.camera} camera"
         if self.watch.seen_t is not None:
-            where += f" for {self.watch.age(now):.1f} s (marker_lost_s {p.marker_lost_s:g})"
+            where += f" for {self.watch.unseen_for(now):.1f} s (marker_lost_s {p.marker_lost_s:g}"
+            if self.watch.kept_t is not None:
+                where += ", hidden by the arm or the tool for marker_hidden_max_s "
+                where += f"{p.marker_hidden_max_s:g} s of it"
+            where += ")"
         return where + (f"; {self.camera_fault}" if self.camera_fault else "")
 
     def _tool_pose(self) -> np.ndarray:
@@ -300,7 +331,8 @@ class ServoJob(SteppedJob):
         p = self.p
         if self.t0 is None or self.watch is None:
             self.t0 = now
-            self.watch = MarkerWatch(p.marker_max_age_s, p.marker_lost_s, now)
+            hidden_max = math.inf if p.marker_hidden_max_s is None else p.marker_hidden_max_s
+            self.watch = MarkerWatch(p.marker_max_age_s, p.marker_lost_s, now, hidden_max)
         if self.look is not None and self.look.state.done:
             self._take_look(self.look)
             self.look = None
@@ -321,7 +353,7 @@ class ServoJob(SteppedJob):
                 self.robot.end_servo()
                 self.holding = True
             self.message = (
-                f"holding still: marker {p.marker_id} last seen {self.watch.age(now):.2f} s "
+                f"holding still: marker {p.marker_id} last seen {self.watch.unseen_for(now):.2f} s "
                 f"ago by the {p.camera} camera"
                 + (f" ({self.camera_fault})" if self.camera_fault else "")
             )
@@ -381,6 +413,9 @@ class ServoJob(SteppedJob):
         if self.left_at is not None:
             self.unrecovered += 1
         self.result = self.summary(inside)
+        refused, self.robot.servo_error = self.robot.servo_error, None
+        if refused is not None:  # stopped on its own since the last target: not a success
+            raise JobFailed(f"servo stopped: {refused}")
         if not inside:
             raise JobFailed(f"servo ended off target: {self.message}")
         return True
@@ -470,6 +505,7 @@ class ServoJob(SteppedJob):
             # holding still on a marker pose older than marker_max_age_s
             "marker_held_s": round(self.watch.held_s, 3) if self.watch else 0.0,
             "marker_holds": self.watch.holds if self.watch else 0,
+            "marker_longest_hidden_s": round(self.watch.longest_hidden_s, 3) if self.watch else 0.0,
             "camera_faults": self.camera_faults,  # looks without a usable frame
             "marker_hidden_by_arm_or_tool_looks": self.occluded_looks,
         }
@@ -530,6 +566,15 @@ class Servo(JobBehaviour):
             gt=0,
             description="Fail when the marker stays unseen this long, s (at least "
             "marker_max_age_s).",
+        )
+        marker_hidden_max_s: float | None = Field(
+            None,
+            ge=0,
+            description="Keep the marker pose fresh for at most this long after it was "
+            "last seen while the arm or the held tool hides it from the camera, s; then "
+            "it ages as if unseen (marker_max_age_s, marker_lost_s). None: as long as it "
+            "stays hidden, since a tool servoed over the marker hides it for most of an "
+            "episode (bench/RESULTS.md, 2026-12-21).",
         )
 
     def make_job(self) -> Job:

@@ -197,10 +197,8 @@ class Track(PogsBehaviour):
         so the tracker follows a 30-degree turn over frames instead of restarting from
         the old grip every frame. Lost, not yet tracked, or carried out of the grip
         (:func:`grip_offset` past ``grip_slip`` or ``grip_tilt_deg``): the recorded
-        grip. (Seen, servo 30 deg, seed 1: after a turn the estimate drifted off the
-        drill frame by frame, 24 cm away within 7 s, and stayed there out of view for
-        the rest of the run, the servo blind to every later turn; the fingers cannot let
-        a tool go that far.) The held
+        grip: the fingers cannot let a tool go that far, and an estimate left to drift
+        off a held tool does not come back (bench/RESULTS.md, 2026-12-17). The held
         object's hint carries the grip axis (TCP y, the line between the finger pads,
         through the TCP): the one axis a tool can turn about in the fingers, which the
         tracker searches when the fit degrades."""

@@ -27,6 +27,7 @@ class InputLimits:
     max_includes: int = 500  # subtree files included, in all
     max_include_depth: int = 16  # subtrees within subtrees
     max_tree_nodes: int = 20_000  # nodes of the whole tree
+    max_tree_depth: int = 100  # levels of the tree, through its subtrees
 
 
 def input_limits() -> InputLimits:

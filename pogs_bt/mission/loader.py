@@ -14,7 +14,6 @@ Tree syntax: each node is a one-key mapping ``{type: {params...}}`` (or a bare
 from __future__ import annotations
 
 import copy
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
@@ -137,6 +136,7 @@ class _Ctx:
     paths: PathPolicy = field(default_factory=PathPolicy)
     includes: int = 0
     nodes: int = 0
+    overridden: list[tuple[str, Any]] = field(default_factory=list)  # --set params, values
 
     def problem(self, message: str, loc: Loc | None, path: str = "", hint: str = "") -> None:
         self.problems.append(Problem(message, loc, path, hint))
@@ -185,6 +185,9 @@ def load(
         return _load(path, raw, overrides or [], ctx, tuple(plugin_modules))
     except _TooBig as exc:
         raise MissionError([*ctx.problems, exc.problem]) from None
+    except RecursionError:  # a bound above should come first: this is the backstop
+        problem = Problem("the mission is nested too deeply to read", Loc(str(path)))
+        raise MissionError([*ctx.problems, problem]) from None
 
 
 def _load(
@@ -224,9 +227,9 @@ def _load(
             loc,
             hint="write the number itself (a limit of NaN would pass every check)",
         )
-    for name, value in [*params.items(), *bb_values.items()]:
-        if isinstance(value, float) and not math.isfinite(value):
-            ctx.problem(f"{name}: {value} is not a finite number", Loc("--set"))
+    for name, value in ctx.overridden:  # --set values of parameters, nested too
+        for _, where, bad in non_finite_numbers({name: value}, Loc("--set")):
+            ctx.problem(f"{where}: {bad} is not a finite number", Loc("--set"))
     if ctx.problems:
         raise MissionError(ctx.problems)
 
@@ -243,6 +246,7 @@ def _load(
         model = _validate_model(section.model, value, value, ctx, "", prefix=name)
         if model is not None:
             settings[name] = model
+    checked_from = dict(settings)
     if len(settings) == len(known_sections):
         for check in checks():
             try:
@@ -283,6 +287,9 @@ def _load(
     resolved.update({k: plain(v) for k, v in substituted.items()})
     resolved["params"] = plain(params)
     resolved["blackboard"] = plain(bb_values)
+    for name, model in settings.items():  # a check replaced it (the site's floors): record
+        if model is not checked_from.get(name):  # the settings in force
+            resolved[name] = model.model_dump(mode="json", exclude_unset=True)
     return Mission(
         name=header.mission,
         description=header.description,
@@ -367,8 +374,10 @@ def _apply_override(
     value = parse_scalar(value_text)
     if key in params:
         params[key] = value
+        ctx.overridden.append((key, value))
     elif key in bb_values:
         bb_values[key] = value
+        ctx.overridden.append((key, value))
     elif "." in key and key.split(".", 1)[0] in known_sections:
         section, *parts = key.split(".")
         if not all(_SETTING_NAME.fullmatch(part) for part in parts):
@@ -517,6 +526,15 @@ def _parse_node(
     raw: Any, loc: Loc, parent_path: str, scope: Scope, ctx: _Ctx, default_name: str | None = None
 ) -> NodeDef | None:
     ctx.count_node(loc)
+    depth = parent_path.count("/") + 2 if parent_path else 1
+    if depth > ctx.limits.max_tree_depth:
+        ctx.problem(
+            f"the tree is more than {ctx.limits.max_tree_depth} levels deep here: refused",
+            loc,
+            parent_path,
+            hint="POGS_BT_MAX_TREE_DEPTH raises the bound",
+        )
+        return None
     split = _split_node(raw, loc, parent_path, ctx)
     if split is None:
         return None

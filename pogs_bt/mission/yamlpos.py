@@ -74,6 +74,15 @@ class _Refused(yaml.MarkedYAMLError):
 _SCALAR_KEY = (str, int, float, bool, type(None))
 
 
+def _kind_of(value: Any) -> str:
+    """``value``'s kind in a user's words, for a refused mapping key."""
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    return f"a {type(value).__name__} value"
+
+
 class _PosConstructor:
     """Constructors that keep positions and refuse duplicate and non-scalar keys."""
 
@@ -92,8 +101,8 @@ class _PosConstructor:
                 raise yaml.constructor.ConstructorError(
                     None,
                     None,
-                    f"a mapping key must be a plain value (a name or a number), not a "
-                    f"{'list' if isinstance(key, list) else 'mapping'}",
+                    f"a mapping key must be a plain value (a name or a number), not "
+                    f"{_kind_of(key)}",
                     key_node.start_mark,
                 )
             if key in result:
@@ -205,13 +214,15 @@ def _check_events(text: str, limits: InputLimits) -> None:
 
 def _expanded_size_check(root: yaml.Node, limit: int) -> None:
     """Refuse a node graph whose aliases expand past ``limit`` nodes, naming the
-    innermost node that does (sizes are memoised: the graph is a DAG, never walked
-    out)."""
+    innermost node that does, and one that holds itself (a recursive alias, which no
+    mission needs and whose expansion never ends). Sizes are memoised: the graph is
+    walked as the DAG it is, never expanded."""
     sizes: dict[int, int] = {}
+    on_path: set[int] = set()
     stack: list[tuple[yaml.Node, bool]] = [(root, False)]
     while stack:
         node, children_done = stack.pop()
-        if id(node) in sizes:
+        if id(node) in sizes and not children_done:
             continue
         if isinstance(node, yaml.SequenceNode):
             children = list(node.value)
@@ -221,9 +232,17 @@ def _expanded_size_check(root: yaml.Node, limit: int) -> None:
             sizes[id(node)] = 1
             continue
         if not children_done:
+            on_path.add(id(node))
             stack.append((node, True))
-            stack.extend((c, False) for c in children if id(c) not in sizes)
+            for child in children:
+                if id(child) in on_path:
+                    raise _Refused(
+                        "a recursive alias (a node that holds itself): refused", child.start_mark
+                    )
+                if id(child) not in sizes:
+                    stack.append((child, False))
             continue
+        on_path.discard(id(node))
         size = 1 + sum(sizes[id(c)] for c in children)
         if size > limit:
             raise _Refused(

@@ -8,11 +8,14 @@ behaviour, so no mission, override or NaN reaches the arm unchecked. The gate ho
 its own copies of the limits and joint range, validated against the arm's
 :class:`~pogs_bt.motion.safety.HardwareEnvelope` when it is made.
 
-A servo sample is checked on its own (joint range, speed, acceleration, TCP speed,
-workspace box, table keep-out for the TCP, the finger tips and a held object) and
-with the arm's braking distance ahead of it: a sample is refused while stopping from
-it would carry the arm into the keep-out, so the stop that follows a refusal ends
-outside it.
+Positions are what a controller is sent, so the joint and TCP speeds are checked from
+the steps between the positions sent as well as from the velocities declared beside
+them. A servo sample is checked on its own (joint range, speeds, acceleration, TCP
+speed, workspace box, table keep-out for the TCP, the finger tips and a held object)
+and with the stop that would follow it: a sample is refused while stopping from it
+(:meth:`SafetyGate.stop_trajectory`, each joint at its acceleration and jerk limits,
+from the acceleration it has) would carry the arm out of the joint range or the box or
+into the keep-out, so the stop that follows a refusal ends outside them.
 """
 
 from __future__ import annotations
@@ -21,22 +24,26 @@ import dataclasses
 
 import numpy as np
 from pydantic import ValidationError
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 from pogs_bt.errors import PogsError
 from pogs_bt.motion.kinematics import URKinematics
 from pogs_bt.motion.safety import (
+    Found,
     HardwareEnvelope,
     Payload,
     SafetyLimits,
     SafetyViolation,
     check_pose,
     check_trajectory,
-    keepout_heights,
-    payload_low,
+    limit_places,
+    limit_rates,
+    limit_steps,
+    raise_earliest,
 )
 
-# fractions of the braking distance checked ahead of a servo sample
-BRAKING_FRACTIONS = (0.5, 1.0)
+# where along a stop (fractions of its duration) the servo check looks at the arm
+STOP_FRACTIONS = (0.5, 1.0)
 
 
 class UnsafeLimits(PogsError):
@@ -46,9 +53,9 @@ class UnsafeLimits(PogsError):
 class SafetyGate:
     """Checks every command before it leaves the process; raises :class:`SafetyViolation`.
 
-    ``kin`` gives forward kinematics and the planning joint range (already within the
-    arm's), ``finger_half_width`` (m) places the finger tips, ``payload`` is what the
-    gripper holds (shared with the planners, so a grasp changes what is checked)."""
+    ``kin`` gives forward kinematics and a joint range (intersected with the limits' own
+    and the arm's), ``finger_half_width`` (m) places the finger tips, ``payload`` is what
+    the gripper holds (shared with the planners, so a grasp changes what is checked)."""
 
     def __init__(
         self,
@@ -66,33 +73,52 @@ class SafetyGate:
         if problems:
             name, why = problems[0]
             raise UnsafeLimits(f"safety limits rejected: {name}: {why}")
-        lo = np.array(kin.joint_min, float)
-        hi = np.array(kin.joint_max, float)
-        if not (
-            np.all(np.isfinite(lo))
-            and np.all(np.isfinite(hi))
-            and np.all(lo >= envelope.joint_min - 1e-12)
-            and np.all(hi <= envelope.joint_max + 1e-12)
-            and np.all(lo < hi)
-        ):
+        lo, hi = np.array(kin.joint_min, float), np.array(kin.joint_max, float)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise UnsafeLimits(f"joint range {lo.tolist()}..{hi.tolist()} rad is not finite")
+        own_lo, own_hi = limits.joint_bounds(envelope.joint_min, envelope.joint_max)
+        lo, hi = np.maximum(lo, own_lo), np.minimum(hi, own_hi)
+        if not np.all(lo < hi):
             raise UnsafeLimits(
-                f"joint range {lo.round(3).tolist()}..{hi.round(3).tolist()} rad is not inside "
-                f"the {kin.model.name}'s own"
+                f"joint range {lo.round(3).tolist()}..{hi.round(3).tolist()} rad is empty"
             )
-        if not 0.0 <= finger_half_width < 0.2 or not np.isfinite(finger_half_width):
+        if not np.isfinite(finger_half_width) or not 0.0 <= finger_half_width < 0.2:
             raise UnsafeLimits(f"finger half width {finger_half_width} m is not plausible")
         self.kin = dataclasses.replace(kin, joint_min=lo, joint_max=hi)
         self.limits = limits
         self.finger_half_width = float(finger_half_width)
         self.payload = payload if payload is not None else Payload()
-        self._v = np.asarray(limits.max_joint_velocity, float)
-        self._a = np.asarray(limits.max_joint_acceleration, float)
-        self._j = np.asarray(limits.max_joint_jerk, float)
-        self._tol = 1.0 + limits.tolerance
-        self._floor = limits.table_z + limits.table_clearance
-        self._held_floor = limits.table_z + limits.payload_clearance
-        self._wmin = np.asarray(limits.workspace_min, float)
-        self._wmax = np.asarray(limits.workspace_max, float)
+        self._stop = _StopPlanner(
+            np.asarray(limits.max_joint_velocity, float),
+            np.asarray(limits.max_joint_acceleration, float),
+            np.asarray(limits.max_joint_jerk, float),
+        )
+
+    @property
+    def stop_deceleration(self) -> float:
+        """rad/s^2: the deceleration the UR's own stop is asked for, every joint: the
+        least of the joints' acceleration limits (no gentler than the stop checked)."""
+        return float(np.min(self.limits.max_joint_acceleration))
+
+    # --- where the arm may be ------------------------------------------------------------
+    def check_pose(self, q: np.ndarray) -> None:
+        """A configuration the arm may stand at (see :func:`check_pose`)."""
+        check_pose(q, self.kin, self.limits, self.finger_half_width, self.payload)
+
+    def check_start(self, q_measured: np.ndarray, q_first: np.ndarray, dt: float) -> None:
+        """A motion's first sample may follow where the arm is (``q_measured``) within one
+        control period ``dt`` (s) at the joint speed limits."""
+        gap = np.abs(np.asarray(q_first, float) - np.asarray(q_measured, float))
+        bound = np.asarray(self.limits.max_joint_velocity) * dt
+        if not np.all(np.isfinite(gap)) or np.any(gap > bound + 1e-9):
+            j = int(np.argmax(gap - bound))
+            raise SafetyViolation(
+                f"first sample of joint {j + 1} from the arm's position",
+                0.0,
+                float(gap[j]),
+                float(bound[j]),
+                "rad",
+            )
 
     # --- trajectories --------------------------------------------------------------------
     def check_trajectory(self, traj, into_contact: bool = False) -> None:
@@ -101,14 +127,17 @@ class SafetyGate:
             traj, self.kin, self.limits, self.finger_half_width, self.payload, into_contact
         )
 
-    def check_pose(self, q: np.ndarray) -> None:
-        """A configuration the arm may stand at (see :func:`check_pose`)."""
-        check_pose(q, self.kin, self.limits, self.finger_half_width, self.payload)
+    def stop_trajectory(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None) -> Trajectory:
+        """Ruckig's stop from (q, qd, qdd): each joint to rest as fast as its acceleration
+        and jerk limits let it, unsynchronised (the shortest stop): what the simulator's
+        arm does after a refusal, and what the servo check looks ahead along."""
+        return self._stop.plan(q, qd, qdd)
 
     # --- servoing ------------------------------------------------------------------------
     def check_target(self, q_target: np.ndarray) -> np.ndarray:
-        """A servo target: six finite joint values (it is clipped to the joint range and
-        then followed within the limits, each sample checked by :meth:`check_servo_step`)."""
+        """A servo target: six finite joint values (the servo then clips it to the joint
+        range and follows it within the limits, each sample checked by
+        :meth:`check_servo_step`)."""
         q = np.asarray(q_target, dtype=float).reshape(-1)
         if q.shape != (6,):
             raise SafetyViolation(
@@ -122,23 +151,6 @@ class SafetyGate:
         if not np.all(np.isfinite(q)):
             raise SafetyViolation.non_finite("servo target", 0.0)
         return q
-
-    @property
-    def stop_deceleration(self) -> float:
-        """rad/s^2: the deceleration a stop is assumed (and, on the UR, asked) to brake at,
-        every joint: the least of the joints' acceleration limits."""
-        return float(np.min(self._a))
-
-    def braking_distance(self, qd: np.ndarray) -> tuple[np.ndarray, float]:
-        """Per-joint displacement (rad, signed) and time (s) to brake from ``qd`` at
-        :attr:`stop_deceleration` with the jerk limits, each joint on its own. The
-        simulator's stop brakes each joint at its own limit, no less; the UR's stop
-        is asked for this deceleration."""
-        a = self.stop_deceleration
-        speed = np.abs(qd)
-        d = speed * (speed / (2.0 * a) + a / (2.0 * self._j))
-        t = float(np.max(speed / a + a / self._j)) if np.any(speed > 0) else 0.0
-        return np.sign(qd) * d, t
 
     def check_servo_step(
         self,
@@ -154,68 +166,63 @@ class SafetyGate:
         for name, arr in (("joints", q), ("joint velocity", qd), ("joint acceleration", qdd)):
             if not np.all(np.isfinite(arr)):
                 raise SafetyViolation.non_finite(f"servo sample {name}", t)
-        over = np.abs(qd) > self._v * self._tol + 1e-9
-        if over.any():
-            j = int(np.argmax(over))
-            raise SafetyViolation(
-                f"joint velocity of joint {j + 1}", t, abs(qd[j]), self._v[j], "rad/s"
-            )
-        over = np.abs(qdd) > self._a * self._tol + 1e-9
-        if over.any():
-            j = int(np.argmax(over))
-            raise SafetyViolation(
-                f"joint acceleration of joint {j + 1}", t, abs(qdd[j]), self._a[j], "rad/s^2"
-            )
-        brake, t_brake = self.braking_distance(qd)
-        qs = np.stack([q_prev, q, *(q + f * brake for f in BRAKING_FRACTIONS)])
-        lo, hi = self.kin.joint_min, self.kin.joint_max
-        for k, when in ((1, "at"), (len(qs) - 1, "braking from")):
-            out = (qs[k] < lo - 1e-9) | (qs[k] > hi + 1e-9)
-            if out.any():
-                j = int(np.argmax(out))
-                bound = lo[j] if qs[k, j] < lo[j] else hi[j]
-                raise SafetyViolation(
-                    f"position of joint {j + 1} ({when} the servo sample)",
-                    t,
-                    qs[k, j],
-                    bound,
-                    "rad",
-                )
+        found: Found = []
+        limit_rates(found, qd[None], qdd[None], np.array([t]), self.limits)
+        raise_earliest(found)
+        stop = self.stop_trajectory(q, qd, qdd)
+        ahead = [stop.at_time(f * stop.duration)[0] for f in STOP_FRACTIONS]
+        qs = np.vstack([q_prev, q, *ahead])
+        times = np.array([t - dt, t, *(t + f * stop.duration for f in STOP_FRACTIONS)])
         T = self.kin.fk(qs)
-        p = T[:, :3, 3]
-        speed = float(np.linalg.norm(p[1] - p[0])) / max(dt, 1e-9)
-        if speed > self.limits.max_tcp_speed * self._tol + 1e-9:
-            raise SafetyViolation("TCP speed", t, speed, self.limits.max_tcp_speed, "m/s")
-        ahead = p[1:]
-        outside = (ahead < self._wmin - 1e-9) | (ahead > self._wmax + 1e-9)
-        if outside.any():
-            k, axis = np.argwhere(outside)[0]
-            bound = self._wmin[axis] if ahead[k, axis] < self._wmin[axis] else self._wmax[axis]
-            raise SafetyViolation(
-                f"TCP {'xyz'[axis]} (workspace box{', braking' if k else ''})",
-                t + (t_brake if k else 0.0),
-                ahead[k, axis],
-                bound,
-                "m",
-            )
-        heights = keepout_heights(T, self.finger_half_width)
-        checks = [(name, z, self._floor) for name, z in heights]
-        if self.payload:
-            name = f"held {self.payload.name or 'object'}"
-            checks.append((name, payload_low(T, self.payload), self._held_floor))
-        for name, z, floor in checks:
-            # from inside the keep-out band the arm may back out, never go deeper
-            allowed = min(floor, float(z[0]))
-            low = z[1:] < allowed - 1e-9
-            if low.any():
-                k = int(np.argmax(low))
-                raise SafetyViolation(
-                    f"{name} height (table keep-out plane{', braking' if k else ''})",
-                    t + (t_brake if k else 0.0),
-                    z[1 + k],
-                    floor,
-                    "m",
-                )
+        limit_steps(found, qs[:2], times[:2], self.limits, T[:2])
+        labels = ["", "", *("stopping from the servo sample" for _ in STOP_FRACTIONS)]
+        limit_places(
+            found,
+            qs,
+            T,
+            times,
+            self.kin,
+            self.limits,
+            self.finger_half_width,
+            self.payload,
+            from_start=True,
+            labels=labels,
+        )
+        raise_earliest(found)
+
+
+class _StopPlanner:
+    """Ruckig in velocity control to rest, kept between calls (the servo asks every cycle)."""
+
+    def __init__(self, v: np.ndarray, a: np.ndarray, j: np.ndarray) -> None:
+        self.otg = Ruckig(6)
+        self.inp = InputParameter(6)
+        self.inp.control_interface = ControlInterface.Velocity
+        self.inp.synchronization = Synchronization.No
+        self.inp.max_velocity = list(map(float, v))
+        self.inp.max_acceleration = list(map(float, a))
+        self.inp.max_jerk = list(map(float, j))
+        self.inp.target_velocity = [0.0] * 6
+        self.inp.target_acceleration = [0.0] * 6
+        self._jerk = list(map(float, j))
+
+    def plan(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray | None) -> Trajectory:
+        self.inp.max_jerk = self._jerk
+        self.inp.current_position = list(map(float, q))
+        self.inp.current_velocity = list(map(float, qd))
+        self.inp.current_acceleration = list(map(float, qdd)) if qdd is not None else [0.0] * 6
+        traj = Trajectory(6)
+        for _ in range(3):  # ruckig's rare failures at exact profile boundaries
+            try:
+                result = self.otg.calculate(self.inp, traj)
+            except RuntimeError:
+                result = Result.Error
+            if result in (Result.Working, Result.Finished):
+                return traj
+            self.inp.max_jerk = [x * (1.0 - 1e-6) for x in self.inp.max_jerk]
+        raise SafetyViolation(
+            "stop", 0.0, 0.0, 0.0, "", detail=f"no stop can be planned from this state ({result})"
+        )
 
 
 def _first_error(exc: ValidationError) -> str:

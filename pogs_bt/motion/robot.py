@@ -22,7 +22,7 @@ from pogs_bt.jobs import Job, JobFailed, SteppedJob
 from pogs_bt.motion.gate import SafetyGate
 from pogs_bt.motion.kinematics import URKinematics
 from pogs_bt.motion.safety import SafetyViolation
-from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo
+from pogs_bt.motion.trajectory import JointTrajectory, MotionPlanner, OnlineServo, PlanningError
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,7 @@ class SimRobot(Robot):
         self.clock = clock
         self.q = np.asarray(q0, float).copy()
         self.qd = np.zeros(6)
+        self.qdd = np.zeros(6)  # while servoing (the stop after a refusal starts from it)
         self._traj: JointTrajectory | None = None
         self._traj_start = 0.0
         self._active_token = 0
@@ -182,10 +183,11 @@ class SimRobot(Robot):
         return TrajectoryJob(self, traj, name, stop_at_force)
 
     def stop(self) -> None:
-        self._servo = None
+        servoing, self._servo = self._servo is not None, None
         if self._traj is None and not np.any(np.abs(self.qd) > 1e-9):
             return
-        stop = self.planner.stop_from(self.q, self.qd)
+        stop = self.planner.stop_from(self.q, self.qd, self.qdd if servoing else None)
+        self.qdd = np.zeros(6)
         self._begin(stop)
 
     def servo(self, q_target: np.ndarray) -> None:
@@ -194,6 +196,7 @@ class SimRobot(Robot):
             self._traj = None
             self._servo = OnlineServo(self.planner, self.q)
             self._servo.reset(self.q, self.qd)
+            self._servo_accum = 0.0
             self._active_token += 1
         self._servo_goal = target
 
@@ -234,17 +237,20 @@ class SimRobot(Robot):
             self._servo_accum += t1 - t0
             while self._servo is not None and self._servo_accum >= self._servo.dt - 1e-12:
                 self._servo_accum -= self._servo.dt
-                q, qd, qdd = self._servo.step(self._servo_goal)
                 try:
+                    q, qd, qdd = self._servo.step(self._servo_goal)
                     self.gate.check_servo_step(self.q, q, qd, qdd, self._servo.dt, t1)
-                except SafetyViolation as exc:
+                except (SafetyViolation, PlanningError) as exc:
                     # refused: the arm brakes from the last sample it was given, from the
                     # start of the period that sample would have filled
-                    self.servo_error = exc
+                    self.servo_error = (
+                        exc if isinstance(exc, SafetyViolation) else PogsError(f"servo: {exc}")
+                    )
                     dt = self._servo.dt
-                    self._begin(self.planner.stop_from(self.q, self.qd))
+                    self._begin(self.planner.stop_from(self.q, self.qd, self.qdd))
                     self._traj_start = t1 - dt
                     assert self._traj is not None
                     self.q, self.qd = self._traj.at(dt)
+                    self.qdd = np.zeros(6)
                     return
-                self.q, self.qd = q, qd
+                self.q, self.qd, self.qdd = q, qd, qdd

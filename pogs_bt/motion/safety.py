@@ -273,16 +273,161 @@ def payload_low(T_base_tcp: np.ndarray, payload: Payload) -> np.ndarray:
 
 def check_finite(traj, what: str = "trajectory") -> None:
     """:class:`SafetyViolation` for the first sample with a NaN or infinite value."""
-    for name, arr in (("time", traj.t), ("joints", traj.q), ("joint velocity", traj.qd)):
+    for name, arr in (
+        ("time", traj.t),
+        ("joints", traj.q),
+        ("joint velocity", traj.qd),
+        ("joint acceleration", traj.qdd),
+    ):
         bad = ~np.isfinite(np.asarray(arr, float))
         if bad.any():
             i = int(np.flatnonzero(bad.reshape(len(bad), -1).any(axis=1))[0])
             t = float(traj.t[i]) if np.isfinite(traj.t[i]) else float(i)
             raise SafetyViolation.non_finite(f"{what} {name} sample {i}", t)
-    bad = ~np.isfinite(np.asarray(traj.qdd, float))
-    if bad.any():
-        i = int(np.flatnonzero(bad.reshape(len(bad), -1).any(axis=1))[0])
-        raise SafetyViolation.non_finite(f"{what} joint acceleration sample {i}", float(traj.t[i]))
+
+
+# --- the checks every command is made of ------------------------------------------------
+# Each appends (sample index, violation) to ``found``; the caller raises the earliest.
+Found = list[tuple[int, SafetyViolation]]
+
+
+def _first(mask: np.ndarray) -> int | None:
+    hits = np.flatnonzero(mask)
+    return int(hits[0]) if len(hits) else None
+
+
+def limit_rates(
+    found: Found, qd: np.ndarray, qdd: np.ndarray, t: np.ndarray, limits: SafetyLimits
+) -> None:
+    """Declared joint velocities and accelerations (N, 6) within their limits."""
+    tol = 1.0 + limits.tolerance
+    for name, arr, bound, unit in (
+        ("joint velocity", np.abs(qd), np.asarray(limits.max_joint_velocity), "rad/s"),
+        ("joint acceleration", np.abs(qdd), np.asarray(limits.max_joint_acceleration), "rad/s^2"),
+    ):
+        over = arr > bound * tol + 1e-9
+        i = _first(over.any(axis=1))
+        if i is not None:
+            j = int(np.argmax(over[i]))
+            found.append(
+                (i, SafetyViolation(f"{name} of joint {j + 1}", t[i], arr[i, j], bound[j], unit))
+            )
+
+
+def limit_steps(
+    found: Found, q: np.ndarray, t: np.ndarray, limits: SafetyLimits, T: np.ndarray | None
+) -> None:
+    """What the positions sent do between samples (N >= 2): the joint speed and, given
+    the TCP poses ``T``, the TCP speed, from the steps themselves (a controller is sent
+    positions, not the velocities declared beside them)."""
+    if len(t) < 2:
+        return
+    tol = 1.0 + limits.tolerance
+    dt = np.diff(t)
+    step = np.abs(np.diff(q, axis=0)) / dt[:, None]
+    bound = np.asarray(limits.max_joint_velocity)
+    over = step > bound * tol + 1e-6
+    i = _first(over.any(axis=1))
+    if i is not None:
+        j = int(np.argmax(over[i]))
+        found.append(
+            (
+                i + 1,
+                SafetyViolation(
+                    f"joint speed of joint {j + 1} (the step sent)",
+                    t[i + 1],
+                    step[i, j],
+                    bound[j],
+                    "rad/s",
+                ),
+            )
+        )
+    if T is not None:
+        speed = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / dt
+        i = _first(speed > limits.max_tcp_speed * tol + 1e-9)
+        if i is not None:
+            found.append(
+                (
+                    i + 1,
+                    SafetyViolation("TCP speed", t[i + 1], speed[i], limits.max_tcp_speed, "m/s"),
+                )
+            )
+
+
+def limit_places(
+    found: Found,
+    q: np.ndarray,
+    T: np.ndarray,
+    t: np.ndarray,
+    kin: URKinematics,
+    limits: SafetyLimits,
+    finger_half_width: float,
+    payload: Payload | None,
+    from_start: bool,
+    into_contact: bool = False,
+    labels: list[str] | None = None,
+) -> None:
+    """Where the arm is at each sample: joint range, TCP in the workspace box, TCP,
+    finger tips and a held object above the table keep-out. ``from_start``: sample 0 is
+    where the arm already is, and from inside the keep-out band the others may back out,
+    never go deeper (else the arm could not leave where a plan touching the floor put
+    it); without it every sample must be clear. ``into_contact``: a force-guarded move
+    planned past the believed surface (it stops on contact), whose held object may go as
+    low as the last sample, never lower on the way. ``labels`` name what a sample is."""
+
+    def what(name: str, i: int) -> str:
+        return f"{name}{f' ({labels[i]})' if labels and labels[i] else ''}"
+
+    lo, hi = kin.joint_min, kin.joint_max
+    out = (q < lo - 1e-9) | (q > hi + 1e-9)
+    i = _first(out.any(axis=1))
+    if i is not None:
+        j = int(np.argmax(out[i]))
+        bound = lo[j] if q[i, j] < lo[j] else hi[j]
+        found.append(
+            (i, SafetyViolation(what(f"position of joint {j + 1}", i), t[i], q[i, j], bound, "rad"))
+        )
+    p = T[:, :3, 3]
+    wmin, wmax = np.asarray(limits.workspace_min), np.asarray(limits.workspace_max)
+    outside = (p < wmin - 1e-9) | (p > wmax + 1e-9)
+    i = _first(outside.any(axis=1))
+    if i is not None:
+        axis = int(np.argmax(outside[i]))
+        bound = wmin[axis] if p[i, axis] < wmin[axis] else wmax[axis]
+        found.append(
+            (
+                i,
+                SafetyViolation(
+                    what(f"TCP {'xyz'[axis]} (workspace box)", i), t[i], p[i, axis], bound, "m"
+                ),
+            )
+        )
+    floor = limits.table_z + limits.table_clearance
+    checks = [(name, z, floor, False) for name, z in keepout_heights(T, finger_half_width)]
+    if payload:
+        held = f"held {payload.name or 'object'}"
+        checks.append(
+            (held, payload_low(T, payload), limits.table_z + limits.payload_clearance, True)
+        )
+    for name, z, bound, is_payload in checks:
+        allowed = min(bound, float(z[0])) if from_start else bound
+        if is_payload and into_contact:
+            allowed = min(allowed, float(z[-1]))
+        i = _first(z < allowed - 1e-9)
+        if i is not None:
+            found.append(
+                (
+                    i,
+                    SafetyViolation(
+                        what(f"{name} height (table keep-out plane)", i), t[i], z[i], bound, "m"
+                    ),
+                )
+            )
+
+
+def raise_earliest(found: Found) -> None:
+    if found:
+        raise min(found, key=lambda item: item[0])[1]
 
 
 def check_pose(
@@ -299,30 +444,19 @@ def check_pose(
     q = np.asarray(q, float)
     if q.shape != (6,) or not np.all(np.isfinite(q)):
         raise SafetyViolation.non_finite("joint configuration", 0.0)
-    lo, hi = kin.joint_min, kin.joint_max
-    out = (q < lo - 1e-9) | (q > hi + 1e-9)
-    if out.any():
-        j = int(np.argmax(out))
-        bound = lo[j] if q[j] < lo[j] else hi[j]
-        raise SafetyViolation(f"position of joint {j + 1}", 0.0, q[j], bound, "rad")
-    T = kin.fk(q[None])
-    p = T[0, :3, 3]
-    wmin, wmax = np.asarray(limits.workspace_min), np.asarray(limits.workspace_max)
-    outside = (p < wmin - 1e-9) | (p > wmax + 1e-9)
-    if outside.any():
-        axis = int(np.argmax(outside))
-        bound = wmin[axis] if p[axis] < wmin[axis] else wmax[axis]
-        raise SafetyViolation(f"TCP {'xyz'[axis]} (workspace box)", 0.0, p[axis], bound, "m")
-    floor = limits.table_z + limits.table_clearance
-    checks = [(name, z, floor) for name, z in keepout_heights(T, finger_half_width)]
-    if payload:
-        held = f"held {payload.name or 'object'}"
-        checks.append((held, payload_low(T, payload), limits.table_z + limits.payload_clearance))
-    for name, z, bound in checks:
-        if float(z[0]) < bound - 1e-9:
-            raise SafetyViolation(
-                f"{name} height (table keep-out plane)", 0.0, float(z[0]), bound, "m"
-            )
+    found: Found = []
+    limit_places(
+        found,
+        q[None],
+        kin.fk(q[None]),
+        np.zeros(1),
+        kin,
+        limits,
+        finger_half_width,
+        payload,
+        from_start=False,
+    )
+    raise_earliest(found)
 
 
 def check_trajectory(
@@ -335,15 +469,14 @@ def check_trajectory(
 ) -> None:
     """Raise :class:`SafetyViolation` for the earliest sample that breaks any limit.
 
-    Checked: every value finite, time increasing, joint range, joint speed and
-    acceleration, TCP speed, the workspace box, and the table keep-out for the TCP,
-    the finger tips and a held object (``payload``): a joint move or a turn of the wrist
-    can swing what hangs under the fingers through the table while the TCP and finger
-    tips stay clear. ``into_contact`` is a force-guarded move planned past the believed
-    surface (it stops on contact): its object may go as low as where the move ends,
-    never lower on the way."""
+    Checked: every value finite, time increasing, the declared joint velocities and
+    accelerations, the joint and TCP speeds of the steps between samples, the joint
+    range, the workspace box, and the table keep-out for the TCP, the finger tips and a
+    held object (``payload``): a joint move or a turn of the wrist can swing what hangs
+    under the fingers through the table while the TCP and finger tips stay clear
+    (``into_contact``: see :func:`limit_places`)."""
     check_finite(traj)
-    q, qd, qdd, t = traj.q, traj.qd, traj.qdd, traj.t
+    q, qd, qdd, t = traj.q, traj.qd, traj.qdd, np.asarray(traj.t, float)
     if len(t) == 0:
         raise SafetyViolation("trajectory", 0.0, 0.0, 0.0, "", detail="the trajectory is empty")
     if len(t) > 1 and np.any(np.diff(t) <= 0):
@@ -351,90 +484,9 @@ def check_trajectory(
         raise SafetyViolation(
             "sample time", float(t[i]), 0.0, 0.0, "", detail=f"sample {i}'s time does not increase"
         )
-    tol = 1.0 + limits.tolerance
-    found: list[tuple[int, SafetyViolation]] = []
-
-    def first(mask: np.ndarray) -> int | None:
-        hits = np.flatnonzero(mask)
-        return int(hits[0]) if len(hits) else None
-
-    for name, arr, bound, unit in (
-        ("joint velocity", np.abs(qd), np.asarray(limits.max_joint_velocity), "rad/s"),
-        ("joint acceleration", np.abs(qdd), np.asarray(limits.max_joint_acceleration), "rad/s^2"),
-    ):
-        over = arr > bound * tol + 1e-9
-        i = first(over.any(axis=1))
-        if i is not None:
-            j = int(np.argmax(over[i]))
-            found.append(
-                (i, SafetyViolation(f"{name} of joint {j + 1}", t[i], arr[i, j], bound[j], unit))
-            )
-    lo, hi = kin.joint_min, kin.joint_max
-    out = (q < lo - 1e-9) | (q > hi + 1e-9)
-    i = first(out.any(axis=1))
-    if i is not None:
-        j = int(np.argmax(out[i]))
-        bound = lo[j] if q[i, j] < lo[j] else hi[j]
-        found.append(
-            (i, SafetyViolation(f"position of joint {j + 1}", t[i], q[i, j], bound, "rad"))
-        )
-
+    found: Found = []
+    limit_rates(found, qd, qdd, t, limits)
     T = kin.fk(q)
-    p = T[:, :3, 3]
-    if len(t) > 1:
-        speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(t)
-        i = first(speed > limits.max_tcp_speed * tol + 1e-9)
-        if i is not None:
-            found.append(
-                (
-                    i + 1,
-                    SafetyViolation("TCP speed", t[i + 1], speed[i], limits.max_tcp_speed, "m/s"),
-                )
-            )
-    wmin, wmax = np.asarray(limits.workspace_min), np.asarray(limits.workspace_max)
-    outside = (p < wmin - 1e-9) | (p > wmax + 1e-9)
-    i = first(outside.any(axis=1))
-    if i is not None:
-        axis = int(np.argmax(outside[i]))
-        bound = wmin[axis] if p[i, axis] < wmin[axis] else wmax[axis]
-        found.append(
-            (i, SafetyViolation(f"TCP {'xyz'[axis]} (workspace box)", t[i], p[i, axis], bound, "m"))
-        )
-    floor = limits.table_z + limits.table_clearance
-    for name, z in keepout_heights(T, finger_half_width):
-        # a motion that starts inside the keep-out band (the arm settled a fraction of a
-        # millimetre below a plan that touched the floor) may leave it, never go deeper:
-        # otherwise the robot could not even back out of where it stands
-        allowed = min(floor, float(z[0]))
-        i = first(z < allowed - 1e-9)
-        if i is not None:
-            found.append(
-                (
-                    i,
-                    SafetyViolation(
-                        f"{name} height (table keep-out plane)", t[i], z[i], floor, "m"
-                    ),
-                )
-            )
-    if payload:
-        low = payload_low(T, payload)
-        held_floor = limits.table_z + limits.payload_clearance
-        allowed = min(held_floor, float(low[0]))  # may back out of where it already is
-        if into_contact:
-            allowed = min(allowed, float(low[-1]))
-        i = first(low < allowed - 1e-9)
-        if i is not None:
-            found.append(
-                (
-                    i,
-                    SafetyViolation(
-                        f"held {payload.name or 'object'} height (table keep-out plane)",
-                        t[i],
-                        low[i],
-                        held_floor,
-                        "m",
-                    ),
-                )
-            )
-    if found:
-        raise min(found, key=lambda item: item[0])[1]
+    limit_steps(found, q, t, limits, T)
+    limit_places(found, q, T, t, kin, limits, finger_half_width, payload, True, into_contact)
+    raise_earliest(found)

@@ -5,12 +5,17 @@ names) once, for the arm as it is installed: its table, its workspace, its speed
 On a real arm (``world.backend: real`` or ``robot.driver: ur_rtde``) every mission's
 ``robot.safety`` and ``robot.speed_scale`` are then at most as loose as the site's: a
 limit the mission does not set takes the site's value where the site's is tighter, and
-a limit the mission sets looser than the site's is an error at validation. The
-simulator ignores the site file (its scenes are not the cell).
+a limit the mission sets looser than the site's is an error at validation. What the
+arm is (its model, its TCP on the flange, the gripper's stroke) decides where the checks
+put the TCP and the finger tips, so a mission must match the site's or leave them out.
+The simulator ignores the site file (its scenes are not the cell).
 
 Example::
 
     cell: ur5e-bench-2
+    model: ur5e
+    tcp_xyz: [0.0, 0.0, 0.155]   # m, the fingertip centre on the flange
+    gripper_stroke: 0.085        # m
     max_tcp_speed: 0.25          # m/s
     max_joint_velocity: [1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
     workspace_min: [-0.8, -0.8, -0.02]
@@ -27,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from pogs_bt.errors import Loc, MissionError, Problem
@@ -77,6 +83,14 @@ class SiteLimits(BaseModel):
     )
     speed_scale: float | None = Field(
         None, gt=0, le=1, description="The highest global speed scale, 0..1."
+    )
+    # what the arm is: the checks place the TCP and the finger tips from these, so a
+    # mission must match them (or leave them out)
+    model: str | None = Field(None, description="The arm: ur5, ur5e or ur10e.")
+    tcp_xyz: Vec3 | None = Field(None, description="T_flange_tcp position, m.")
+    tcp_rpy: Vec3 | None = Field(None, description="T_flange_tcp roll, pitch, yaw, rad.")
+    gripper_stroke: float | None = Field(
+        None, gt=0, le=0.2, description="The gripper's full opening, m."
     )
 
 
@@ -152,6 +166,7 @@ def tighten(robot: RobotSettings, site: SiteLimits) -> tuple[RobotSettings, list
         if "speed_scale" in robot.model_fields_set:
             problems.append(("speed_scale", f"{scale} is above the site's {site.speed_scale}"))
         scale = site.speed_scale
+    geometry = _geometry(robot, site, problems)
     if problems:
         return robot, problems
     try:
@@ -159,6 +174,7 @@ def tighten(robot: RobotSettings, site: SiteLimits) -> tuple[RobotSettings, list
         tightened = robot.model_validate(
             {
                 **robot.model_dump(exclude_unset=True),
+                **geometry,
                 "safety": merged.model_dump(exclude_unset=True),
                 "speed_scale": scale,
             }
@@ -168,6 +184,39 @@ def tighten(robot: RobotSettings, site: SiteLimits) -> tuple[RobotSettings, list
         where = ".".join(str(p) for p in err["loc"]) or "safety"
         return robot, [(where, f"under the site's floors: {err['msg']}")]
     return tightened, []
+
+
+def _geometry(robot: RobotSettings, site: SiteLimits, problems: list[tuple[str, str]]) -> dict:
+    """The site's arm model, TCP and gripper stroke as robot settings; a mission that
+    names others is a problem (the keep-out would be checked at the wrong fingers)."""
+    out: dict[str, Any] = {}
+    if site.model is not None:
+        if "model" in robot.model_fields_set and robot.model != site.model.lower():
+            problems.append(("model", f"{robot.model} is not the site's arm, {site.model}"))
+        out["model"] = site.model
+    tcp = robot.tcp.model_dump()
+    for key, value in (("xyz", site.tcp_xyz), ("rpy", site.tcp_rpy)):
+        if value is None:
+            continue
+        if "tcp" in robot.model_fields_set and not np.allclose(tcp[key], value, atol=1e-6):
+            problems.append((f"tcp.{key}", f"{tcp[key]} is not the site's TCP, {value}"))
+        tcp[key] = value
+        out["tcp"] = tcp
+    if site.gripper_stroke is not None:
+        stroke, gripper = robot.gripper.stroke, robot.gripper
+        named = {"model", "max_width"} & gripper.model_fields_set
+        if named and abs(stroke - site.gripper_stroke) > 1e-4:
+            problems.append(
+                (
+                    "gripper",
+                    f"a {stroke} m stroke is not the site's gripper, {site.gripper_stroke} m",
+                )
+            )
+        out["gripper"] = {
+            **gripper.model_dump(exclude_unset=True),
+            "max_width": site.gripper_stroke,
+        }
+    return out
 
 
 def load_site(path: Path) -> Site:

@@ -15,13 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from ruckig import (
-    ControlInterface,
     InputParameter,
     OutputParameter,
     Result,
     Ruckig,
     RuckigError,
-    Synchronization,
     Trajectory,
 )
 
@@ -51,6 +49,12 @@ class JointTrajectory:
     @property
     def dt(self) -> float:
         return float(self.t[1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+    @classmethod
+    def from_ruckig(cls, traj: Trajectory, dt: float, kind: str = "stop") -> JointTrajectory:
+        """A ruckig trajectory sampled every ``dt`` s."""
+        t, q, qd, qdd = _sample_ruckig(traj, dt)
+        return cls(t, q, qd, qdd, kind)
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Joints and velocities at time t (clamped to the ends), linear between samples."""
@@ -324,26 +328,8 @@ class MotionPlanner:
     ) -> JointTrajectory:
         """Decelerate to rest within the acceleration and jerk limits (not scaled down),
         each joint as fast as it can (not synchronised): the shortest stop, and the one
-        the gate's braking distance assumes."""
-        dofs = 6
-        otg = Ruckig(dofs)
-        inp = InputParameter(dofs)
-        inp.control_interface = ControlInterface.Velocity
-        inp.synchronization = Synchronization.No
-        inp.current_position = list(map(float, q))
-        inp.current_velocity = list(map(float, qd))
-        inp.current_acceleration = list(map(float, qdd)) if qdd is not None else [0.0] * dofs
-        inp.target_velocity = [0.0] * dofs
-        inp.target_acceleration = [0.0] * dofs
-        inp.max_velocity = list(map(float, self.v))
-        inp.max_acceleration = list(map(float, self.a))
-        inp.max_jerk = list(map(float, self.j))
-        traj = Trajectory(dofs)
-        result = _robust(lambda: otg.calculate(inp, traj), inp)
-        if result not in (Result.Working, Result.Finished):
-            raise PlanningError(f"ruckig could not plan a stop: {result}")
-        t, qs, qds, qdds = _sample_ruckig(traj, self.dt)
-        return JointTrajectory(t, qs, qds, qdds, "stop")
+        the gate checks a servo sample's stop with (:meth:`SafetyGate.stop_trajectory`)."""
+        return JointTrajectory.from_ruckig(self.gate.stop_trajectory(q, qd, qdd), self.dt)
 
 
 class OnlineServo:

@@ -91,7 +91,8 @@ class URRobot(Robot):
         self._streaming: _StreamJob | None = None
         self._servo_thread: threading.Thread | None = None
         self._servo_goal: np.ndarray | None = None
-        self._servo_stop = threading.Event()
+        self._servo_session = threading.Event()  # set: the current servo session must stop
+        self.takeover_timeout_s = 3.0  # how long a new command waits for the last one's stop
         self.rtde_c = self._connect(self._control_factory, "control")
         self.rtde_r = self._connect(self._receive_factory, "receive")
 
@@ -166,7 +167,7 @@ class URRobot(Robot):
     def _stream(
         self,
         ctx: JobContext | None,
-        samples: np.ndarray,
+        samples: JointTrajectory,
         name: str,
         stop_at_force: float | None = None,
     ) -> dict[str, Any]:
@@ -199,7 +200,7 @@ class URRobot(Robot):
     def _stream_checked(
         self,
         ctx: JobContext | None,
-        samples: np.ndarray,
+        samples: JointTrajectory,
         name: str,
         stop_at_force: float | None,
     ) -> dict[str, Any]:
@@ -207,14 +208,15 @@ class URRobot(Robot):
         c.setWatchdog(self.watchdog_hz)
         if stop_at_force is not None:
             c.zeroFtSensor()  # the held object's weight is not a contact
-        n = len(samples)
-        for i, q in enumerate(samples):
+        n = len(samples.t)
+        for i, q in enumerate(samples.q):
+            last = max(i - 1, 0)  # the last sample sent: a stop starts from it
             if ctx is not None and ctx.cancelled:
-                self._decelerate_and_stop()
+                self._decelerate_and_stop(samples.q[last], samples.qd[last], samples.qdd[last])
                 return {"contact": False}
             if stop_at_force is not None and self.tcp_force() > stop_at_force:
                 q_contact = np.asarray(self.rtde_r.getActualQ(), float)
-                self._decelerate_and_stop()
+                self._decelerate_and_stop(samples.q[last], samples.qd[last], samples.qdd[last])
                 return {"contact": True, "q_contact": q_contact}
             t_start = c.initPeriod()
             self._send(q, name)
@@ -228,18 +230,17 @@ class URRobot(Robot):
         c.servoStop()
         return {"contact": False}
 
-    def _decelerate_and_stop(self) -> None:
-        """Stream a within-limits deceleration from the current state, then end servo
-        mode; where the gate refuses that stop (or it cannot be planned), the
-        controller's own stop instead."""
+    def _decelerate_and_stop(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
+        """Stream a within-limits deceleration from the last state commanded (q, qd, qdd),
+        then end servo mode; where the gate refuses that stop (or it cannot be planned),
+        the controller's own stop instead."""
         try:
-            st = self.state()
-            stop = self.planner.stop_from(st.q, st.qd)
+            stop = JointTrajectory.from_ruckig(self.gate.stop_trajectory(q, qd, qdd), self.dt)
             self.gate.check_trajectory(stop)
             c = self.rtde_c
-            for q in stop.q:
+            for q_stop in stop.q[1:]:  # the first is the sample already sent
                 t_start = c.initPeriod()
-                self._send(q, "stop")
+                self._send(q_stop, "stop")
                 c.waitPeriod(t_start)
             c.servoStop()
         except Exception as exc:
@@ -271,17 +272,30 @@ class URRobot(Robot):
         faults = self.faults()
         if faults:
             raise JobFailed(f"{name}: " + "; ".join(faults))
-        q_now = np.asarray(self.rtde_r.getActualQ(), float)
-        gap = float(np.max(np.abs(traj.q[0] - q_now)))
-        if gap > 0.01:
-            raise JobFailed(f"{name}: trajectory starts {gap:.3f} rad from the arm's joints")
-        resampled = self._resample(traj)
-        self.gate.check_trajectory(resampled, into_contact)  # checked as it will be sent
-        self.servo_error = None
-        job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled.q, name, stop_at_force))
         with self._lock:
+            self._take_over(name)
+            q_now = np.asarray(self.rtde_r.getActualQ(), float)
+            resampled = self._resample(traj)
+            # checked as it will be sent, from where the arm is
+            self.gate.check_start(q_now, resampled.q[0], self.dt)
+            self.gate.check_trajectory(resampled, into_contact)
+            self.servo_error = None
+            job = _StreamJob(name, lambda ctx: self._stream(ctx, resampled, name, stop_at_force))
             self._streaming = job
         return job
+
+    def _take_over(self, what: str) -> None:
+        """Make this command the only one driving the arm: end a servo session, wait for
+        a cancelled move to finish its stop; refuse while either goes on (two threads
+        streaming servoJ in turn would send steps nothing checked). Under ``_lock``."""
+        self.end_servo()
+        if self._servo_thread is not None and self._servo_thread.is_alive():
+            raise JobFailed(f"{what}: UR {self.host}: the servo session has not stopped")
+        job = self._streaming
+        if job is not None and not job.state.done:
+            job.cancel()
+            if not job.join(self.takeover_timeout_s):
+                raise JobFailed(f"{what}: UR {self.host}: the previous motion has not stopped")
 
     def _resample(self, traj: JointTrajectory) -> JointTrajectory:
         """The trajectory at the controller's period, linear between its samples."""
@@ -301,23 +315,37 @@ class URRobot(Robot):
             job = self._streaming
         if job is not None and not job.state.done:
             job.cancel()
-            job.join(2.0)
+            job.join(self.takeover_timeout_s)
         else:
             self._safe_stop()
 
     def servo(self, q_target: np.ndarray) -> None:
-        self._servo_goal = self._servo_target(q_target)
-        if self._servo_thread is None or not self._servo_thread.is_alive():
-            self._servo_stop.clear()
+        target = self._servo_target(q_target)
+        with self._lock:
+            self._servo_goal = target
+            thread = self._servo_thread
+            if thread is not None and thread.is_alive():
+                if not self._servo_session.is_set():
+                    return  # the session goes on with the new target
+                raise DriverError(f"UR {self.host}: the last servo session has not stopped")
+            if self.servo_error is not None:  # it ended on its own after the check above
+                error, self.servo_error = self.servo_error, None
+                raise error
+            job = self._streaming
+            if job is not None and not job.state.done:
+                job.cancel()  # a move in progress stops first
+                if not job.join(self.takeover_timeout_s):
+                    raise DriverError(f"UR {self.host}: the previous motion has not stopped")
+            self._servo_session = threading.Event()
             self._servo_thread = threading.Thread(
-                target=self._servo_loop, daemon=True, name="ur-servo"
+                target=self._servo_loop, args=(self._servo_session,), daemon=True, name="ur-servo"
             )
             self._servo_thread.start()
 
-    def _servo_loop(self) -> None:
-        """Follow the servo target at the controller's rate until told to stop, each
-        sample passed by the gate; a refused sample, a fault or a lost link stops the
-        arm and ends the session with ``servo_error`` set."""
+    def _servo_loop(self, stop: threading.Event) -> None:
+        """Follow the servo target at the controller's rate until ``stop`` is set (this
+        session's own), each sample passed by the gate; a refused sample, a fault or a
+        lost link stops the arm and ends the session with ``servo_error`` set."""
         c = self.rtde_c
         try:
             c.setWatchdog(self.watchdog_hz)
@@ -325,7 +353,7 @@ class URRobot(Robot):
             otg = OnlineServo(self.planner, q_sent, dt=self.dt)
             otg.reset(q_sent, np.asarray(self.rtde_r.getActualQd(), float))
             cycle = 0
-            while not self._servo_stop.is_set():
+            while not stop.is_set():
                 t_start = c.initPeriod()
                 q, qd, qdd = otg.step(self._servo_goal)
                 self.gate.check_servo_step(q_sent, q, qd, qdd, self.dt, cycle * self.dt)
@@ -349,18 +377,26 @@ class URRobot(Robot):
             self._try_safe_stop()
             self.servo_error = DriverError(str(exc))
             return
-        except Exception as exc:  # the link dropped, the controller refused
+        except Exception as exc:  # the link dropped, the controller refused, ruckig failed
             self._try_safe_stop()
             self.servo_error = DriverError(
                 f"servo stopped: UR {self.host}: {type(exc).__name__}: {exc}"
             )
             return
-        self._decelerate_and_stop()
+        self._decelerate_and_stop(*otg.state)
 
     def end_servo(self) -> None:
-        if self._servo_thread is not None and self._servo_thread.is_alive():
-            self._servo_stop.set()
-            self._servo_thread.join(2.0)
+        """Stop the servo session and wait for its stop; a session whose thread does not
+        end in time is told to stop the arm, and kept (no new one starts meanwhile)."""
+        thread = self._servo_thread
+        if thread is None:
+            return
+        self._servo_session.set()
+        thread.join(self.takeover_timeout_s)
+        if thread.is_alive():
+            log.error("UR %s: the servo thread did not end; stopping the arm", self.host)
+            self._try_safe_stop()
+            return
         self._servo_thread = None
 
     def close(self) -> None:

@@ -12,7 +12,7 @@ numpy only (no py_trees, no pydantic): tracking and its worker processes import 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -119,24 +119,39 @@ def check_frame(
 class CameraHealth:
     """What the consumers of one camera last found, so the tree sees it (``camera_ok``).
 
-    ``checked_t`` is when a consumer last judged a frame (s, run clock); ``fault`` why
-    it refused it ('' when it was fine) and ``kind`` the fault's tag. Each consumer
-    counts its own refusals (a condition asks on every tick, a tracker once a frame).
+    Each consumer's last verdict is kept apart (a tracker and a condition judge the same
+    camera at different rates); the camera is at fault while any consumer's last verdict
+    is a fault. ``checked_t`` is when a consumer last judged a frame (s, run clock);
+    ``fault`` and ``kind`` are the first faulting consumer's (why, and the short tag).
+    A frame too old for one consumer's own limit (``stale``) says nothing about the
+    camera and is not recorded here.
     """
 
     camera: str
     checked_t: float | None = None
-    fault: str = ""
-    kind: str = ""
+    verdicts: dict[str, tuple[str, str]] = field(default_factory=dict)  # consumer -> (kind, why)
 
-    def report(self, now: float, fault: CameraFault | None = None) -> str | None:
-        """Record one verdict at ``now`` (None: the frame was fine). Returns
-        ``"camera_fault"`` when a fault begins or changes kind, ``"camera_recovered"``
-        when one ends, else None: the events to record, once per episode."""
+    @property
+    def kind(self) -> str:
+        return next((k for k, _ in self.verdicts.values() if k), "")
+
+    @property
+    def fault(self) -> str:
+        return next((why for k, why in self.verdicts.values() if k), "")
+
+    def report(
+        self, now: float, fault: CameraFault | None = None, consumer: str = ""
+    ) -> str | None:
+        """Record ``consumer``'s verdict at ``now`` (None: the frame was fine). Returns
+        ``"camera_fault"`` when the camera's fault begins or changes kind,
+        ``"camera_recovered"`` when it ends, else None: the events to record, once per
+        episode."""
+        if fault is not None and fault.kind == "stale":
+            return None
         self.checked_t = now
         before = self.kind
-        if fault is None:
-            self.fault, self.kind = "", ""
-            return "camera_recovered" if before else None
-        self.fault, self.kind = fault.why, fault.kind
-        return "camera_fault" if fault.kind != before else None
+        self.verdicts[consumer] = ("", "") if fault is None else (fault.kind, fault.why)
+        after = self.kind
+        if after == before:
+            return None
+        return "camera_fault" if after else "camera_recovered"

@@ -98,10 +98,13 @@ def load_scene(name_or_path: str | Path, paths: PathPolicy | None = None) -> tup
     A file is read within the input bounds and, given ``paths`` (a mission's), only
     inside the mission's folders; its problems are a located :class:`MissionError`."""
     path = Path(name_or_path)
-    if not path.suffix:
+    if not path.suffix:  # a built-in scene's name, nothing else
+        known = builtin_scene_names()
+        if str(name_or_path) not in known:
+            raise FileNotFoundError(f"scene '{name_or_path}' not found; built-in scenes: {known}")
         path = BUILTIN_SCENES / f"{name_or_path}.yaml"
     elif paths is not None:
-        paths.readable(path, "world.scene")
+        paths.readable(path, "scene file")
     if not path.is_file():
         known = sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
         raise FileNotFoundError(f"scene '{name_or_path}' not found; built-in scenes: {known}")

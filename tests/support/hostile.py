@@ -487,6 +487,7 @@ def _path_cases(cases: list[Case], sandbox: Path) -> None:
         )
     )
     previous_run = [
+        FileSpec("occupied/.pogs-bt-run", "a pogs-bt run of 'base'\n"),
         FileSpec("occupied/tree.json", TREE_JSON),
         FileSpec("occupied/mission.resolved.yaml", BASE),
         FileSpec("occupied/ticks.jsonl", ""),
@@ -514,6 +515,21 @@ def _path_cases(cases: list[Case], sandbox: Path) -> None:
             located=None,
             may_write=["occupied"],
             note="the way to reuse a run directory",
+        )
+    )
+    cases.append(
+        Case(
+            "out-looks-like-a-run-overwrite-run",
+            "paths",
+            ["run", MISSION, "--out", "occupied", "--overwrite"],
+            files=[
+                *_mission(BASE),
+                FileSpec("occupied/tree.json", TREE_JSON),
+                FileSpec("occupied/src/important.py", "print('mine')\n"),
+            ],
+            located=None,
+            must_say=["--out", "occupied"],
+            note="a tree.json is not enough: only a folder pogs-bt marked as its run is emptied",
         )
     )
     cases.append(
@@ -660,6 +676,29 @@ def _unbounded_cases(cases: list[Case]) -> None:
         + "}}" * deep
         + "\n",
         needle="tree:",
+        must_say=[("deep", "nest", "depth")],
+    )
+    _validate_and_run(
+        cases,
+        "recursive-alias",
+        "unbounded",
+        "mission: loop\nworld: {backend: empty}\nparams: {x: &x [1, *x]}\ntree: succeed\n",
+        needle="params:",
+        must_say=["recursive"],
+    )
+    # a tree deep through includes: 17 files, each 30 inverters deep (510 levels)
+    chain = []
+    for level in range(1, 18):
+        inner = f"{{subtree: {{file: deep_{level + 1:02d}}}}}" if level < 17 else "succeed"
+        body = "{inverter: {child: " * 30 + inner + "}}" * 30
+        chain.append(FileSpec(f"deep_{level:02d}.yaml", f"subtree: d{level}\ntree: {body}\n"))
+    _validate_and_run(
+        cases,
+        "deep-tree-through-includes",
+        "unbounded",
+        "mission: deep\nworld: {backend: empty}\ntree: {subtree: {file: deep_01}}\n",
+        files=chain,
+        located=rf"(?:{MISSION_RE}|deep_\d\d\.yaml)",
         must_say=[("deep", "nest", "depth")],
     )
     # included files get the same checks as the mission file
