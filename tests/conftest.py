@@ -1,5 +1,13 @@
 from __future__ import annotations
 
+import os
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one worker per core (pyproject's -n auto): each keeps to one thread, its children
+    # too, or the workers' OpenMP threads oversubscribe the cores
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[_var] = "1"
+
 import sys
 import textwrap
 from pathlib import Path
