@@ -1,6 +1,6 @@
 """The executive: ticks a tree at a fixed rate on one clock, halts cleanly, records.
 
-Rules it enforces (DESIGN.md):
+Rules it enforces (docs/design.md):
 * a fixed tick rate on the run's clock; in simulation, time advances by one period
   per tick, except while a compute job runs, when simulated time holds still (so
   a slow machine changes nothing that happens in the world);

@@ -253,6 +253,20 @@ def test_plugins_lists_every_type_with_parameters(capsys):
     assert "### `retry`" in capsys.readouterr().out
 
 
+def test_the_behaviours_reference_page_is_the_one_the_code_generates():
+    from pogs_bt.viz.docs import behaviours_markdown
+
+    REGISTRY.ensure_loaded()
+    ours = [REGISTRY.types[n] for n in sorted(REGISTRY.types)]
+    ours = [t for t in ours if t.origin.startswith("pogs_bt.")]  # not the tests' plugins
+    page = (Path(__file__).resolve().parent.parent / "docs" / "behaviours.md").read_text()
+    generated = behaviours_markdown(ours)
+    # the page is the generated text under a one-line header
+    assert page.split("\n", 1)[1] == generated, (
+        "docs/behaviours.md is out of date: pogs-bt plugins --markdown regenerates it"
+    )
+
+
 def test_live_view_redraws_statuses_and_feedback(tmp_path):
     import io
 

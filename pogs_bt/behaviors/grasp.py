@@ -259,8 +259,7 @@ class Grasp(JobBehaviour):
             description="Where the look sees the object farther than 'max_correction' or "
             "'max_turn_deg' from the plan, the grasps are planned there and the wrist camera "
             "looks again from above the new place, this many times, before the grasp ends to "
-            "let a retry plan (which did the same at the cost of a pick attempt: in run s41 "
-            "two of the three attempts of the reset that failed went so).",
+            "let a retry plan (which does the same at the cost of a pick attempt).",
         )
         replan_after_look: bool = Field(
             True,

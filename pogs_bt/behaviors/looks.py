@@ -69,10 +69,10 @@ class CloseLook(SteppedJob):
     confidence), search the frame as well. ``result`` is {name: found}; ``searched``
     says whether a search ran.
 
-    Refinement only reaches what is near the estimate: a shoe tracked 7 cm / 21 deg off
-    at 0.55 (over the threshold, so refined) drifted to 9 cm / 28 deg and its half turn
-    was taken, 155 deg off, at 0.48 against a reference of 0.63 (run s41); the same
-    wrist frame searched found it 1.1 cm / 5 deg off at 0.69."""
+    Refinement only reaches what is near the estimate: an object tracked several
+    centimetres and tens of degrees off can pass the confidence threshold and be
+    refined further off, where a search of the same wrist frame finds it
+    (bench/RESULTS.md, 2026-12-18, tenth session)."""
 
     def __init__(
         self,
@@ -429,9 +429,8 @@ class Look(JobBehaviour):
             None,
             gt=0,
             description="The same for a look that would turn it more than this (deg): an "
-            "object the robot has just put down cannot have turned half round (a look at "
-            "a shoe in its rack turned its estimate 159 deg and 8.6 cm where it stood 1.5 "
-            "cm from its goal, run s45t2, and verify failed on that).",
+            "object the robot has just put down cannot have turned half round, and a look "
+            "that says so has mistaken it (a near-symmetric shape seen from one side).",
         )
         limits_from: Literal["estimate", "placed"] = Field(
             "estimate",

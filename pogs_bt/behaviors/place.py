@@ -126,7 +126,8 @@ class Place(JobBehaviour):
             le=0.15,
             description="After a touch-down met nothing, the next candidate goes this much "
             "further under each time, up to this (m): the object sits higher in the hand "
-            "than believed (a shoe 3.7 cm, run s34), and the move is force-guarded.",
+            "than believed (a grip that slipped on lifting), and the move is "
+            "force-guarded.",
         )
         contact_force: float = Field(10.0, gt=0, le=100, description="Contact at this, N.")
         max_early_contact: float = Field(

@@ -574,7 +574,7 @@ class Servo(JobBehaviour):
             "last seen while the arm or the held tool hides it from the camera, s; then "
             "it ages as if unseen (marker_max_age_s, marker_lost_s). None: as long as it "
             "stays hidden, since a tool servoed over the marker hides it for most of an "
-            "episode (bench/RESULTS.md, 2026-12-21).",
+            "episode.",
         )
 
     def make_job(self) -> Job:
