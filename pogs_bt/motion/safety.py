@@ -292,8 +292,9 @@ Found = list[tuple[int, SafetyViolation]]
 
 
 def _first(mask: np.ndarray) -> int | None:
-    hits = np.flatnonzero(mask)
-    return int(hits[0]) if len(hits) else None
+    """The index of the first true sample of a 1-D mask, or None."""
+    i = int(np.argmax(mask))  # the first true one, or 0 when none is
+    return i if mask[i] else None
 
 
 def limit_rates(
