@@ -42,9 +42,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from replay import first_records, observe, records_at, scene_of, set_to_records, world_at
 
+from pogs_bt.geometry import pose_error
 from pogs_bt.perception.scan_plan import look_down_joints
 from pogs_bt.perception.scene_model import SceneModel
-from pogs_bt.perception.tracking.se3 import pose_error
 from pogs_bt.perception.tracking.tracker import Tracker, TrackerConfig
 
 HALF_TURNED_DEG = 150.0

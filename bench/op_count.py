@@ -24,9 +24,9 @@ from torch.utils._pytree import tree_leaves
 from tracking_gpu import look_at, phases, synthetic_obs
 
 import pogs_bt.perception.tracking.pose_fit as pose_fit_module
+from pogs_bt.geometry import rot_z
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.perception.splat.rasterize import Render
-from pogs_bt.perception.tracking.se3 import rot_z
 from pogs_bt.perception.tracking.tracker import Tracker, TrackerConfig
 
 SMALL = 64  # elements: an op on tensors no larger works on the objects' poses

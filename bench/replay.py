@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from pogs_bt.clock import SimClock
+from pogs_bt.geometry import pose_error, yaw_of
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.scan_plan import look_down_joints
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.perception.self_filter import robot_pixels
-from pogs_bt.perception.tracking.se3 import pose_error, yaw_of
 from pogs_bt.perception.tracking.tracker import Tracker, TrackerConfig
 from pogs_bt.sim.world import SimSettings, SimWorld
 

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pogs_bt.clock import SimClock
+from pogs_bt.geometry import pose_error, yaw_of
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.self_filter import robot_pixels
 from pogs_bt.perception.tracking.icp import ICPTracker
-from pogs_bt.perception.tracking.se3 import pose_error, yaw_of
 from pogs_bt.perception.tracking.tracker import LOST, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.world import SimSettings, SimWorld
 

@@ -16,9 +16,9 @@ import time
 import numpy as np
 import torch
 
+from pogs_bt.geometry import pose_error, rot_z
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.perception.splat.model import Camera
-from pogs_bt.perception.tracking.se3 import pose_error, rot_z
 from pogs_bt.perception.tracking.tracker import Observation, Tracker, TrackerConfig
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.mission import load
+from pogs_bt.motion.gripper import ROBOTIQ_STROKES
 from pogs_bt.perception.grasping.antipodal import (
     GripperGeometry,
     sample_grasps,
@@ -20,6 +21,8 @@ from pogs_bt.perception.grasping.antipodal import (
 from pogs_bt.runner import execute, prepare
 
 ROOT = Path(__file__).resolve().parent.parent
+
+STROKE = ROBOTIQ_STROKES["2f85"]  # m, the simulated gripper's
 
 
 def _box(size=(0.04, 0.10, 0.06), n=3000, seed=0):
@@ -68,13 +71,15 @@ def _iron_run(write, tmp_path, steps: str, max_s: float = 120.0):
 
 def test_antipodal_grasps_close_across_the_narrow_side_from_above():
     pts, nrm = _box()
-    grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, GripperGeometry())
+    grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, GripperGeometry(stroke=STROKE))
     assert grasps
     best = grasps[0]
     assert abs(best.width - 0.04) < 0.005  # across the 4 cm side (10 cm is > stroke - margin)
     assert abs(best.T_world_tcp[:3, 1] @ [1, 0, 0]) > 0.95  # closing along x
     assert best.T_world_tcp[2, 2] < -0.8  # approaching from above
-    tips = best.T_world_tcp[2, 3] + best.T_world_tcp[2, 2] * GripperGeometry().pad_half_z
+    tips = (
+        best.T_world_tcp[2, 3] + best.T_world_tcp[2, 2] * GripperGeometry(stroke=STROKE).pad_half_z
+    )
     assert tips > 0.0  # fingertips stay above the table
 
 
@@ -82,7 +87,7 @@ def test_an_object_nearly_as_wide_as_the_stroke_is_still_grasped():
     """A 7 cm wide shoe-like block in the 8.5 cm gripper: grasped across its width with
     the fingers opened fully (the 2 cm opening margin alone found nothing)."""
     pts, nrm = _box(size=(0.07, 0.25, 0.08))
-    g = GripperGeometry()
+    g = GripperGeometry(stroke=STROKE)
     grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g)
     assert grasps
     assert abs(grasps[0].width - 0.07) < 0.005
@@ -94,7 +99,7 @@ def test_both_fingertips_of_a_tilted_grasp_clear_the_table():
     TCP; the motion's safety check models it at half the stroke out, and a grasp the
     sampler gives must pass it (a low shoe's grasp was stopped by it in the approach)."""
     pts, nrm = _box(size=(0.04, 0.10, 0.03))
-    g = GripperGeometry()
+    g = GripperGeometry(stroke=STROKE)
     grasps = sample_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g, keep=40)
     assert grasps
     for gr in grasps:
@@ -119,7 +124,7 @@ def _heel(a=0.035, b=0.13, height=0.08, n=4000, noise_deg=35.0, seed=0):
 
 def test_section_grasps_take_a_curved_heel_across_its_width_from_above():
     pts, nrm = _heel()
-    g = GripperGeometry()
+    g = GripperGeometry(stroke=STROKE)
     grasps = section_grasps(pts, nrm, np.zeros((0, 3)), 0.0, g)
     assert len(grasps) >= 4
     for gr in grasps:
@@ -199,7 +204,7 @@ def test_a_pad_meets_a_sloped_wall_at_its_slope_and_a_square_one_square_on():
     from pogs_bt.perception.grasping.antipodal import GripperGeometry
     from pogs_bt.perception.grasping.pad_contact import pad_alignment, robust_pad_alignment
 
-    g = GripperGeometry()
+    g = GripperGeometry(stroke=STROKE)
     down = np.eye(4)
     down[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # y = x
     down[:3, 3] = [0.0, 0.0, 0.03]
@@ -219,12 +224,12 @@ def test_a_pad_meets_a_sloped_wall_at_its_slope_and_a_square_one_square_on():
 def test_section_grasps_respect_neighbours():
     """A wall of another object's Gaussians where a finger would go: no grasp there."""
     pts, nrm = _heel()
-    free = section_grasps(pts, nrm, np.zeros((0, 3)), 0.0)
+    free = section_grasps(pts, nrm, np.zeros((0, 3)), 0.0, GripperGeometry(stroke=STROKE))
     rng = np.random.default_rng(1)
     wall = np.stack(
         [np.full(3000, 0.048), rng.uniform(-0.2, 0.2, 3000), rng.uniform(0.0, 0.1, 3000)], 1
     )
-    blocked = section_grasps(pts, nrm, wall, 0.0)
+    blocked = section_grasps(pts, nrm, wall, 0.0, GripperGeometry(stroke=STROKE))
     assert free and not blocked
 
 
@@ -803,7 +808,7 @@ def test_a_correction_is_judged_by_the_grasp_it_moves_fingers_swapped_the_same()
     import math
 
     from pogs_bt.behaviors.grasp import grasp_shift, same_grip_nearest
-    from pogs_bt.perception.tracking.se3 import rot_z
+    from pogs_bt.geometry import rot_z
 
     down = np.diag([1.0, -1.0, -1.0])  # top-down: tool z along world -z
     centre = np.array([-0.5, 0.1, 0.06])

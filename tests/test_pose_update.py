@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 import torch
 
+from pogs_bt.geometry import exp_so3
 from pogs_bt.perception.tracking.pose_update import HostAdam, PoseFrame, object_motion, quat_exp
-from pogs_bt.perception.tracking.se3 import exp_so3, rotmat_to_quat
+from pogs_bt.perception.tracking.se3 import rotmat_to_quat
 
 
 def _random_poses(rng: np.random.Generator, n: int) -> list[np.ndarray]:

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
+from pogs_bt.geometry import rot_z
 from pogs_bt.perception.tracking.refutations import Refutations
-from pogs_bt.perception.tracking.se3 import rot_z
 
 
 def pose(x: float, y: float, yaw_deg: float) -> np.ndarray:

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from pogs_bt.clock import SimClock
+from pogs_bt.geometry import yaw_pose
 from pogs_bt.jobs import JobState
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.cameras import Intrinsics, look_at
 from pogs_bt.perception.stereo import SGBMStereo
 from pogs_bt.sim.meshes import BUILTIN_ASSETS, box
 from pogs_bt.sim.render import TABLE_ID, Geometry, Renderer
-from pogs_bt.sim.scene import builtin_scene_names, yaw_pose
+from pogs_bt.sim.scene import builtin_scene_names
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

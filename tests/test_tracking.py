@@ -11,12 +11,11 @@ import torch
 
 from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
+from pogs_bt.geometry import exp_so3, pose_error, yaw_of, yaw_pose
 from pogs_bt.motion.config import RobotSettings
-from pogs_bt.perception.tracking.se3 import exp_so3, pose_error, yaw_of
 from pogs_bt.perception.tracking.search import ObjectSearch
 from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.oracle_model import oracle_model
-from pogs_bt.sim.scene import yaw_pose
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 
@@ -1029,9 +1028,9 @@ def test_better_appearance_lowers_the_contest_margin_never_below_zero():
 def test_gaussians_follow_each_objects_pose_update(setup):
     """The host-side object motion and the device-side placement of the Gaussians put each
     one where its object's pose, updated by exp(w, v) in the object's frame, takes it."""
+    from pogs_bt.geometry import exp_so3
     from pogs_bt.perception.splat.raster_torch import quat_to_rotmat
     from pogs_bt.perception.tracking.pose_update import object_motion
-    from pogs_bt.perception.tracking.se3 import exp_so3
 
     _, _, model = setup
     tracker = Tracker(model)

@@ -25,8 +25,8 @@ from pogs_bt.behaviors.objects import (
     open_gripper,
     others_points,
 )
+from pogs_bt.geometry import pose_error
 from pogs_bt.jobs import Job, JobFailed
-from pogs_bt.perception.tracking.se3 import pose_error
 from pogs_bt.plugins import behavior
 
 
@@ -297,7 +297,7 @@ class Grasp(JobBehaviour):
         plan = self._plan(p, self._planned_on)
         pts, normals, obstacles, grasps, chosen = plan
         centre = pts.mean(0)
-        stroke = getattr(gripper, "stroke", 0.085)
+        stroke = gripper.stroke
 
         look = self._look_job(p) if p.look else None
         look_q = self._look_q(p, centre) if look is not None else None
@@ -427,7 +427,7 @@ class Grasp(JobBehaviour):
         robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
         pts, normals = model_points(model, model.object(p.object), T_world_obj)
         obstacles = others_points(self.rt, p.object, pts.mean(0))
-        stroke = getattr(gripper, "stroke", 0.085)
+        stroke = gripper.stroke
         grasps = grasp_candidates(
             pts,
             normals,

@@ -74,7 +74,7 @@ class WaitUntilStill(PogsBehaviour):
         if svc is None or not svc.started:
             self.feedback_message = "tracking is not running"
             return Status.FAILURE
-        from pogs_bt.perception.tracking.se3 import pose_error
+        from pogs_bt.geometry import pose_error
 
         moved = False
         for tr in svc.tracker.tracks:

@@ -355,7 +355,7 @@ class CloseLookJob(SteppedJob):
         assert self.sub is not None
         if self.sub.poll_at(now) is not JobState.SUCCEEDED:
             return False
-        from pogs_bt.perception.tracking.se3 import pose_error
+        from pogs_bt.geometry import pose_error
 
         self.searched = self.sub.searched
         found = bool(self.sub.result.get(self.name, False))

@@ -675,15 +675,18 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
         if marker is OUTPUT or isinstance(marker, _KeyMarker):
             _parse_key_param(node, key, value, loc, marker, ctx)
             continue
+        reads = (isinstance(value, list) and any(parse_ref(v) is not None for v in value)) or (
+            parse_ref(value) is not None
+        )
+        if reads and control:
+            ctx.problem(
+                f"'{key}' of '{node_type.name}' cannot read the blackboard ({plain(value)})",
+                loc,
+                node.path,
+                hint="control-node parameters are fixed when the tree is built; use ${param}",
+            )
+            continue
         if isinstance(value, list) and any(parse_ref(v) is not None for v in value):
-            if control:
-                ctx.problem(
-                    f"'{key}' of '{node_type.name}' cannot read the blackboard ({plain(value)})",
-                    loc,
-                    node.path,
-                    hint="control-node parameters are fixed when the tree is built; use ${param}",
-                )
-                continue
             items: list[Any] = []
             for v in value:
                 r = parse_ref(v)
@@ -697,14 +700,6 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
             continue
         ref = parse_ref(value)
         if ref is not None:
-            if control:
-                ctx.problem(
-                    f"'{key}' of '{node_type.name}' cannot read the blackboard ({value})",
-                    loc,
-                    node.path,
-                    hint="control-node parameters are fixed when the tree is built; use ${param}",
-                )
-                continue
             absolute = node.scope.resolve(ref.key)
             node.values[key] = Ref(ref.key, absolute)
             ctx.reads.append((absolute, loc, node.path))

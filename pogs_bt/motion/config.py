@@ -11,6 +11,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from pogs_bt.mission.sections import register_check, register_section
 from pogs_bt.motion.gate import SafetyGate
+from pogs_bt.motion.gripper import ROBOTIQ_STROKES
 from pogs_bt.motion.kinematics import UR_MODELS, URKinematics
 from pogs_bt.motion.safety import HardwareEnvelope, SafetyLimits, SafetyViolation
 from pogs_bt.motion.trajectory import MotionPlanner
@@ -86,7 +87,7 @@ class GripperSettings(BaseModel):
 
     @property
     def stroke(self) -> float:
-        return self.max_width or {"2f85": 0.085, "2f140": 0.140}[self.model]
+        return self.max_width or ROBOTIQ_STROKES[self.model]
 
 
 class RobotSettings(BaseModel):

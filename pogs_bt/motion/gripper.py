@@ -23,6 +23,9 @@ from pogs_bt.jobs import Job, JobCancelled, JobContext, JobFailed, SteppedJob, T
 
 _T = TypeVar("_T")
 
+# Full opening between the fingers (m) of each Robotiq two-finger model.
+ROBOTIQ_STROKES: dict[str, float] = {"2f85": 0.085, "2f140": 0.140}
+
 
 class Gripper(ABC):
     """Open, close, width, and whether fingers stopped on an object."""
@@ -71,7 +74,9 @@ class SimGripper(Gripper):
     asking on every clock sub-step would cast the contact rays hundreds of times.
     """
 
-    def __init__(self, clock: SimClock, stroke: float = 0.085, speed: float = 0.1) -> None:
+    def __init__(
+        self, clock: SimClock, stroke: float = ROBOTIQ_STROKES["2f85"], speed: float = 0.1
+    ) -> None:
         self.stroke = stroke
         self.speed = speed
         self._width = stroke
@@ -176,7 +181,7 @@ class RobotiqGripper(Gripper):
         self,
         host: str,
         port: int = 63352,
-        stroke: float = 0.085,
+        stroke: float = ROBOTIQ_STROKES["2f85"],
         timeout_s: float = 2.0,
         speed: float = 0.1,
         force: float = 0.5,

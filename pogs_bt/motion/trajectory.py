@@ -23,6 +23,7 @@ from ruckig import (
     Trajectory,
 )
 
+from pogs_bt.geometry import exp_so3, log_so3
 from pogs_bt.motion.gate import SafetyGate
 from pogs_bt.motion.kinematics import UnreachableError, URKinematics
 from pogs_bt.motion.safety import Payload, SafetyLimits, SafetyViolation
@@ -248,7 +249,7 @@ class MotionPlanner:
         p0, p1 = T0[:3, 3], np.asarray(T_goal)[:3, 3]
         R0, R1 = T0[:3, :3], np.asarray(T_goal)[:3, :3]
         length = float(np.linalg.norm(p1 - p0))
-        rotvec = _log_so3(R0.T @ R1)
+        rotvec = log_so3(R0.T @ R1)
         angle = float(np.linalg.norm(rotvec))
         if length < 1e-7 and angle < 1e-7:
             return self.check(self._hold(q0, "linear"), into_contact)
@@ -260,7 +261,7 @@ class MotionPlanner:
         q_knots[0] = q0
         for i, s in enumerate(s_knots[1:], start=1):
             T = np.eye(4)
-            T[:3, :3] = R0 @ _exp_so3(rotvec * s)
+            T[:3, :3] = R0 @ exp_so3(rotvec * s)
             T[:3, 3] = p0 + s * (p1 - p0)
             sols = self.kin.ik(T, q_knots[i - 1])
             if len(sols) == 0:
@@ -435,34 +436,6 @@ class OnlineServo:
             raise PlanningError(f"online ruckig failed: {result}")
         self.out.pass_to_input(self.inp)
         return self.state
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-
-
-def _exp_so3(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3) + _skew(w)
-    K = _skew(w / theta)
-    return np.eye(3) + math.sin(theta) * K + (1 - math.cos(theta)) * K @ K
-
-
-def _log_so3(R: np.ndarray) -> np.ndarray:
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    s = float(np.linalg.norm(v))
-    c = (np.trace(R) - 1.0) / 2.0
-    theta = math.atan2(s, c)
-    if theta < 1e-9:
-        return v
-    if math.pi - theta < 1e-6:
-        # near 180 degrees: axis from the symmetric part
-        M = (R + np.eye(3)) / 2.0
-        axis = M[:, int(np.argmax(np.diag(M)))]
-        axis = axis / np.linalg.norm(axis)
-        return axis * theta
-    return v / s * theta
 
 
 __all__ = ["JointTrajectory", "MotionPlanner", "OnlineServo", "PlanningError", "SafetyViolation"]

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pogs_bt.sim.scene import SimObject, yaw_of, yaw_pose
+from pogs_bt.geometry import yaw_of, yaw_pose
+from pogs_bt.sim.scene import SimObject
 
 
 @dataclass

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pogs_bt.geometry import yaw_of, yaw_pose
 from pogs_bt.sim.render import Geometry
-from pogs_bt.sim.scene import SimObject, yaw_of, yaw_pose
+from pogs_bt.sim.scene import SimObject
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ base; the table top is the plane z = ``table.height``.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Literal
 
@@ -118,18 +117,6 @@ def load_scene(name_or_path: str | Path, paths: PathPolicy | None = None) -> tup
 
 def builtin_scene_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN_SCENES.glob("*.yaml"))
-
-
-def yaw_pose(x: float, y: float, z: float, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = (x, y, z)
-    return T
-
-
-def yaw_of(T: np.ndarray) -> float:
-    return math.atan2(T[1, 0], T[0, 0])
 
 
 class SimObject:

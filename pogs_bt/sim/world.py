@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pogs_bt.clock import Clock, SimClock
+from pogs_bt.geometry import yaw_pose
 from pogs_bt.mission.sections import register_check
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import SimGripper
@@ -33,7 +34,6 @@ from pogs_bt.sim.scene import (
     SimObject,
     build_objects,
     load_scene,
-    yaw_pose,
 )
 from pogs_bt.world import WorldBackend, register_backend
 

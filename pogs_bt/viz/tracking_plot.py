@@ -8,9 +8,7 @@ from typing import Any
 
 import numpy as np
 
-
-def _yaw(T: np.ndarray) -> float:
-    return math.degrees(math.atan2(T[1][0], T[0][0]))
+from pogs_bt.geometry import yaw_of
 
 
 def tracking_plot(history: list[Any], path: str | Path) -> Path:
@@ -36,8 +34,8 @@ def tracking_plot(history: list[Any], path: str | Path) -> Path:
             ("z (m)", est[:, 2, 3], tru[:, 2, 3] if has_truth else None),
             (
                 "yaw (deg)",
-                np.unwrap(np.radians([_yaw(T) for T in est])) * 180 / math.pi,
-                np.unwrap(np.radians([_yaw(T) for T in tru])) * 180 / math.pi
+                np.unwrap(np.radians([math.degrees(yaw_of(T)) for T in est])) * 180 / math.pi,
+                np.unwrap(np.radians([math.degrees(yaw_of(T)) for T in tru])) * 180 / math.pi
                 if has_truth
                 else None,
             ),
@@ -67,7 +65,7 @@ def tracking_plot(history: list[Any], path: str | Path) -> Path:
 def tracking_errors(history: list[Any]) -> dict[str, Any]:
     """Per object and overall: mean translation (cm) / rotation (deg) error against truth,
     fraction within 2 cm and 10 deg, losses."""
-    from pogs_bt.perception.tracking.se3 import pose_error
+    from pogs_bt.geometry import pose_error
 
     per: dict[str, dict[str, float]] = {}
     all_t, all_r = [], []

@@ -19,7 +19,7 @@ class TeleportForTest(PogsBehaviour):
         yaw: float = Field(0.0, description="New yaw, rad.")
 
     def update(self) -> Status:
-        from pogs_bt.sim.scene import yaw_pose
+        from pogs_bt.geometry import yaw_pose
 
         p = self.params()
         obj = self.rt.world.object(p.label)
@@ -42,7 +42,7 @@ class MisplaceEstimateForTest(PogsBehaviour):
     def update(self) -> Status:
         import numpy as np
 
-        from pogs_bt.perception.tracking.se3 import rot_z
+        from pogs_bt.geometry import rot_z
 
         p = self.params()
         svc = self.rt.services["tracking"]

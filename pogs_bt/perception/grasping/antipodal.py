@@ -25,7 +25,7 @@ import numpy as np
 
 @dataclass
 class GripperGeometry:
-    stroke: float = 0.085  # m, full opening
+    stroke: float  # m, the fingers' full opening (the gripper's own)
     pad_half_x: float = 0.011  # finger pad half width (across the closing axis), m
     pad_half_z: float = 0.018  # pad half height along the approach, m
     finger_thickness: float = 0.012  # m
@@ -110,7 +110,7 @@ def sample_grasps(
     normals: np.ndarray,
     obstacles: np.ndarray,
     table_z: float,
-    gripper: GripperGeometry | None = None,
+    gripper: GripperGeometry,
     n_seeds: int = 250,
     max_points: int = 2500,
     cone_deg: float = 25.0,
@@ -122,7 +122,7 @@ def sample_grasps(
 
     ``obstacles``: every other Gaussian mean near the object (neighbouring objects).
     """
-    g = gripper or GripperGeometry()
+    g = gripper
     rng = np.random.default_rng(seed)
     if len(points) > max_points:
         sel = rng.choice(len(points), max_points, replace=False)
@@ -242,7 +242,7 @@ def section_grasps(
     normals: np.ndarray,
     obstacles: np.ndarray,
     table_z: float,
-    gripper: GripperGeometry | None = None,
+    gripper: GripperGeometry,
     slice_step: float = 0.015,
     depths: tuple[float, ...] = (0.015, 0.025, 0.035, 0.045),
     min_points: int = 12,
@@ -259,7 +259,7 @@ def section_grasps(
     (2nd to 98th percentile) across the object, its antipodality the mean agreement of
     the normals near both contacts with the closing axis.
     """
-    g = gripper or GripperGeometry()
+    g = gripper
     if len(points) < min_points:
         return []
     centroid = points.mean(0)

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pogs_bt.geometry import rot_z, turn_about
 from pogs_bt.perception.tracking.observation import Observation
-from pogs_bt.perception.tracking.se3 import rot_z, turn_about
 from pogs_bt.perception.tracking.track import LOST, TRACKING
 
 if TYPE_CHECKING:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pogs_bt.perception.tracking.se3 import extrapolate
+from pogs_bt.geometry import extrapolate
 
 
 @dataclass

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from pogs_bt.perception.tracking.se3 import rot_z, yaw_of
+from pogs_bt.geometry import rot_z, yaw_of
 
 
 @dataclass

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from pogs_bt.geometry import exp_so3
 from pogs_bt.perception.splat.model import Camera
 from pogs_bt.perception.splat.rasterize import choose_backend, rasterize, rasterize_placements
 from pogs_bt.perception.tracking.config import TrackerConfig
@@ -36,7 +37,7 @@ from pogs_bt.perception.tracking.render_loss import (
     composite_loss,
     composite_loss_autograd,
 )
-from pogs_bt.perception.tracking.se3 import exp_so3, right_matrix
+from pogs_bt.perception.tracking.se3 import right_matrix
 
 
 class PoseFitter:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pogs_bt.perception.tracking.se3 import yaw_of
+from pogs_bt.geometry import yaw_of
 
 
 @dataclass(frozen=True)

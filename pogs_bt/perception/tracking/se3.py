@@ -1,4 +1,5 @@
-"""Small SE(3) helpers for tracking: exp map (torch, differentiable), yaw, errors, extrapolation."""
+"""The tracker's SO(3) maths in torch (differentiable, batched, for the GPU hot path) and
+quaternion algebra; host-side pose helpers are in :mod:`pogs_bt.geometry`."""
 
 from __future__ import annotations
 
@@ -42,58 +43,6 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
     q = np.asarray(q) / np.linalg.norm(q)
     return -q if q[0] < 0 else q
-
-
-def yaw_of(T: np.ndarray) -> float:
-    return math.atan2(T[1, 0], T[0, 0])
-
-
-def rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def turn_about(pivot: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """The rigid motion (4x4) that turns by ``R`` about ``pivot`` (world frame): how an
-    object turned about its centre, or a held tool about its grip, moves."""
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(pivot, float) - R @ np.asarray(pivot, float)
-    return T
-
-
-def pose_error(T_est: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
-    """Translation error (m) and rotation error (rad) between two poses."""
-    dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3]))
-    R = T_est[:3, :3].T @ T_true[:3, :3]
-    ang = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
-    return dt, ang
-
-
-def log_so3(R: np.ndarray) -> np.ndarray:
-    ang = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
-    if ang < 1e-9:
-        return np.zeros(3)
-    if ang > math.pi - 1e-6:  # near pi: axis from the symmetric part
-        axis = np.sqrt(np.clip((np.diag(R) + 1) / 2, 0, None))
-        k = int(np.argmax(axis))
-        axis[np.arange(3) != k] = np.sign(R[k, np.arange(3) != k]) * axis[np.arange(3) != k]
-        return axis / np.linalg.norm(axis) * ang
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return v / (2 * math.sin(ang)) * ang
-
-
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    return so3_exp(torch.as_tensor(w, dtype=torch.float64)).numpy()
-
-
-def extrapolate(T_prev: np.ndarray, T_now: np.ndarray, ratio: float) -> np.ndarray:
-    """Constant velocity: continue the motion from T_prev to T_now by ``ratio`` of it."""
-    T = np.eye(4)
-    dR = T_now[:3, :3] @ T_prev[:3, :3].T
-    T[:3, :3] = exp_so3(log_so3(dR) * ratio) @ T_now[:3, :3]
-    T[:3, 3] = T_now[:3, 3] + (T_now[:3, 3] - T_prev[:3, 3]) * ratio
-    return T
 
 
 # --- quaternion algebra as constant tensors ------------------------------------------------

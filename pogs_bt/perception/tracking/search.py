@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from pogs_bt.geometry import rot_z, turn_about, yaw_of
 from pogs_bt.perception.tracking.observation import Observation
-from pogs_bt.perception.tracking.se3 import rot_z, turn_about, yaw_of
 from pogs_bt.perception.tracking.track import LOST, TRACKING, ObjectTrack
 
 if TYPE_CHECKING:

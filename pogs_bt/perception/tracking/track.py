@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from pogs_bt.perception.tracking.se3 import yaw_of
+from pogs_bt.geometry import yaw_of
 
 TRACKING, UNCERTAIN, LOST = "tracking", "uncertain", "lost"
 

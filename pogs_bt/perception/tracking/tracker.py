@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from pogs_bt.geometry import exp_so3, extrapolate, turn_about
 from pogs_bt.perception.tracking.close_look import CloseLook
 from pogs_bt.perception.tracking.config import TrackerConfig
 from pogs_bt.perception.tracking.object_shapes import ObjectShapes
@@ -61,7 +62,6 @@ from pogs_bt.perception.tracking.observation import Observation, prepare_observa
 from pogs_bt.perception.tracking.pose_fit import PoseFitter
 from pogs_bt.perception.tracking.refutations import Refutations
 from pogs_bt.perception.tracking.relations import ObjectRelations
-from pogs_bt.perception.tracking.se3 import exp_so3, extrapolate, turn_about
 from pogs_bt.perception.tracking.search import ObjectSearch
 from pogs_bt.perception.tracking.track import LOST, TRACKING, UNCERTAIN, Hint, ObjectTrack
 
