@@ -40,7 +40,7 @@ tree:
                   - scan: {n_views: 20, masks: sim_detector, dataset: "{dataset}"}
                   - move_joints: {name: back_home, pose: home}
                   - train: {dataset: "{dataset}", steps: 300}
-      - track: {name: start_tracking, rate_hz: 5, objects: [drill]}
+      - track: {name: start_tracking, rate_hz: 5, objects: [drill], iterations: 10}
       - grasp: {name: pick_drill, object: drill, lift: 0.15, candidates: 10}
       - parallel:
           name: servo_while_perturbed

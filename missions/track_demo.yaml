@@ -33,7 +33,7 @@ tree:
                   - scan: {n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
                   - train: {dataset: "{dataset}", steps: "${steps}"}
       - move_joints: {name: out_of_view, pose: home}
-      - track: {name: start_tracking, rate_hz: 5}
+      - track: {name: start_tracking, rate_hz: 5, iterations: 10}
       - human_perturb: {name: human, tier: "${tier}"}
       - wait: {name: watch, duration: "${watch_s}"}
       - selector:

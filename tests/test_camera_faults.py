@@ -278,6 +278,22 @@ def test_a_marker_hidden_by_the_arm_or_tool_stays_fresh_only_within_its_bound():
     assert unbounded.update(60.1) == "follow"
 
 
+def test_the_lost_marker_message_names_marker_camera_time_and_the_bounds_it_ran_into():
+    from pogs_bt.behaviors.servo import Servo, lost_message
+
+    params = Servo.Params(tool="drill", tip=[0, 0, 0.1], axis=[0, 0, 1], offset=[0, 0, 0.3])
+    watch = MarkerWatch(max_age_s=0.5, lost_s=2.0, started_t=0.0)
+    watch.seen(1.0)
+    watch.hidden(1.5)  # hidden once, then missed unexplained: lost, bound unset
+    message = lost_message(watch, params, 3.6)
+    assert message == ("marker 7 not seen by the static camera for 2.6 s (marker_lost_s 2)"), (
+        message
+    )
+    bounded = params.model_copy(update={"marker_hidden_max_s": 5.0})
+    assert "marker_hidden_max_s 5" in lost_message(watch, bounded, 8.0, "black frame")
+    assert lost_message(watch, bounded, 8.0, "black frame").endswith("; black frame")
+
+
 SERVO_MISSION = """
 mission: servo_marker_hidden
 world: {backend: sim, scene: drill_servo, depth: none}

@@ -193,6 +193,20 @@ class MarkerWatch:
         return decision
 
 
+def lost_message(watch: MarkerWatch, p: Any, now: float, camera_fault: str = "") -> str:
+    """Why the servo gave the marker up at ``now``: which marker, which camera, how long
+    unseen and what bounds it ran into (``p``: the servo's parameters)."""
+    where = f"marker {p.marker_id} not seen by the {p.camera} camera"
+    if watch.seen_t is not None:
+        bounds = [f"marker_lost_s {p.marker_lost_s:g}"]
+        if watch.kept_t is not None and p.marker_hidden_max_s is not None:
+            bounds.append(
+                f"hidden by the arm or the tool: marker_hidden_max_s {p.marker_hidden_max_s:g}"
+            )
+        where += f" for {watch.unseen_for(now):.1f} s ({'; '.join(bounds)})"
+    return where + (f"; {camera_fault}" if camera_fault else "")
+
+
 class ServoJob(SteppedJob):
     def __init__(self, b: Servo, p: Any) -> None:
         super().__init__("servo")
@@ -298,15 +312,7 @@ class ServoJob(SteppedJob):
 
     def _lost_message(self, now: float) -> str:
         assert self.watch is not None
-        p = self.p
-        where = f"marker {p.marker_id} not seen by the {p.camera} camera"
-        if self.watch.seen_t is not None:
-            where += f" for {self.watch.unseen_for(now):.1f} s (marker_lost_s {p.marker_lost_s:g}"
-            if self.watch.kept_t is not None:
-                where += ", hidden by the arm or the tool for marker_hidden_max_s "
-                where += f"{p.marker_hidden_max_s:g} s of it"
-            where += ")"
-        return where + (f"; {self.camera_fault}" if self.camera_fault else "")
+        return lost_message(self.watch, self.p, now, self.camera_fault)
 
     def _tool_pose(self) -> np.ndarray:
         """The tool in the world: tracked when tracking is sure, else from the grasp."""

@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 from py_trees.common import Status
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from pogs_bt import blackboard
 from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
 from pogs_bt.behaviors.cameras import report_camera
+from pogs_bt.behaviors.tracker_settings import TrackerSettings, tracker_config
 from pogs_bt.blackboard import declare_key
 from pogs_bt.plugins import behavior
 
@@ -76,8 +77,24 @@ class Track(PogsBehaviour):
         action: str = Field("start", description="start or stop.")
         camera: str = Field("static", description="Camera to track from.")
         rate_hz: float = Field(5.0, gt=0, le=60, description="Tracking frames per second.")
-        iterations: int = Field(10, ge=1, le=100, description="Optimiser steps per frame.")
-        width: int = Field(160, ge=32, le=1280, description="Tracking image width, px.")
+        iterations: int | None = Field(
+            None,
+            ge=1,
+            le=100,
+            description="Optimiser steps per frame (settings.iterations when not given).",
+        )
+        width: int | None = Field(
+            None,
+            ge=32,
+            le=1280,
+            description="Tracking image width, px (settings.width when not given).",
+        )
+        settings: TrackerSettings | None = Field(  # type: ignore[valid-type]
+            None,
+            description="Any of the tracker's settings by name, e.g. "
+            "{catch_up_iterations: 4} (docs/behaviours.md lists them with units and "
+            "defaults); the rest keep their defaults.",
+        )
         objects: list[str] | None = Field(None, description="Objects to track (default: all).")
         auto_relocalize: bool = Field(True, description="Search for lost objects on its own.")
         self_filter: bool = Field(
@@ -109,12 +126,19 @@ class Track(PogsBehaviour):
             "(tracking_ok and camera_ok fail until a good frame is fitted).",
         )
 
+        @model_validator(mode="after")
+        def _each_setting_once(self) -> Track.Params:
+            given = self.settings.model_fields_set if self.settings is not None else set()
+            for name in ("iterations", "width"):
+                if getattr(self, name) is not None and name in given:
+                    raise ValueError(f"{name} is given twice: here and in settings")
+            return self
+
     def initialise(self) -> None:
         p = self.params()
         if p.action == "stop":
             return
         from pogs_bt.perception.tracking.service import ServiceSettings, make_service
-        from pogs_bt.perception.tracking.tracker import TrackerConfig
 
         self._tcp_then: tuple[str, np.ndarray] | None = None  # (held name, TCP at last hint)
         self._in_grip = True  # the held object's last carried estimate was in the grip
@@ -153,7 +177,7 @@ class Track(PogsBehaviour):
                 max_frame_age_s=p.max_frame_age_s,
                 camera_timeout_s=p.camera_timeout_s,
             ),
-            TrackerConfig(iterations=p.iterations, width=p.width),
+            tracker_config(p.settings, iterations=p.iterations, width=p.width),
             p.objects,
         )
         svc.truth = sim_truth_fn(model, self.rt.world)

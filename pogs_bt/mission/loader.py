@@ -17,7 +17,7 @@ import copy
 import re
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
-from typing import Any
+from typing import Any, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -733,6 +733,11 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
             node.values[key] = field_adapter(model, key).validate_python(plain(value))
             literals[key] = node.values[key]
         except ValidationError as exc:
+            nested = _nested_model(fields[key].annotation)
+            if nested is not None and isinstance(value, PosDict):
+                # a mapping of settings: each error located at its own key
+                ctx.problems.extend(locate_errors(exc, value, key, node.path, nested))
+                continue
             err = exc.errors()[0]
             ctx.problem(
                 f"parameter '{key}' of '{node_type.name}': {err['msg']} (got {plain(value)!r})",
@@ -771,6 +776,22 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
             node.values = {k: getattr(filled, k) for k in fields}
         except ValidationError:
             pass  # already reported field by field above
+    elif set(body) <= set(literals):  # every value known now: the model's own rules too
+        try:
+            model.model_validate({**literals})
+        except ValidationError as exc:
+            for err in exc.errors():
+                if not err["loc"]:  # field errors were reported field by field above
+                    msg = err["msg"].removeprefix("Value error, ")
+                    ctx.problem(f"'{node_type.name}': {msg}", body.loc, node.path)
+
+
+def _nested_model(annotation: Any) -> type[BaseModel] | None:
+    """The model a parameter holds (``Model`` or ``Model | None``), or None."""
+    for kind in (annotation, *get_args(annotation)):
+        if isinstance(kind, type) and issubclass(kind, BaseModel):
+            return kind
+    return None
 
 
 def _accepts_text(model: type[BaseModel], key: str) -> bool:

@@ -2,12 +2,44 @@
 
 from __future__ import annotations
 
+from typing import get_args
+
+from pydantic import BaseModel
+
 from pogs_bt.plugins import NodeType, describe
 
 
 def _cell(text: str) -> str:
     """``text`` as one Markdown table cell: pipes escaped, on one line."""
     return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _nested_tables(t: NodeType) -> list[str]:
+    """A table of the keys of each parameter that is a mapping of settings."""
+    lines: list[str] = []
+    for name, info in t.params.model_fields.items():
+        nested = next(
+            (
+                k
+                for k in (info.annotation, *get_args(info.annotation))
+                if isinstance(k, type) and issubclass(k, BaseModel)
+            ),
+            None,
+        )
+        if nested is None:
+            continue
+        lines += [
+            f"`{t.name}` `{name}` keys:",
+            "",
+            "| key | type | default | description |",
+            "|---|---|---|---|",
+        ]
+        for key, field in nested.model_fields.items():
+            kind = getattr(field.annotation, "__name__", None) or str(field.annotation)
+            cells = [f"`{key}`", kind, f"`{field.default!r}`", field.description or ""]
+            lines.append("| " + " | ".join(_cell(str(c)) for c in cells) + " |")
+        lines.append("")
+    return lines
 
 
 def behaviours_markdown(types: list[NodeType]) -> str:
@@ -31,6 +63,7 @@ def behaviours_markdown(types: list[NodeType]) -> str:
                     cells = [f"`{p['name']}`", p["type"], default, p["role"], p["description"]]
                     lines.append("| " + " | ".join(_cell(str(c)) for c in cells) + " |")
                 lines.append("")
+                lines += _nested_tables(t)
             if t.reads or t.writes:
                 lines += [
                     f"Reads: {', '.join(t.reads) or '-'}; writes: {', '.join(t.writes) or '-'}",
