@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from pogs_bt import strict_json
+from pogs_bt.belief import Belief
 from pogs_bt.clock import Clock, SimClock
 from pogs_bt.jobs import JobTracker
 from pogs_bt.paths import PathPolicy
@@ -69,6 +70,12 @@ class Runtime:
     events: EventLog = None  # type: ignore[assignment]
     # services behaviours create during the run (the scene model, the tracker), by name
     services: dict[str, Any] = field(default_factory=dict)
+    # what the robot believes about its objects between behaviours (typed)
+    belief: Belief = field(default_factory=Belief)
+    # tracking services stopped during the run (a restart): their records stay in the run's
+    tracking_before: list[Any] = field(default_factory=list)
+    # what each camera's consumers last found (camera_ok), by camera
+    camera_health: dict[str, Any] = field(default_factory=dict)
     # called with the clock's time before every tree tick (services that run beside the
     # tree, like tracking, start their work here)
     tickers: list[Callable[[float], None]] = field(default_factory=list)

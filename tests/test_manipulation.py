@@ -506,10 +506,10 @@ def test_a_grasp_looks_with_the_wrist_camera_and_moves_with_what_it_sees(write, 
     (grasp,) = metrics["grasps"]
     assert grasp["ok"] and grasp["true_object_right"], grasp
     # where the iron sits in the hand, as the robot believes, against the simulator's
-    held = run.runtime.services["held"]
+    held = run.runtime.belief.held
     T_tcp = run.world.tcp_pose()
     true = sim_truth_fn(run.runtime.services["scene_model"], run.world)()["clothes_iron"]
-    believed = T_tcp @ held["T_tcp_obj"]
+    believed = T_tcp @ held.T_tcp_obj
     assert np.linalg.norm(believed[:3, 3] - true[:3, 3]) < 0.015
     # and the safety check plans every later motion with the iron under the fingers
     payload = run.runtime.service("robot").planner.payload
@@ -759,7 +759,7 @@ def test_a_place_found_taken_by_touch_is_avoided_by_the_next_put_back(write, tmp
     chose = np.array(moved[-1]["chose"])
     assert np.linalg.norm(chose - first) > 0.08  # clear of the iron's own footprint there
     assert any(np.linalg.norm(np.array(e["xy"]) - chose) < 1e-3 for e in occupied)
-    assert len(run.runtime.services["occupied_spots"]) == len(occupied)
+    assert len(run.runtime.belief.occupied_spots) == len(occupied)
     # within one place, the candidate after a taken touch-down goes to another spot
     # (not the same spot turned), holding the object all along
     spots = [np.array(e["xy"]) for e in occupied]

@@ -426,7 +426,7 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     T_now = robot.kin.fk(robot.state().q)
     carried = track._held_hint()["drill"].T_world_obj
     np.testing.assert_allclose(carried, T_now @ np.linalg.inv(T_tcp) @ turned, atol=1e-9)
-    grip = T_now @ run.runtime.services["held"]["T_tcp_obj"]
+    grip = T_now @ run.runtime.belief.held.T_tcp_obj
     assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
 
     # an estimate that drifted off the fingers (15 cm along the tool) is not carried on:
@@ -436,7 +436,7 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     tracked.T_world_obj = drifted
     regrips = track._regrips
     back = track._held_hint()["drill"].T_world_obj
-    np.testing.assert_allclose(back, T_now @ run.runtime.services["held"]["T_tcp_obj"])
+    np.testing.assert_allclose(back, T_now @ run.runtime.belief.held.T_tcp_obj)
     assert track._regrips == regrips + 1
 
 

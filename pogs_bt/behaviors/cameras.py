@@ -20,7 +20,7 @@ IMAGE_FAULTS = ("black", "saturated")
 
 def camera_health(rt: Any, camera: str) -> CameraHealth:
     """The run's health record of ``camera`` (made on first use)."""
-    registry: dict[str, CameraHealth] = rt.services.setdefault("camera_health", {})
+    registry: dict[str, CameraHealth] = rt.camera_health
     return registry.setdefault(camera, CameraHealth(camera))
 
 

@@ -25,6 +25,7 @@ from pogs_bt.behaviors.objects import (
     open_gripper,
     others_points,
 )
+from pogs_bt.belief import Held
 from pogs_bt.geometry import pose_error
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.plugins import behavior
@@ -644,10 +645,10 @@ class Grasp(JobBehaviour):
                 **self._true_look_error(name, seen),
             )
 
-        from pogs_bt.behaviors.looks import CloseLook
+        from pogs_bt.behaviors.looks import WristFrameLook
 
         searched = [False]
-        job: list[CloseLook] = []
+        job: list[WristFrameLook] = []
 
         def finished(result: dict[str, bool]) -> None:
             searched[0] = job[0].searched
@@ -657,7 +658,9 @@ class Grasp(JobBehaviour):
             tr = svc.tracker.track(name)
             first = tr.state != "tracking" or tr.confidence < p.look_search_below * tr.reference
             job[:] = [
-                CloseLook(svc, name, frame, p.look_camera, p.look_search_below, first, finished)
+                WristFrameLook(
+                    svc, name, frame, p.look_camera, p.look_search_below, first, finished
+                )
             ]
             return job[0]
 
@@ -688,7 +691,7 @@ class Grasp(JobBehaviour):
         )
         forget_placements(self.rt, name)
         T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_obj
-        self.rt.services["held"] = {"name": name, "T_tcp_obj": T_tcp_obj}
+        self.rt.belief.held = Held(name, T_tcp_obj)
         blackboard.write("/held", {"name": name, "T_tcp_obj": T_tcp_obj.tolist()})
         hold_payload(self.rt, name, T_tcp_obj)
 
@@ -729,15 +732,15 @@ class Grasp(JobBehaviour):
         it believes: believed 2 cm too high, it is pushed 2 cm into the table)."""
         from pogs_bt.behaviors.tracking import sim_truth_fn
 
-        held = self.rt.services.get("held")
+        held = self.rt.belief.held
         truth = sim_truth_fn(self.rt.services["scene_model"], self.rt.world)
         if held is None or truth is None:
             return {}
-        true = truth().get(held["name"])
+        true = truth().get(held.name)
         if true is None:
             return {}
         believed = self.rt.service("robot").kin.fk(self.rt.service("robot").state().q)
-        believed = believed @ held["T_tcp_obj"]
+        believed = believed @ held.T_tcp_obj
         return {
             "true_hold_error_cm": round(
                 100 * float(np.linalg.norm(believed[:3, 3] - true[:3, 3])), 2

@@ -62,7 +62,7 @@ class ViewSearch(SteppedJob):
         return False
 
 
-class CloseLook(SteppedJob):
+class WristFrameLook(SteppedJob):
     """A close look at one object in another camera's frame: refine its estimate there,
     or search that frame where it is doubtful (``search_first``); and where the refined
     fit is still doubtful (not taken, or under ``search_below`` of the object's reference
@@ -340,7 +340,7 @@ class CloseLookJob(SteppedJob):
             # the grasp look's rule: refine a confident estimate, search a doubtful one
             # (and one still doubtful once refined)
             camera = arm_cameras(self.rt)[self.s["camera"]]
-            self.sub = CloseLook(
+            self.sub = WristFrameLook(
                 self.svc,
                 self.name,
                 lambda: arm_camera_frame(camera, self.robot),
@@ -369,12 +369,12 @@ class CloseLookJob(SteppedJob):
             "turned_deg": round(math.degrees(float(turned)), 1) if found else 0.0,
         }
         limit_m, limit_deg = self.s.get("max_move"), self.s.get("max_turn_deg")
-        placed = self.rt.services.get("placed_at", {}).get(self.name)
+        placed = self.rt.belief.put_down.get(self.name)
         if self.s.get("limits_from") == "placed" and placed is not None:
             # judged from where the robot put it down, not from an estimate that drifted
             # since: a placed shoe tracked 5.3 cm off was seen 0.9 cm from its goal, a
             # move of 6.02 cm that a limit of 6 from the estimate refused (run s47_pay)
-            moved, turned = pose_error(after, placed[0])
+            moved, turned = pose_error(after, placed.T_goal)
             self.result["from_placed_m"] = round(float(moved), 4) if found else 0.0
             self.result["from_placed_deg"] = round(math.degrees(float(turned)), 1) if found else 0.0
         too_far = limit_m is not None and moved > limit_m

@@ -30,9 +30,9 @@ def object_pose(rt: Any, name: str, moved_tolerance: float = 0.04) -> np.ndarray
             tracked = svc.tracker.track(name).T_world_obj.copy()
         except KeyError:
             tracked = None
-    placed = rt.services.get("placed_at", {}).get(name)
+    placed = rt.belief.put_down.get(name)
     if placed is not None:
-        T_goal, T_seen = placed
+        T_goal, T_seen = placed.T_goal, placed.T_seen
         if tracked is None or T_seen is None:
             return T_goal.copy()
         if np.linalg.norm(tracked[:3, 3] - T_seen[:3, 3]) < moved_tolerance:
@@ -60,7 +60,7 @@ def open_gripper(rt: Any, gripper: Any) -> Any:
 
 def forget_placements(rt: Any, name: str | None = None) -> None:
     """Objects moved by someone else (or picked up): tracking is the truth again."""
-    placed = rt.services.get("placed_at", {})
+    placed = rt.belief.put_down
     if name is None:
         placed.clear()
     else:

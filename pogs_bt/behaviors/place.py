@@ -22,6 +22,7 @@ from pogs_bt.behaviors.objects import (
     others_points,
     surface_indices,
 )
+from pogs_bt.belief import Placement, PutDown
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.motion.trajectory import PlanningError
 from pogs_bt.plugins import behavior
@@ -159,7 +160,7 @@ class Place(JobBehaviour):
         bounds = model.extent_xy(5.0)
         others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
         others = others[others[:, 2] > model.table_z + 0.005]
-        taken = occupied_points(self.rt.services.get("occupied_spots", []), self.rt.clock.now())
+        taken = occupied_points(self.rt.belief.occupied_spots, self.rt.clock.now())
         # out to 48 cm: with places found taken by touch (their footprints turned four
         # ways) a 24 cm search found nothing left (run i21)
         spot = free_spot(local, np.vstack([others, taken]), xy, yaw, bounds, rings=12)
@@ -173,13 +174,13 @@ class Place(JobBehaviour):
 
     def make_job(self) -> Job:
         p = self.params()
-        held = self.rt.services.get("held")
+        held = self.rt.belief.held
         if held is None:
             raise JobFailed("nothing is held (grasp first)")
         model = self.rt.services["scene_model"]
         robot, gripper = self.rt.service("robot"), self.rt.service("gripper")
         planner = robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner
-        name, T_tcp_obj = held["name"], held["T_tcp_obj"]
+        name, T_tcp_obj = held.name, held.T_tcp_obj
         obj = model.object(name)
         p_obj = model.splat.params["means"].detach().cpu().numpy()[obj.indices]
         local = (p_obj - obj.T_world_obj[:3, 3]) @ obj.T_world_obj[:3, :3]
@@ -311,7 +312,7 @@ class Place(JobBehaviour):
         pts = self._local @ T[:3, :3].T + T[:3, 3]
         pts[:, 2] = self._support + early  # above the table: kept by the height filter
         now = self.rt.clock.now()
-        spots = self.rt.services.setdefault("occupied_spots", [])
+        spots = self.rt.belief.occupied_spots
         spots[:] = [(t, p) for t, p in spots if now - t < OCCUPIED_FOR_S]  # a long run's
         spots.append((now, pts))
         self._spot_taken = why
@@ -426,20 +427,21 @@ class Place(JobBehaviour):
         return steps
 
     def on_success(self, result: Any) -> Status:
-        self.rt.services.pop("held", None)
+        belief = self.rt.belief
+        belief.held = None
         blackboard.write("/held", {})
-        placed = {"object": self._name, "on": self._on, "T_goal": self._goal.tolist()}
-        if self._T_target is not None:  # the target as tracked when the place was planned
-            placed["T_target"] = self._T_target.tolist()
+        # the target as tracked when the place was planned (None on the table)
+        target = None if self._T_target is None else self._T_target.copy()
+        placed = Placement(self._name, self._on, self._goal.copy(), target)
         # the tracker's next frame starts from where the object was put down, and the
         # robot remembers it (see object_pose); verify notes where tracking then sees it
-        self.rt.services.setdefault("hints", {})[self._name] = self._goal.copy()
-        self.rt.services.setdefault("placed_at", {})[self._name] = (self._goal.copy(), None)
+        belief.hints[self._name] = self._goal.copy()
+        belief.put_down[self._name] = PutDown(self._goal.copy())
         svc = self.rt.services.get("tracking")
         if svc is not None and self._on != "table":  # on or in it: not 'one place' with it
             svc.rests_on(self._name, self._on, self._goal.copy())
-        self.rt.services["placed"] = placed
-        blackboard.write("/placed", placed)
+        belief.last_placement = placed
+        blackboard.write("/placed", placed.record())
         touched = getattr(self, "_touched_at", None)
         extra = {} if touched is None else {"contact_dz_m": round(float(touched), 4)}
         self.emit(

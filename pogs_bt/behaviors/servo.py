@@ -214,7 +214,7 @@ class ServoJob(SteppedJob):
         rt = b.rt
         self.robot = rt.service("robot")
         self.camera = rt.service("cameras")[p.camera]
-        self.held = rt.services.get("held")
+        self.held = rt.belief.held
         self.tool = p.tool
         self.tip = np.asarray(p.tip, float)
         self.axis = np.asarray(p.axis, float) / np.linalg.norm(p.axis)
@@ -284,7 +284,7 @@ class ServoJob(SteppedJob):
         parts: list[tuple[np.ndarray, Any]] = list(robot_parts(self.robot.kin, q, width))
         geometry = self._tool_geometry()
         if geometry is not None and self.held is not None:
-            T_tool = self.robot.kin.fk(q) @ self.held["T_tcp_obj"]
+            T_tool = self.robot.kin.fk(q) @ self.held.T_tcp_obj
             parts.append((geometry[0] @ T_tool[:3, :3].T + T_tool[:3, 3], None))
         return hidden_behind(corners, parts, frame.T_world_camera, frame.intrinsics)
 
@@ -327,11 +327,11 @@ class ServoJob(SteppedJob):
                 if adopts_tracked_grip(
                     tr.state, tr.confidence, tr.reference, speed, self.p.adopt_of_reference
                 ):
-                    self.held["T_tcp_obj"] = np.linalg.inv(T_tcp) @ tr.T_world_obj
+                    self.held.T_tcp_obj = np.linalg.inv(T_tcp) @ tr.T_world_obj
                     self.adopted_ticks += 1
             except KeyError:
                 pass
-        return T_tcp @ self.held["T_tcp_obj"]
+        return T_tcp @ self.held.T_tcp_obj
 
     def step(self, now: float) -> bool:
         p = self.p
@@ -431,7 +431,7 @@ class ServoJob(SteppedJob):
         come within ``clearance`` of the table now, on the way or there (the servo moves
         in joint space: the way is sampled on the line from here to the goal's joints);
         None (hold) when unreachable."""
-        kin, T_tcp_obj = self.robot.kin, self.held["T_tcp_obj"]
+        kin, T_tcp_obj = self.robot.kin, self.held.T_tcp_obj
         q_now = self.robot.state().q
         try:
             q = kin.ik_nearest(T_goal @ np.linalg.inv(T_tcp_obj), q_now)
@@ -584,7 +584,7 @@ class Servo(JobBehaviour):
         )
 
     def make_job(self) -> Job:
-        if not self.rt.services.get("held"):
+        if self.rt.belief.held is None:
             raise JobFailed("servo needs a held tool (grasp it first)")
         p = self.params()
         if p.marker_max_age_s <= 1.0 / p.camera_hz:

@@ -150,7 +150,7 @@ class Track(PogsBehaviour):
                 self.rt.tickers.remove(old.tick)
             # a restart (after a retrain) keeps the records of the tracking before it:
             # the run's plot and metrics cover the whole run, not the last stretch
-            self.rt.services.setdefault("tracking_before", []).append(old)
+            self.rt.tracking_before.append(old)
         model = self.rt.services.get("scene_model")
         if model is None:
             self._error = "no scene model yet: run 'train' or 'load_model' first"
@@ -228,23 +228,24 @@ class Track(PogsBehaviour):
         tracker searches when the fit degrades."""
         from pogs_bt.perception.tracking.tracker import Hint
 
-        out: dict[str, Any] = dict(self.rt.services.pop("hints", {}) or {})
-        held = self.rt.services.get("held")
+        out: dict[str, Any] = dict(self.rt.belief.hints)
+        self.rt.belief.hints.clear()
+        held = self.rt.belief.held
         if not held:
             self._tcp_then = None
             return out
         robot = self.rt.service("robot")
         T_tcp = robot.kin.fk(robot.state().q)
-        hint = T_tcp @ held["T_tcp_obj"]
+        hint = T_tcp @ held.T_tcp_obj
         svc = service_of(self)
         then = self._tcp_then
-        if svc is not None and then is not None and then[0] == held["name"]:
+        if svc is not None and then is not None and then[0] == held.name:
             try:
-                tr = svc.tracker.track(held["name"])
+                tr = svc.tracker.track(held.name)
                 if tr.state != "lost":
                     carried = T_tcp @ np.linalg.inv(then[1]) @ tr.T_world_obj
                     p = self.params()
-                    slip, tilt = grip_offset(carried, T_tcp, held["T_tcp_obj"])
+                    slip, tilt = grip_offset(carried, T_tcp, held.T_tcp_obj)
                     if slip <= p.grip_slip and tilt <= p.grip_tilt_deg:
                         hint = carried
                     else:
@@ -252,15 +253,15 @@ class Track(PogsBehaviour):
                         if self._in_grip:  # news only when it leaves the grip
                             self.emit(
                                 "held_estimate_regripped",
-                                object=held["name"],
+                                object=held.name,
                                 slip_m=round(slip, 4),
                                 tilt_deg=round(tilt, 1),
                             )
                     self._in_grip = hint is carried
             except KeyError:
                 pass
-        self._tcp_then = (held["name"], T_tcp)
-        out[held["name"]] = Hint(hint, pivot=T_tcp[:3, 3].copy(), axis=T_tcp[:3, 1].copy())
+        self._tcp_then = (held.name, T_tcp)
+        out[held.name] = Hint(hint, pivot=T_tcp[:3, 3].copy(), axis=T_tcp[:3, 1].copy())
         return out
 
     def _robot_pixels(self, frame: Any) -> np.ndarray:
@@ -275,7 +276,7 @@ class Track(PogsBehaviour):
 
     def _write_records(self) -> None:
         svc = service_of(self)
-        services = [*self.rt.services.get("tracking_before", []), *([svc] if svc else [])]
+        services = [*self.rt.tracking_before, *([svc] if svc else [])]
         history = [h for s in services for h in s.history]
         # steps that fitted nothing, by why (not_new, no_frame, stale, black, saturated)
         skipped: dict[str, int] = {}

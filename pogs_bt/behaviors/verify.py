@@ -27,26 +27,26 @@ class Verify(PogsBehaviour):
 
     def update(self) -> Status:
         p = self.params()
-        placed = self.rt.services.get("placed")
+        placed = self.rt.belief.last_placement
         if placed is None:
             self.feedback_message = "nothing was placed"
             return Status.FAILURE
         if self.rt.clock.now() - self._t0 < p.settle_s:
             return Status.RUNNING
-        name = placed["object"]
-        goal = np.asarray(placed["T_goal"])
+        name = placed.object
+        goal = placed.T_goal
         svc = self.rt.services.get("tracking")
         if svc is None or not svc.started:
             self.feedback_message = "verify needs tracking (start it with 'track')"
             return Status.FAILURE
         T = svc.tracker.track(name).T_world_obj.copy()  # what the camera says, not memory
-        memory = self.rt.services.get("placed_at", {})
-        if name in memory:
-            memory[name] = (memory[name][0], T.copy())
+        put_down = self.rt.belief.put_down.get(name)
+        if put_down is not None:
+            put_down.T_seen = T.copy()
         err = float(np.linalg.norm(T[:2, 3] - goal[:2, 3]))
         rec: dict[str, Any] = {
             "object": name,
-            "on": placed["on"],
+            "on": placed.on,
             "tracked_error_m": round(err, 4),
             "ok": err <= p.tolerance,
             "tolerance_m": p.tolerance,
@@ -58,9 +58,9 @@ class Verify(PogsBehaviour):
                 rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)
                 # the goal was set on the target as tracked; where it is on the true
                 # target (what a tape measure would say) adds the target's tracking error
-                T_target, true_target = placed.get("T_target"), truth.get(placed["on"])
+                T_target, true_target = placed.T_target, truth.get(placed.on)
                 if T_target is not None and true_target is not None:
-                    T_goal_true = true_target @ np.linalg.inv(np.asarray(T_target)) @ goal
+                    T_goal_true = true_target @ np.linalg.inv(T_target) @ goal
                     rec["true_error_on_target_m"] = round(
                         float(np.linalg.norm(true[:2, 3] - T_goal_true[:2, 3])), 4
                     )

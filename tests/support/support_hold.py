@@ -6,6 +6,7 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
+from pogs_bt.belief import Held
 from pogs_bt.plugins import REGISTRY, behavior
 
 
@@ -19,7 +20,7 @@ class HoldForTest(PogsBehaviour):
     def update(self) -> Status:
         import numpy as np
 
-        self.rt.services["held"] = {"name": self.params().object, "T_tcp_obj": np.eye(4)}
+        self.rt.belief.held = Held(self.params().object, np.eye(4))
         return Status.SUCCESS
 
 

@@ -73,11 +73,11 @@ class BiasHeldForTest(PogsBehaviour):
     def update(self) -> Status:
         import numpy as np
 
-        held = self.rt.services["held"]
+        held = self.rt.belief.held
         T_world_tcp = self.rt.service("robot").kin.fk(self.rt.service("robot").state().q)
-        T_world_obj = T_world_tcp @ held["T_tcp_obj"]
+        T_world_obj = T_world_tcp @ held.T_tcp_obj
         T_world_obj[2, 3] += self.params().dz
-        held["T_tcp_obj"] = np.linalg.inv(T_world_tcp) @ T_world_obj
+        held.T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_world_obj
         from pogs_bt.behaviors.objects import hold_payload
 
         hold_payload(self.rt, held["name"], held["T_tcp_obj"])  # the safety check believes it too
@@ -101,7 +101,9 @@ class RememberPlacedForTest(PogsBehaviour):
         if svc.job is not None and not svc.job.state.done:
             return Status.RUNNING
         true = sim_truth_fn(self.rt.services["scene_model"], self.rt.world)()[self.params().object]
-        self.rt.services.setdefault("placed_at", {})[self.params().object] = (true, None)
+        from pogs_bt.belief import PutDown
+
+        self.rt.belief.put_down[self.params().object] = PutDown(true)
         return Status.SUCCESS
 
 
