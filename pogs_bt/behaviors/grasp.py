@@ -610,9 +610,9 @@ class Grasp(JobBehaviour):
             D = seen @ np.linalg.inv(self._planned_on)
             # judged by the grasp it moves, not the object: the fingers are the same turned
             # half round about the approach, so an object seen half turned about a grasp
-            # at its middle (the iron's handle) is grasped as planned. Seen (iron run i22):
-            # the wrist camera saw the iron 178 and 179 degrees from the static camera's
-            # estimate, and two regrasps in a row ended to replan, the reset's last two.
+            # at its middle (the iron's handle) is grasped as planned; judged by the object,
+            # a look that sees a near-symmetric object half turned from its estimate would
+            # end every such grasp to replan (bench/RESULTS.md, 2026-12-18, eighth session).
             # (a look before giving up has no grasp: the object itself is compared)
             if self._look_grip is not None:
                 moved, turned = grasp_shift(D, self._look_grip)

@@ -288,9 +288,10 @@ class CloseLookJob(SteppedJob):
     result says whether the view confirmed it and how far it moved the estimate.
 
     The grasp's pre-grasp look does the same before closing (see ``grasp``); this is
-    the look alone, for checks: the static camera 1 m away tracked a placed shoe 4.1 cm
-    from where it was put (1.0 cm in truth, run s37_seed1) and another 0.9 cm where it
-    was 5.3 cm off (s36t2). From 42 cm above the object fills the view."""
+    the look alone, for checks: from the static camera 1 m away a placed object's
+    estimate can be several centimetres off either way, failing a good place or passing a
+    bad one; from 42 cm above the object fills the view (bench/RESULTS.md, 2026-12-18,
+    tenth session)."""
 
     def __init__(self, rt: Any, name: str, settings: dict[str, Any]) -> None:
         super().__init__(f"look at {name}")
@@ -372,8 +373,9 @@ class CloseLookJob(SteppedJob):
         placed = self.rt.belief.put_down.get(self.name)
         if self.s.get("limits_from") == "placed" and placed is not None:
             # judged from where the robot put it down, not from an estimate that drifted
-            # since: a placed shoe tracked 5.3 cm off was seen 0.9 cm from its goal, a
-            # move of 6.02 cm that a limit of 6 from the estimate refused (run s47_pay)
+            # since the release: measured from a drifted estimate, a look that sees the
+            # object back at its goal can exceed ``max_move`` and be refused
+            # (bench/RESULTS.md, 2026-12-18, twelfth session)
             moved, turned = pose_error(after, placed.T_goal)
             self.result["from_placed_m"] = round(float(moved), 4) if found else 0.0
             self.result["from_placed_deg"] = round(math.degrees(float(turned)), 1) if found else 0.0

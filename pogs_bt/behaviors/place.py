@@ -34,7 +34,8 @@ def footprint_centre(points_local: np.ndarray) -> np.ndarray:
     the target's. An object's frame origin is where its Gaussians are densest, not its
     middle (a trained shoe's sits 1.6 cm towards the heel, the rack's 0.7 cm off), and a
     28 cm shoe in a 32 cm rack has 2 cm to spare at either end: centred on the origins,
-    one place in the rack touched down on its wall twice (run s32, 3.7 cm off)."""
+    the shoe's end can touch down on the rack's wall (bench/RESULTS.md, 2026-12-18, ninth
+    session)."""
     lo, hi = np.percentile(points_local[:, :2], [2.0, 98.0], axis=0)
     return (lo + hi) / 2
 
@@ -161,8 +162,9 @@ class Place(JobBehaviour):
         others = others_points(self.rt, name, np.append(xy, 0.0), radius=0.6)
         others = others[others[:, 2] > model.table_z + 0.005]
         taken = occupied_points(self.rt.belief.occupied_spots, self.rt.clock.now())
-        # out to 48 cm: with places found taken by touch (their footprints turned four
-        # ways) a 24 cm search found nothing left (run i21)
+        # out to 48 cm (12 rings of 4 cm): places found taken by touch (each footprint
+        # turned four ways) and a mis-tracked neighbour can fill a 24 cm search
+        # (bench/RESULTS.md, 2026-12-18, seventh session)
         spot = free_spot(local, np.vstack([others, taken]), xy, yaw, bounds, rings=12)
         if spot is None:
             raise JobFailed(f"no clear spot on the table for {name} near {np.round(xy, 3)}")
@@ -252,9 +254,9 @@ class Place(JobBehaviour):
                 if self._spot_taken:
                     # the last touch-down met something standing there: the next candidate
                     # goes to the nearest spot clear of it too (it is remembered as taken)
-                    # instead of the same spot turned (iron run i22: four candidates at
-                    # one taken spot; the job failed holding the iron, and the regrasp
-                    # dropped it there)
+                    # instead of the same spot turned, which meets the same obstacle and
+                    # ends the place with the object still held (bench/RESULTS.md,
+                    # 2026-12-18, eighth session)
                     try:
                         self._xy = self._free_table_spot(model, name, local, self._xy, yaw)
                     except JobFailed as exc:
@@ -304,10 +306,10 @@ class Place(JobBehaviour):
 
     def _remember_taken(self, k: int, early: float, why: str) -> None:
         """A touch-down on the table met something well above it: that place is taken
-        by something tracking does not show there. Seen (iron run i20): the jigsaw's
-        estimate 22 cm off its truth, the free spot chosen on the real jigsaw, and the
-        put-back touched it 9.9 cm up three times in a row. Until ``OCCUPIED_FOR_S``, the
-        footprint tried there is an obstacle for the next free spot."""
+        by something tracking does not show there (an object whose estimate is far off its
+        truth), and a free spot chosen by the tracked objects alone would be chosen there
+        again. Until ``OCCUPIED_FOR_S``, the footprint tried there is an obstacle for the
+        next free spot (bench/RESULTS.md, 2026-12-18, seventh session)."""
         T = self._goals[k]
         pts = self._local @ T[:3, :3].T + T[:3, 3]
         pts[:, 2] = self._support + early  # above the table: kept by the height filter

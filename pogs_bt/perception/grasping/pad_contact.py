@@ -9,10 +9,10 @@ faces the pad. This scores a grasp by the normals of the Gaussians each pad woul
 first, the worse of the two pads, averaged over poses of the object shifted and turned
 by a tracking error: a grasp that holds only where the pose is exact scores low.
 
-Measured (the simulator's grasp contact, the layouts of runs s41 and i27, the pose 1 cm
+Measured (the simulator's grasp contact, recorded shoe and iron layouts, the pose 1 cm
 and 4 degrees off; ``bench/grasp_hold.py --param rank_by=...``): candidates ranked by
 this held on the first close far more often on a trained shoe than ranked by the
-sampler's score (see bench/RESULTS.md, eleventh session).
+sampler's score (bench/RESULTS.md, 2026-12-18, eleventh session).
 
 numpy only.
 """

@@ -69,9 +69,9 @@ class CloseLook:
         """Of objects ``gs``, those a close look refines standing: not held, and tilted
         less than ``upright_snap_deg`` from their scanned stance, as tracking at rest
         stands them (:meth:`Tracker._settled`). Refined freely from the wrist camera 42 cm above,
-        a trained shoe came out 4-11 degrees tilted, from the truth too (replayed looks
-        of runs s35 and s31b; its yaw within 1-4): seen from above, a tilt changes the
-        picture little, and the grasp at its heel moved with it."""
+        a trained shoe came out 4-11 degrees tilted, from the truth too, its yaw within 1-4
+        degrees: seen from above, a tilt changes the picture little, and a grasp planned at
+        its heel moves with it (bench/RESULTS.md, 2026-12-18, tenth session)."""
         cos = math.cos(math.radians(self.cfg.upright_snap_deg))
         return tuple(
             g
@@ -95,40 +95,32 @@ class CloseLook:
         under the estimate's). Updates ``refined[g]`` and ``evidence[g]`` in place.
 
         From the static camera a near-symmetric object half turned fits about as well
-        as the truth: in the missions the iron and the jigsaw were tracked half turned
-        27-38% of the time (runs i23, j21), the shoe 18-24% (s30, s31b), and a grasp
-        planned on a half-turned shoe closes on air or holds it 8 cm from where it is
-        believed. Replayed close looks (the wrist camera 42 cm over the estimate, the
-        world at the recorded truth; 26 shoe, 20 iron and 8 jigsaw looks of runs s30,
-        s31b, i24, j22):
+        as the truth: the iron, the jigsaw and the shoe are tracked half turned for a
+        fifth to a third of a mission's frames, and a grasp planned on a half-turned shoe
+        closes on air or holds it centimetres from where it is believed. The check runs
+        on the wrist camera's view 42 cm over the estimate, under these rules (measured
+        on replayed looks, ``bench/close_look.py``; bench/RESULTS.md, 2026-12-18, ninth
+        and tenth sessions):
 
         * the turned candidate is refined ``half_turn_iterations`` (40), twice the
           estimate's: it starts off by the shape's asymmetry (a shoe turned about its
-          centre lies 1-6 cm off the truth). With 20, 2 of the 6 half-turned shoes were
-          found; with 40, all 6. It starts at the cheap score's best xy shift
-          (``half_turn_shift``, :meth:`PoseFitter.best_shift`): a shoe tracked half turned 7.8 cm
-          off (run s38b) turned about its estimate's centre needed 80 iterations to
-          reach the truth and lost at 40 (0.41 against 0.50); shifted first, 40 gave
-          0.3 cm / 4 deg at 0.69;
+          centre lies 1-6 cm off the truth), and at 20 most half-turned shoes stayed
+          unfound. It starts at the cheap score's best xy shift (``half_turn_shift``,
+          :meth:`PoseFitter.best_shift`): turned about the centre of an estimate several
+          centimetres off, it can need twice the iterations to reach the truth;
         * the iron or jigsaw half turned 2 cm off scores above the right estimate from
-          some views (4 of 16 right iron estimates would flip). Its texture then fits a
-          little worse (feature gain 0.02-0.07 lower) where a true half turn's fits as
-          well or better, hence the appearance rule. Over every look of three runs
-          (``bench/close_look.py``, a fresh tracker each), with the standing refinement
-          and the shifted start: of run i24's 4 half-turned irons all found and none of
-          its 16 right ones turned (without them 2 found, 2 turned); of the shoe's 4
-          (s31b, s38b) 3 found, none of 14 right ones turned;
+          some views. Its texture then fits a little worse (feature gain 0.02-0.07 lower)
+          where a true half turn's fits as well or better, hence the appearance rule;
         * a turn about up keeps the height: a candidate that sank or rose more than
           ``half_turn_max_dz`` is not the object (a shoe in its rack, refined half
-          turned, sank 3.3 cm into the rack's floor and won; run s33);
+          turned, can sink into the rack's floor and win);
         * an estimate tilted out of its scanned stance (``upright_deg``) is stood up
           (levelled about its centre), and its half turn too, both refined turning about
           up alone; the better of the two by the rules above is taken where at least as
-          confident as the tilted estimate. The human sets things down standing, and a
-          half-turned iron was tracked tilted 22-27 degrees on the table: the check was
-          skipped, the grasp tilted it 24 degrees in the fingers and both places on the
-          shelf touched down early (tier 2 run i25t2). Replayed, the standing half turn
-          (the truth) scored 0.69 against 0.59 tilted; refined freely, it tilted again.
+          confident as the tilted estimate. The human sets things down standing, but an
+          estimate can be tilted and half turned at once, and a grasp planned on it tilts
+          the object in the fingers so that the place touches down early; refined freely,
+          the standing truth tilts again.
 
         An object held (hinted) is left alone."""
         tr = self.tracks[g]

@@ -54,16 +54,14 @@ class ObjectSearch:
         """Does this estimate explain its pixels well enough to keep other objects'
         searches off them? Tracking, at ``claim_of_reference`` of its reference or more.
 
-        Seen (shoe run s19): a person put the shoe where the jigsaw had stood; the
-        jigsaw's estimate stayed there, explaining the shoe's points at 0.52-0.58 (its
-        reference 0.76), still `tracking`; the lost shoe's search left those points out
-        as explained and never tried the shoe there, took a wrong place at 0.57, and
-        every pick failed. With ``claim_of_reference`` 0.8 a weak estimate's points are
-        searched, and that replay finds the shoe (1.5 cm, 0.77); but in iron run i7 the
-        iron's estimate, 7 cm and 112 degrees off at 0.44, then left the iron's points to
-        the jigsaw's search, which took them at 0.66 without a contest (no overlap with
-        the estimate) and the iron's grasp later held the jigsaw: so a hypothesis near a
-        weak estimate (footprints touching, :meth:`ObjectRelations.near`) contests it too."""
+        An estimate left where its object stood, on another object put there since,
+        explains that object's points weakly (at some 0.7 of its reference) but still as
+        `tracking`; if it claimed them, the other object's search would never try its
+        true place. Unclaimed, a weak estimate far off its own object leaves that
+        object's points to a look-alike's search, which takes them without a contest where
+        it does not overlap the estimate: so a hypothesis near a weak estimate (footprints
+        touching, :meth:`ObjectRelations.near`) contests it too (bench/RESULTS.md,
+        2026-12-15, fourth session)."""
         return tr.state == TRACKING and tr.confidence >= self.cfg.claim_of_reference * tr.reference
 
     def contested(self, g: int, T_g: np.ndarray, h: int, T_h: np.ndarray) -> bool:
@@ -88,11 +86,10 @@ class ObjectSearch:
         would crowd the list; not of the claimed points alone: an estimate that covers
         part of an object splits it in two off-centre clusters): where the free points
         gave a place that touch or a close look then refuted, the object may be under a
-        look-alike's estimate. Seen (iron run i10): a person moved the iron and then the
-        jigsaw while both were being followed; the jigsaw's search took the iron's new
-        place (0.70, claiming it from then on) and the iron's took the jigsaw's; three
-        wrist looks did not see the iron there, and every search after them found the
-        jigsaw's place again. A hypothesis on claimed points is contested
+        look-alike's estimate: two look-alikes moved one after the other can swap places
+        in tracking, each estimate then claiming the other's points, and a search of the
+        free points alone finds the refuted place again every time (bench/RESULTS.md,
+        2026-12-15, fifth session). A hypothesis on claimed points is contested
         (:meth:`_consider`): the claimer is judged at its best."""
         with torch.no_grad():
             r = self.fit.render(obs, [t.T_world_obj for t in self.tracks])
@@ -307,10 +304,10 @@ class ObjectSearch:
         still be the more confident).
 
         Depth and silhouette alone barely tell look-alikes apart (a jigsaw's model fits
-        an iron's points at 0.70-0.78); appearance does better. Seen (iron run i10): the
-        iron on its own points refined to 0.78 (features 0.29), the jigsaw's estimate
-        there at its best 0.70 (features 0.13): short of the full margin, so the iron
-        was never found again under the jigsaw's estimate."""
+        an iron's points at 0.70-0.78); appearance does better. With the full margin an
+        object refined on its own points, ahead of a look-alike's estimate there but by
+        less than the margin and with much the better features, is never found again
+        under that estimate (bench/RESULTS.md, 2026-12-15, fifth session)."""
         gain = max(0.0, challenger["features"] - incumbent["features"])
         return max(0.0, self.cfg.relocalize_margin - self.cfg.contest_feature_weight * gain)
 
@@ -324,14 +321,13 @@ class ObjectSearch:
         confident.
 
         A contest must be won against the object at its best, not against its estimate
-        of the moment. Seen (iron run i4): a person had turned the iron 90 degrees and
-        its estimate followed the place but not the turn (131 degrees off, 0.54); the
-        jigsaw's search refined a jigsaw onto the iron's points at 0.73 and displaced
-        it; the lost iron was then found on the jigsaw, and grasped there. In run i7 the
-        iron's estimate was 7 cm and 112 degrees off (0.44): refined from there it
-        reached 0.50, the jigsaw on the iron's points 0.73; the iron at the contested
-        place 0.85. Kept in ``best`` per contender and place: every hypothesis of one
-        search sees the same frame and estimates.
+        of the moment: an estimate that followed its object's move but not its turn
+        scores low, a look-alike refined onto the object's points beats it, and the two
+        swap identities (a grasp then holds the wrong object); an estimate centimetres
+        off, refined from where it is, may still lose where the object turned about the
+        contested place wins (bench/RESULTS.md, 2026-12-15, fourth session). Kept in
+        ``best`` per contender and place: every hypothesis of one search sees the same
+        frame and estimates.
         """
         c = self.cfg
         centre_g = self.shapes.centre(g, at)

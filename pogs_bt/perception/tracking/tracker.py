@@ -443,12 +443,11 @@ class Tracker:
         never do, e.g. one of the earlier ``colour_gradient`` encoder, is judged by
         geometry alone).
 
-        Geometry alone took a look-alike: the jigsaw lost in iron run i21 was found inside
-        the shelf's footprint, its front face on the shelf's legs, 50 cm from where it
-        stood, at 0.48 confidence (the truth 0.59), and kept there as `tracking` for 60
-        s. In a static replay of that layout with a colour_texture model of the scene:
-        feature gain 0.00 there, 0.57 at the true pose, 0.43-0.67 at true poses turned
-        any way."""
+        Geometry alone can take a look-alike: a lost jigsaw can be found inside the
+        shelf's footprint, its front face on the shelf's legs, at a confidence not far
+        under the truth's, and kept there as `tracking`; with a colour_texture model its
+        features explain nothing there (feature gain 0.00) and 0.4-0.7 at the true pose
+        turned any way (bench/RESULTS.md, 2026-12-18, eighth session)."""
         return self._same_view(obs) and self._appearance_refutes(tr, ev)
 
     def _appearance_refutes(self, tr: ObjectTrack, ev: dict[str, float]) -> bool:
