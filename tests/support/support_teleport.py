@@ -80,7 +80,7 @@ class BiasHeldForTest(PogsBehaviour):
         held.T_tcp_obj = np.linalg.inv(T_world_tcp) @ T_world_obj
         from pogs_bt.behaviors.objects import hold_payload
 
-        hold_payload(self.rt, held["name"], held["T_tcp_obj"])  # the safety check believes it too
+        hold_payload(self.rt, held.name, held.T_tcp_obj)  # the safety check believes it too
         return Status.SUCCESS
 
 
