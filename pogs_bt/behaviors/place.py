@@ -137,8 +137,8 @@ class Place(JobBehaviour):
             gt=0,
             le=0.2,
             description="Contact this much higher than the believed surface is something "
-            "else under the object (a shoe put back touched the jigsaw 9 cm up): not "
-            "released there.",
+            "else under the object (another object tracking does not show there), m: "
+            "not released there.",
         )
         guard_speed_scale: float = Field(
             0.1, gt=0, le=1, description="Speed scale of the guarded part (a slow touch)."
@@ -287,8 +287,8 @@ class Place(JobBehaviour):
 
         def rise() -> list[Step]:
             """After a candidate that got down to the surface and kept the object: straight
-            up by the approach height before the next one's move. A joint move from down
-            there swung an iron held by a 42-degree tilted grasp 2.6 cm through the table."""
+            up by the approach height before the next one's move: a joint move from down
+            there can swing an object held by a tilted grasp through the table."""
             return [
                 (
                     "rise",

@@ -107,9 +107,8 @@ class ObjectRelations:
     def supported(self, g: int, T: np.ndarray, others: Iterable[tuple[int, np.ndarray]]) -> bool:
         """Could object g rest at pose T? Its bottom (2nd percentile of its points' height)
         is at the table, or at the top of one of ``others`` (index, pose) whose footprint
-        it is over. Seen without this: the iron "found" 33 cm up in the air where the
-        arm's stereo points were left unexplained, and grasped at there until the loop
-        failed."""
+        it is over: without this, stereo points the arm leaves unexplained can hold a
+        search result in mid-air, where every grasp closes on nothing."""
         pts = self.shapes.points_at(g, T)
         bottom = float(np.percentile(pts[:, 2], 2))
         tol = self.cfg.support_tolerance

@@ -362,8 +362,8 @@ class Tracker:
             refined, _ = self.fit.optimise(obs, trial, [g], c.iterations)
             trial_ev = self.fit.assess(obs, refined)[g]
             # a box turned half around fills the same depth and silhouette: only its
-            # features (the picture on the jigsaw's lid) tell. Seen: the jigsaw flipped
-            # 180 degrees at 0.56 against 0.53. A large turn must not explain them worse.
+            # features (a picture on a lid) tell, and a half-turned pose can score a few
+            # hundredths higher on depth: a large turn must not explain them worse.
             large = bool(c.chronic_deg) and deg >= min(c.chronic_deg)
             if large and trial_ev["features"] < ev["features"]:
                 continue
