@@ -410,10 +410,14 @@ def test_hostile_input(case_id: str, tmp_path: Path, preloaded: None) -> None:
     )
 
 
-def test_hostile_summary(capsys: pytest.CaptureFixture[str]) -> None:
-    """Counts of what the cases above found (always passes; run after them)."""
+@pytest.fixture(scope="module", autouse=True)
+def _hostile_summary():
+    """After this process's cases: the counts of what they found, on stderr, and every
+    case's result in ``POGS_HOSTILE_REPORT`` (one file per test worker). A report, not
+    a test: each case asserts its own outcome."""
+    yield
     if not RESULTS:
-        pytest.skip("no hostile case ran")
+        return
     kinds: dict[str, int] = {}
     for result in RESULTS.values():
         for failure in result["failures"]:
@@ -425,8 +429,9 @@ def test_hostile_summary(capsys: pytest.CaptureFixture[str]) -> None:
         f"{sum(r['wall_s'] for r in RESULTS.values()):.0f} s in children",
         "failures by kind: " + (", ".join(f"{k} {n}" for k, n in sorted(kinds.items())) or "none"),
     ]
-    with capsys.disabled():  # shown without -s
-        print("\n" + "\n".join(lines))
+    print("\n" + "\n".join(lines), file=sys.__stderr__)
     report = os.environ.get("POGS_HOSTILE_REPORT")
     if report:
-        Path(report).write_text(json.dumps(RESULTS, indent=1), encoding="utf-8")
+        worker = os.environ.get("PYTEST_XDIST_WORKER")
+        path = Path(report) if worker is None else Path(f"{report}.{worker}")
+        path.write_text(json.dumps(RESULTS, indent=1), encoding="utf-8")
