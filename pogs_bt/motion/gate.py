@@ -21,10 +21,19 @@ into the keep-out, so the stop that follows a refusal ends outside them.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 from pydantic import ValidationError
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+    Trajectory,
+)
 
 from pogs_bt.errors import PogsError
 from pogs_bt.motion.kinematics import URKinematics
@@ -191,6 +200,24 @@ class SafetyGate:
         raise_earliest(found)
 
 
+def ruckig_retrying(call: Callable[[], Result], inp: InputParameter) -> Result:
+    """Run a ruckig call; on its rare failures at exact profile boundaries (an error or
+    an error result; a distance of exactly 2a^3/j^2 is one in ruckig 0.19) retry with the
+    jerk limit lowered by a part in a million, three tries in all. The last try's result,
+    or its :class:`ruckig.RuckigError`."""
+    for attempt in range(3):
+        try:
+            result = call()
+        except RuckigError:
+            if attempt == 2:
+                raise
+        else:
+            if result in (Result.Working, Result.Finished) or attempt == 2:
+                return result
+        inp.max_jerk = [j * (1.0 - 1e-6) for j in inp.max_jerk]
+    raise AssertionError("unreachable")
+
+
 class _StopPlanner:
     """Ruckig in velocity control to rest, kept between calls (the servo asks every cycle)."""
 
@@ -212,14 +239,12 @@ class _StopPlanner:
         self.inp.current_velocity = list(map(float, qd))
         self.inp.current_acceleration = list(map(float, qdd)) if qdd is not None else [0.0] * 6
         traj = Trajectory(6)
-        for _ in range(3):  # ruckig's rare failures at exact profile boundaries
-            try:
-                result = self.otg.calculate(self.inp, traj)
-            except RuntimeError:
-                result = Result.Error
-            if result in (Result.Working, Result.Finished):
-                return traj
-            self.inp.max_jerk = [x * (1.0 - 1e-6) for x in self.inp.max_jerk]
+        try:
+            result = ruckig_retrying(lambda: self.otg.calculate(self.inp, traj), self.inp)
+        except RuckigError:
+            result = Result.Error
+        if result in (Result.Working, Result.Finished):
+            return traj
         raise SafetyViolation(
             "stop", 0.0, 0.0, 0.0, "", detail=f"no stop can be planned from this state ({result})"
         )

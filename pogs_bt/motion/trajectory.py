@@ -11,6 +11,7 @@ rather than handing back something unsafe.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +25,7 @@ from ruckig import (
 )
 
 from pogs_bt.geometry import exp_so3, log_so3
-from pogs_bt.motion.gate import SafetyGate
+from pogs_bt.motion.gate import SafetyGate, ruckig_retrying
 from pogs_bt.motion.kinematics import UnreachableError, URKinematics
 from pogs_bt.motion.safety import Payload, SafetyLimits, SafetyViolation
 
@@ -89,18 +90,12 @@ def _sample_ruckig(
     return t, q, qd * time_scale, qdd * time_scale * time_scale
 
 
-def _robust(call, inp: InputParameter):
-    """Run a ruckig call; on its rare step-1 failures at exact profile boundaries, retry
-    with the jerk limit lowered by a part in a million (a distance of exactly 2a^3/j^2
-    is such a boundary in ruckig 0.19)."""
-    for attempt in range(3):
-        try:
-            return call()
-        except RuckigError as exc:
-            if attempt == 2:
-                raise PlanningError(f"ruckig rejected the motion: {exc}") from None
-            inp.max_jerk = [j * (1.0 - 1e-6) for j in inp.max_jerk]
-    raise AssertionError("unreachable")
+def _robust(call: Callable[[], Result], inp: InputParameter) -> Result:
+    """:func:`~pogs_bt.motion.gate.ruckig_retrying`, its last error a PlanningError."""
+    try:
+        return ruckig_retrying(call, inp)
+    except RuckigError as exc:
+        raise PlanningError(f"ruckig rejected the motion: {exc}") from None
 
 
 def _ruckig_offline(
