@@ -144,7 +144,7 @@ def test_a_footprint_centre_is_the_middle_of_the_object_not_its_densest_part():
     """A place centres the held object's middle over the target's middle: a frame origin
     at the Gaussians' mean sits towards the parts the scan saw most (a shoe's heel), and
     a shoe in its rack has 2 cm to spare at either end."""
-    from pogs_bt.behaviors.place import footprint_centre
+    from pogs_bt.manipulation.placing import footprint_centre
 
     pts, _ = _box(size=(0.28, 0.10, 0.06), n=6000)
     heel = pts[pts[:, 0] < -0.07]
@@ -676,7 +676,7 @@ def test_a_put_back_spot_taken_by_another_object_moves_to_the_nearest_clear_one(
     """The scan spot has another object on it now: the nearest spot clear of it by the
     clearance is chosen, inside the table; a free spot is kept as it is; a table with no
     room says so."""
-    from pogs_bt.behaviors.place import free_spot
+    from pogs_bt.manipulation.placing import free_spot
 
     footprint, _ = _box(size=(0.20, 0.08, 0.06))  # an iron-sized footprint, 20 x 8 cm
     bounds = (np.array([-0.5, -0.5]), np.array([0.5, 0.5]))
