@@ -29,14 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pogs_bt.behaviors.grasp import Grasp, grasp_candidates
+from pogs_bt.behaviors.grasp import Grasp
 from pogs_bt.behaviors.objects import model_points
-from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.geometry import exp_so3, rot_z, turn_about
+from pogs_bt.manipulation.grasping import grasp_candidates
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.sim import physics
+from pogs_bt.sim.truth import sim_truth_fn
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import math
 
-from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.geometry import rot_z, turn_about, yaw_pose
 from pogs_bt.motion.config import RobotSettings
@@ -23,6 +22,7 @@ from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.perception.self_filter import robot_pixels
 from pogs_bt.perception.tracking.tracker import Tracker, TrackerConfig
+from pogs_bt.sim.truth import sim_truth_fn
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

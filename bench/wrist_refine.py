@@ -19,7 +19,6 @@ import math
 
 import numpy as np
 
-from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.geometry import exp_so3, pose_error
 from pogs_bt.motion.config import RobotSettings
@@ -29,6 +28,7 @@ from pogs_bt.perception.cameras import look_at
 from pogs_bt.perception.self_filter import robot_pixels
 from pogs_bt.perception.tracking.tracker import Tracker
 from pogs_bt.sim.oracle_model import oracle_model
+from pogs_bt.sim.truth import sim_truth_fn
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

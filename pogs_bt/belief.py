@@ -10,7 +10,7 @@ named otherwise (``T_tcp_obj``: the object in the TCP's frame).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -65,4 +65,27 @@ class Belief:
     hints: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-__all__ = ["Belief", "Held", "Placement", "PutDown"]
+BELIEF_FIELDS = tuple(f.name for f in fields(Belief))
+# the node type that usually writes a field a behaviour needs: the loader's hint
+WRITTEN_BY = {"held": "grasp", "last_placement": "place", "put_down": "place"}
+
+
+@dataclass(frozen=True)
+class BeliefUse:
+    """Which fields of the run's :class:`Belief` a node type reads and writes (a node
+    class declares it as ``belief``); ``needs``: fields it fails without, which the
+    loader requires some node of the mission to write (``verify`` needs a placement)."""
+
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+    needs: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in (*self.reads, *self.writes, *self.needs):
+            if name not in BELIEF_FIELDS:
+                raise ValueError(f"'{name}' is not a belief field ({', '.join(BELIEF_FIELDS)})")
+        if not set(self.needs) <= set(self.reads):
+            raise ValueError("a needed belief field is read too: list it under reads")
+
+
+__all__ = ["BELIEF_FIELDS", "Belief", "BeliefUse", "Held", "Placement", "PutDown"]

@@ -21,6 +21,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel
 
+from pogs_bt.belief import BeliefUse
 from pogs_bt.errors import PogsError
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,7 @@ class NodeType:
     summary: str
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
+    belief: BeliefUse = field(default_factory=BeliefUse)  # the Belief fields it reads, writes
     origin: str = "builtin"
     aliases: tuple[str, ...] = ()
 
@@ -78,6 +80,7 @@ class Registry:
             summary=summary,
             reads=tuple(getattr(cls, "reads", ())),
             writes=tuple(getattr(cls, "writes", ())),
+            belief=_belief_use(cls),
             origin=origin or cls.__module__,
             aliases=tuple(getattr(cls, "aliases", ())),
         )
@@ -120,6 +123,7 @@ class Registry:
         if not self._loaded_builtins:
             self._loaded_builtins = True
             importlib.import_module("pogs_bt.behaviors")
+            importlib.import_module("pogs_bt.sim.behaviours")
         if not self._loaded_entry_points:
             self._loaded_entry_points = True
             self.load_entry_points()
@@ -185,4 +189,18 @@ def describe(node_type: NodeType) -> dict[str, Any]:
         "params": [p.__dict__ for p in param_infos(node_type.params)],
         "reads": list(node_type.reads),
         "writes": list(node_type.writes),
+        "belief": {
+            "reads": list(node_type.belief.reads),
+            "writes": list(node_type.belief.writes),
+            "needs": list(node_type.belief.needs),
+        },
     }
+
+
+def _belief_use(cls: type) -> BeliefUse:
+    use = getattr(cls, "belief", None)
+    if use is None:
+        return BeliefUse()
+    if not isinstance(use, BeliefUse):
+        raise PogsError(f"{cls.__qualname__}.belief must be a pogs_bt.belief.BeliefUse")
+    return use

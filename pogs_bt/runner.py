@@ -96,6 +96,9 @@ def prepare(
         clock = world_settings.make_clock()
         world = backend.factory(world_settings.settings, mission, clock)
         runtime = Runtime(clock=clock, world=world, run_dir=run_dir, mission=mission)
+        attach = getattr(world, "attach", None)  # a world's observers of the run (truth)
+        if attach is not None:
+            attach(runtime)
         blackboard.reset()
         for key, value in mission.blackboard.items():
             blackboard.write(blackboard.ROOT_SCOPE.resolve(str(key)), value)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,24 +22,54 @@ from pogs_bt.paths import PathPolicy
 log = logging.getLogger("pogs_bt")
 
 
+# An observer of the domain events: called with each event (before it is recorded) and
+# the in-process objects its emitter attached (poses as arrays, the scene model), it
+# returns fields to add to the event, or None. The simulator's ground truth is one
+# (``pogs_bt.sim.observer``): what the robot believed is recorded by the behaviours, the
+# true errors by the observer, and nothing the robot decides on comes from it.
+Observer = Callable[[dict[str, Any], Mapping[str, Any]], Mapping[str, Any] | None]
+
+
 class EventLog:
-    """Domain events (``grasp_attempted``, ``object_lost`` ...) as JSON lines.
+    """Domain events (``grasped``, ``tracking_refuted`` ...) as JSON lines.
 
     Kept in memory for metrics and tests, and appended to ``events.jsonl`` when a
-    run directory is open.
+    run directory is open. Observers see every event first and may add fields to it;
+    an event emitted with ``record=False`` (a tracking step, a servo sample) goes to the
+    observers only.
     """
 
     def __init__(self, clock: Clock) -> None:
         self._clock = clock
         self.events: list[dict[str, Any]] = []
+        self.observers: list[Observer] = []
         self._file = None
         self._lock = threading.Lock()
 
     def open(self, path: Path) -> None:
         self._file = path.open("w", encoding="utf-8")
 
-    def emit(self, kind: str, node: str = "", **data: Any) -> dict[str, Any]:
+    def emit(
+        self,
+        kind: str,
+        node: str = "",
+        *,
+        attach: Mapping[str, Any] | None = None,
+        record: bool = True,
+        **data: Any,
+    ) -> dict[str, Any]:
+        """Record the event ``kind`` with ``data`` (JSON values), after the observers
+        added theirs; ``attach``: objects for the observers only, never recorded.
+        Returns the event as recorded."""
         event = {"t": round(self._clock.now(), 6), "event": kind, "node": node, **data}
+        added: dict[str, Any] = {}
+        for observer in self.observers:
+            more = observer(event, attach or {})
+            if more:
+                added.update(more)
+        event.update(added)
+        if not record:
+            return event
         with self._lock:
             self.events.append(event)
             if self._file is not None:

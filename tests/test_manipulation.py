@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.mission import load
 from pogs_bt.motion.gripper import ROBOTIQ_STROKES
 from pogs_bt.perception.grasping.antipodal import (
@@ -19,6 +18,7 @@ from pogs_bt.perception.grasping.antipodal import (
     section_grasps,
 )
 from pogs_bt.runner import execute, prepare
+from pogs_bt.sim.truth import sim_truth_fn
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -158,7 +158,7 @@ def test_candidates_are_ranked_by_how_squarely_the_pads_meet_the_object(rank_by)
     """Ranked by pad alignment, every sampler contributes (sections too, where pairs are
     plenty) and the most squarely met come first; ranked by score, sections only fill
     in where the pairs run short (none here)."""
-    from pogs_bt.behaviors.grasp import grasp_candidates
+    from pogs_bt.manipulation.grasping import grasp_candidates
 
     pts, nrm = _box(size=(0.05, 0.14, 0.07), n=6000)
     grasps = grasp_candidates(
@@ -594,14 +594,14 @@ def test_a_grasp_on_air_refutes_tracking_and_the_pick_subtree_tries_again(
 def test_an_estimate_inside_a_neighbour_is_told_from_one_beside_it():
     """Refuting an estimate because all its grasps hit a neighbour is right when it is
     inside or under that neighbour, wrong when the object merely stands beside it."""
-    from pogs_bt.behaviors.grasp import _interpenetrates
+    from pogs_bt.manipulation.grasping import interpenetrates
 
     pts, _ = _box(size=(0.04, 0.10, 0.06))
     shelf, _ = _box(size=(0.30, 0.24, 0.12), n=6000)
-    assert _interpenetrates(pts, shelf)  # inside the shelf's volume of points
+    assert interpenetrates(pts, shelf)  # inside the shelf's volume of points
     beside = shelf + np.array([0.0, 0.0 + 0.05 + 0.12 + 0.02, 0.0])  # 2 cm clear of it
-    assert not _interpenetrates(pts, beside)
-    assert not _interpenetrates(pts, np.zeros((0, 3)))
+    assert not interpenetrates(pts, beside)
+    assert not interpenetrates(pts, np.zeros((0, 3)))
 
 
 @pytest.mark.parametrize("relooks", [1, 0])
@@ -807,8 +807,8 @@ def test_a_correction_is_judged_by_the_grasp_it_moves_fingers_swapped_the_same()
     fingers swapped; about a grasp 5 cm off the middle it moves the grasp 10 cm."""
     import math
 
-    from pogs_bt.behaviors.grasp import grasp_shift, same_grip_nearest
     from pogs_bt.geometry import rot_z
+    from pogs_bt.manipulation.grasping import grasp_shift, same_grip_nearest
 
     down = np.diag([1.0, -1.0, -1.0])  # top-down: tool z along world -z
     centre = np.array([-0.5, 0.1, 0.06])

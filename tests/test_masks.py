@@ -7,7 +7,8 @@ import pytest
 
 from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
-from pogs_bt.perception.masks import SimDetector, SimDetectorErrors, TabletopMasks
+from pogs_bt.perception.masks import TabletopMasks
+from pogs_bt.sim.masks import SimDetector, SimDetectorErrors
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

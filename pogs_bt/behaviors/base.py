@@ -321,10 +321,20 @@ class PogsBehaviour(py_trees.behaviour.Behaviour):
         value = blackboard.check_type(absolute, value)
         self._client.set(blackboard.storage_key(absolute), value, overwrite=True)
 
-    def emit(self, kind: str, **data: Any) -> None:
-        """Record a domain event (``events.jsonl``) attributed to this node."""
-        if self.runtime is not None:
-            self.runtime.events.emit(kind, node=self.pogs_path, **data)
+    def emit(
+        self, kind: str, *, attach: dict[str, Any] | None = None, record: bool = True, **data: Any
+    ) -> dict[str, Any]:
+        """Record a domain event (``events.jsonl``) attributed to this node, and return
+        its record: ``data`` plus what the run's observers added (in simulation, the
+        true errors), without the time, kind and node. ``attach``: in-process objects
+        for the observers (arrays, the scene model), never recorded; ``record=False``:
+        for the observers only."""
+        if self.runtime is None:
+            return dict(data)
+        event = self.runtime.events.emit(
+            kind, node=self.pogs_path, attach=attach, record=record, **data
+        )
+        return {k: v for k, v in event.items() if k not in ("t", "event", "node")}
 
 
 class Condition(PogsBehaviour):

@@ -88,19 +88,17 @@ class Scan(JobBehaviour):
         )
 
     def _mask_source(self, p: Any) -> Any:
-        from pogs_bt.perception.masks import SimDetector, SimDetectorErrors
-
         if p.masks == "none":
             return None
         if p.masks == "tabletop":
             return "tabletop"
         if p.masks == "sim_detector":
-            if not hasattr(self.rt.world, "truth"):
+            detector = getattr(self.rt.world, "sim_detector", None)
+            if detector is None:
                 raise JobFailed(
                     "masks: sim_detector needs the simulator; use tabletop on real hardware"
                 )
-            errors = SimDetectorErrors(p.mask_miss_rate, p.mask_edge_px, p.mask_merge_rate)
-            return SimDetector(errors, seed=getattr(self.rt.world, "seed", 0))
+            return detector(p.mask_miss_rate, p.mask_edge_px, p.mask_merge_rate)
         raise JobFailed(f"unknown masks '{p.masks}'; use sim_detector, tabletop or none")
 
     def on_success(self, result: Any) -> Status:

@@ -20,7 +20,7 @@ from pogs_bt.behaviors.objects import (
     others_points,
     surface_indices,
 )
-from pogs_bt.belief import Placement, PutDown
+from pogs_bt.belief import BeliefUse, Placement, PutDown
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.manipulation import placing  # the module, not names: a cycle via motion_steps
 from pogs_bt.plugins import behavior
@@ -30,6 +30,12 @@ from pogs_bt.plugins import behavior
 class Place(JobBehaviour):
     type_name = "place"
     summary = "Place the held object on a target object (or the table), major axes aligned."
+
+    belief = BeliefUse(
+        reads=("held", "occupied_spots", "put_down"),
+        writes=("held", "last_placement", "put_down", "hints", "occupied_spots"),
+        needs=("held",),
+    )
 
     class Params(NodeParams):
         onto: str = Field(description="Target object name (e.g. '{dest.name}'), or 'table'.")

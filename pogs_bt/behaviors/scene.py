@@ -31,30 +31,13 @@ from pogs_bt.plugins import behavior
 declare_key("/objects", dict, "Object registry of the scene model: name -> id, label, frame, size.")
 
 
-def _publish(behaviour: PogsBehaviour, model: Any, directory: Path, key: str) -> None:
+def publish_scene_model(behaviour: PogsBehaviour, model: Any, directory: Path, key: str) -> None:
+    """Make ``model`` the run's scene model: the ``scene_model`` service, the object
+    registry on the blackboard, the model folder under ``key``, a ``scene_model`` event."""
     behaviour.rt.services["scene_model"] = model
     blackboard.write("/objects", model.registry())
     behaviour.write(key, str(directory))
     behaviour.emit("scene_model", directory=str(directory), objects=list(model.registry()))
-
-
-def sim_truth_offsets(model: Any, world: Any, scores: dict) -> dict[str, dict]:
-    """Simulation only: each found object's true label and the fixed transform from the
-    simulator's object frame to ours (both at scan time), so tracking and placement can
-    be scored in our frames later, even after the model is loaded again."""
-    import numpy as np
-
-    true = world.truth.object_poses()
-    out = {}
-    for label, found in scores["per_object"].items():
-        if found["found"] < 0 or found["iou"] < 0.3 or label not in true:
-            continue
-        obj = next(o for o in model.objects if o.id == found["found"])
-        out[obj.name] = {
-            "label": label,
-            "T_true_obj": (np.linalg.inv(true[label]) @ obj.T_world_obj).tolist(),
-        }
-    return out
 
 
 @behavior
@@ -139,12 +122,16 @@ class Train(JobBehaviour):
             "seconds": {k: round(v, 1) for k, v in report.seconds.items()},
             "backend": report.backend,
         }
-        world = self.rt.world
-        if self._evaluate and hasattr(world, "truth") and hasattr(world, "objects"):
-            from pogs_bt.sim.evaluate import evaluate_scene_model
-
-            metrics["truth"] = evaluate_scene_model(model, world)
-            model.meta["sim_truth"] = sim_truth_offsets(model, world, metrics["truth"])
+        # in simulation the observer scores the model against the truth ("truth") and
+        # keeps its truth offsets in the model, so the event comes before the save
+        observed = self.emit(
+            "scene_model_trained",
+            attach={"model": model},
+            evaluate=self._evaluate,
+            objects=[o.name for o in model.objects],
+        )
+        if "truth" in observed:
+            metrics["truth"] = observed["truth"]
         model.save(self._out)
         try:
             from pogs_bt.viz.scene_picture import scene_picture
@@ -153,7 +140,7 @@ class Train(JobBehaviour):
         except Exception as exc:  # a picture never fails a trained model
             metrics["picture_error"] = repr(exc)
         self.rt.metrics["scene_model"] = metrics
-        _publish(self, model, self._out, "model")
+        publish_scene_model(self, model, self._out, "model")
         psnr = f"{report.heldout_psnr:.1f} dB" if report.heldout_psnr else "no held-out view"
         self.feedback_message = f"{len(model.objects)} objects, held-out PSNR {psnr}"
         return Status.SUCCESS
@@ -188,7 +175,7 @@ class LoadModel(JobBehaviour):
         return ThreadJob("load scene model", run)
 
     def on_success(self, result: Any) -> Status:
-        _publish(self, result, self._dir, "model")
+        publish_scene_model(self, result, self._dir, "model")
         self.feedback_message = f"{len(result.objects)} objects"
         return Status.SUCCESS
 
@@ -244,31 +231,4 @@ class Query(PogsBehaviour):
         self.write("result", value)
         self.emit("query", text=p.text, **value)
         self.feedback_message = f"'{p.text}' -> {obj.name} ({score:.2f})"
-        return Status.SUCCESS
-
-
-@behavior
-class OracleModel(PogsBehaviour):
-    type_name = "oracle_model"
-    summary = (
-        "Simulation only: a scene model made from the true meshes (no scan, no training), "
-        "for testing what comes after perception. Labelled an oracle in the metrics."
-    )
-
-    class Params(NodeParams):
-        model: OutputKey = Field("scene_model", description="Written: 'oracle'.")
-
-    def update(self) -> Status:
-        world = self.rt.world
-        if not hasattr(world, "truth"):
-            self.feedback_message = "oracle_model needs the simulator (world.backend: sim)"
-            return Status.FAILURE
-        from pogs_bt.sim.oracle_model import oracle_model
-
-        model = oracle_model(world)
-        self.rt.metrics["scene_model"] = {
-            "oracle": True,
-            "objects": [o.name for o in model.objects],
-        }
-        _publish(self, model, Path("oracle"), "model")
         return Status.SUCCESS

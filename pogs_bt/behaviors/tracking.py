@@ -19,6 +19,7 @@ from pogs_bt import blackboard
 from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
 from pogs_bt.behaviors.cameras import report_camera
 from pogs_bt.behaviors.tracker_settings import TrackerSettings, tracker_config
+from pogs_bt.belief import BeliefUse
 from pogs_bt.blackboard import declare_key
 from pogs_bt.plugins import behavior
 
@@ -29,20 +30,6 @@ declare_key(
     "(tracking, uncertain, lost).",
     prefix=True,
 )
-
-
-def sim_truth_fn(model: Any, world: Any) -> Any:
-    """In simulation: a function giving each tracked object's true pose in our frame."""
-    truth = model.meta.get("sim_truth") if hasattr(model, "meta") else None
-    if not truth or not hasattr(world, "truth"):
-        return None
-    offsets = {n: (v["label"], np.asarray(v["T_true_obj"])) for n, v in truth.items()}
-
-    def poses() -> dict[str, np.ndarray]:
-        true = world.truth.object_poses()
-        return {n: true[lab] @ off for n, (lab, off) in offsets.items() if lab in true}
-
-    return poses
 
 
 def service_of(behaviour: PogsBehaviour) -> Any:
@@ -72,6 +59,8 @@ def grip_offset(
 class Track(PogsBehaviour):
     type_name = "track"
     summary = "Start (or stop) the tracking service; start succeeds once the first frame is in."
+
+    belief = BeliefUse(reads=("held", "hints"), writes=("hints",))
 
     class Params(NodeParams):
         action: str = Field("start", description="start or stop.")
@@ -180,7 +169,9 @@ class Track(PogsBehaviour):
             tracker_config(p.settings, iterations=p.iterations, width=p.width),
             p.objects,
         )
-        svc.truth = sim_truth_fn(model, self.rt.world)
+        svc.on_records = lambda records: self.emit(
+            "tracking_step", record=False, attach={"records": records}
+        )
         svc.hint = self._held_hint
         svc.on_camera = lambda camera, fault: report_camera(self, camera, fault)
         if p.self_filter:
@@ -287,7 +278,7 @@ class Track(PogsBehaviour):
             if skipped:  # never started: the camera gave nothing to fit
                 self.rt.metrics["tracking"] = {"frames": 0, "skipped_frames": skipped}
             return
-        from pogs_bt.viz.tracking_plot import tracking_errors, tracking_plot
+        from pogs_bt.viz.tracking_plot import tracking_plot
 
         steps = [x for s in services for x in s.step_seconds]
         losses: dict[str, int] = {}
@@ -310,8 +301,8 @@ class Track(PogsBehaviour):
             "catch_up_frames": sum(s.tracker.catch_ups for s in services),
             "skipped_frames": skipped,
         }
-        if any(s.truth is not None for s in services):
-            metrics["truth"] = tracking_errors(history)
+        # in simulation the observer adds the errors against the truth ("truth")
+        metrics.update(self.emit("tracking_ended", record=False, attach={"history": history}))
         if self.rt.run_dir is not None:
             import json
 

@@ -1,5 +1,5 @@
-"""``verify``: the tracked result of the last placement against its intent, and in
-simulation the truth, kept apart."""
+"""``verify``: the tracked result of the last placement against its intent (in
+simulation the run's observer adds the true errors to its record)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
+from pogs_bt.belief import BeliefUse
 from pogs_bt.plugins import behavior
 
 
@@ -17,6 +18,10 @@ from pogs_bt.plugins import behavior
 class Verify(PogsBehaviour):
     type_name = "verify"
     summary = "Check the last placement: tracked position vs intended, within a tolerance."
+
+    belief = BeliefUse(
+        reads=("last_placement", "put_down"), writes=("put_down",), needs=("last_placement",)
+    )
 
     class Params(NodeParams):
         tolerance: float = Field(0.04, gt=0, le=0.5, description="Position tolerance (xy), m.")
@@ -51,20 +56,8 @@ class Verify(PogsBehaviour):
             "ok": err <= p.tolerance,
             "tolerance_m": p.tolerance,
         }
-        if svc.truth is not None:  # simulation: the truth, kept apart
-            truth = svc.truth()
-            true = truth.get(name)
-            if true is not None:
-                rec["true_error_m"] = round(float(np.linalg.norm(true[:2, 3] - goal[:2, 3])), 4)
-                # the goal was set on the target as tracked; where it is on the true
-                # target (what a tape measure would say) adds the target's tracking error
-                T_target, true_target = placed.T_target, truth.get(placed.on)
-                if T_target is not None and true_target is not None:
-                    T_goal_true = true_target @ np.linalg.inv(T_target) @ goal
-                    rec["true_error_on_target_m"] = round(
-                        float(np.linalg.norm(true[:2, 3] - T_goal_true[:2, 3])), 4
-                    )
+        # in simulation the observer adds the true errors (true_error_m, on the target)
+        rec = self.emit("verified", attach={"T_goal": goal, "T_target": placed.T_target}, **rec)
         self.rt.metrics.setdefault("placements", []).append(rec)
-        self.emit("verified", **rec)
         self.feedback_message = f"{name} {err * 100:.1f} cm from the goal"
         return Status.SUCCESS if rec["ok"] else Status.FAILURE

@@ -28,6 +28,7 @@ from pogs_bt.behaviors.base import (
     field_marker,
     path_marker,
 )
+from pogs_bt.belief import WRITTEN_BY
 from pogs_bt.blackboard import ROOT_SCOPE, Scope, is_well_known, storage_key
 from pogs_bt.errors import Loc, MissionError, Problem, did_you_mean
 from pogs_bt.mission.limits import InputLimits, input_limits
@@ -131,6 +132,8 @@ class _Ctx:
     include_stack: list[Path] = field(default_factory=list)
     writes: set[str] = field(default_factory=set)
     reads: list[tuple[str, Loc, str]] = field(default_factory=list)
+    belief_writes: set[str] = field(default_factory=set)  # Belief fields some node writes
+    belief_needs: list[tuple[str, str, Loc, str]] = field(default_factory=list)  # field, type
     mission_dir: Path = Path(".")
     limits: InputLimits = field(default_factory=InputLimits)
     paths: PathPolicy = field(default_factory=PathPolicy)
@@ -770,6 +773,9 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
         ctx.writes.add(storage_key(node.fixed_keys[local]))
     for local in node_type.reads:
         ctx.reads.append((node.fixed_keys[local], node.loc, node.path))
+    ctx.belief_writes.update(node_type.belief.writes)
+    for needed in node_type.belief.needs:
+        ctx.belief_needs.append((needed, node_type.name, node.loc, node.path))
     if control:
         try:
             filled = model.model_validate({**literals})
@@ -1050,6 +1056,16 @@ def _param_decl(value: Any) -> tuple[Any, bool]:
 
 
 def _check_reads(ctx: _Ctx) -> None:
+    for name, type_name, loc, path in ctx.belief_needs:
+        if name not in ctx.belief_writes:
+            writer = WRITTEN_BY.get(name)
+            ctx.problem(
+                f"'{type_name}' needs the robot's belief '{name}', which no node of this "
+                "mission writes",
+                loc,
+                path,
+                hint=f"a '{writer}' before it writes it" if writer else "",
+            )
     known = set(ctx.writes)
     for absolute, loc, path in ctx.reads:
         head = storage_key(absolute)

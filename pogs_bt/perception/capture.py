@@ -60,17 +60,12 @@ class ScanResult:
 def self_pixels(frame: StereoFrame) -> np.ndarray | None:
     """Pixels showing the robot itself (the wrist camera sees the fingers), or None.
 
-    The simulator labels them; a real camera gives a fixed mask image through
-    ``frame.extras['self_mask']`` (the fingers sit still in the wrist camera's view).
+    A camera that knows them gives a mask image through ``frame.extras['self_mask']``:
+    a real wrist camera a fixed one (the fingers sit still in its view), the simulator
+    the robot's pixels of each frame.
     """
     if "self_mask" in frame.extras:
         return np.asarray(frame.extras["self_mask"], bool)
-    if "instance" in frame.extras:
-        robot = frame.extras["instance"] == -2
-        if robot.any():
-            import cv2
-
-            return cv2.dilate(robot.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
     return None
 
 

@@ -1,10 +1,8 @@
 """2D instance masks per view, behind one interface, for the grouping field.
 
-* :class:`SimDetector` turns the simulator's instance map into detections with labels,
-  with the errors a real detector (Detic, SAM) makes, all configurable and seeded:
-  missed masks, eroded or dilated edges, merged neighbours, so grouping is exercised
-  on imperfect masks. It is the one perception-side reader of simulator ground truth,
-  by design, and only through ``StereoFrame.extras``.
+The simulator's detector (its instance map with a real detector's errors) is
+:class:`pogs_bt.sim.masks.SimDetector`, offered by the simulated world.
+
 * :class:`TabletopMasks` needs no labels and no ground truth: pixels whose depth lies
   above the table plane, split into connected components (each a candidate object).
 """
@@ -30,64 +28,6 @@ class Detection:
 class MaskSource(ABC):
     @abstractmethod
     def detect(self, frame: StereoFrame) -> list[Detection]: ...
-
-
-@dataclass
-class SimDetectorErrors:
-    miss_rate: float = 0.0  # probability that an object's mask is missing in a view
-    edge_px: int = 0  # erode (negative) or dilate (positive) every mask by this many pixels
-    merge_rate: float = 0.0  # probability that two touching masks come out as one
-    min_area_px: int = 30  # smaller visible parts are not detected
-
-
-class SimDetector(MaskSource):
-    """Detections from the simulator's instance ids, with configurable detector errors."""
-
-    def __init__(self, errors: SimDetectorErrors | None = None, seed: int = 0) -> None:
-        self.errors = errors or SimDetectorErrors()
-        self.rng = np.random.default_rng(seed)
-
-    def detect(self, frame: StereoFrame) -> list[Detection]:
-        if "instance" not in frame.extras:
-            raise ValueError("SimDetector needs simulator frames (StereoFrame.extras['instance'])")
-        inst = frame.extras["instance"]
-        labels: dict[int, str] = frame.extras.get("labels", {})
-        e = self.errors
-        dets: list[Detection] = []
-        for iid, label in sorted(labels.items()):
-            mask = inst == iid
-            if mask.sum() < e.min_area_px or self.rng.random() < e.miss_rate:
-                continue
-            if e.edge_px:
-                k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * abs(e.edge_px) + 1,) * 2)
-                op = cv2.dilate if e.edge_px > 0 else cv2.erode
-                mask = op(mask.astype(np.uint8), k).astype(bool)
-                if mask.sum() < e.min_area_px:
-                    continue
-            dets.append(Detection(mask, label, 1.0))
-        if e.merge_rate > 0 and len(dets) > 1:
-            dets = self._merge(dets)
-        return dets
-
-    def _merge(self, dets: list[Detection]) -> list[Detection]:
-        kernel = np.ones((5, 5), np.uint8)
-        out: list[Detection] = []
-        used = set()
-        for i, a in enumerate(dets):
-            if i in used:
-                continue
-            grown = cv2.dilate(a.mask.astype(np.uint8), kernel).astype(bool)
-            for j in range(i + 1, len(dets)):
-                if j in used:
-                    continue
-                b = dets[j]
-                if (grown & b.mask).any() and self.rng.random() < self.errors.merge_rate:
-                    a = Detection(
-                        a.mask | b.mask, a.label if a.mask.sum() >= b.mask.sum() else b.label
-                    )
-                    used.add(j)
-            out.append(a)
-        return out
 
 
 class TabletopMasks(MaskSource):

@@ -17,11 +17,11 @@ from pogs_bt.clock import SimClock
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.cameras import Intrinsics, StereoFrame, look_at
 from pogs_bt.perception.fusion import backproject
-from pogs_bt.perception.masks import SimDetector, SimDetectorErrors
 from pogs_bt.perception.scan_plan import hemisphere_eyes
 from pogs_bt.perception.splat.dataset import write_frame_files, write_masks, write_transforms
 from pogs_bt.perception.splat.ply import write_points
 from pogs_bt.perception.stereo import SGBMStereo
+from pogs_bt.sim.masks import SimDetector, SimDetectorErrors
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 

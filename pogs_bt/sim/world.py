@@ -453,6 +453,18 @@ class SimWorld:
             )
             depth = np.where(z > 0, noisy, 0).astype(np.float32)
         labels = {o.instance_id: o.label for o in self.objects}
+        extras = {
+            "true_depth": left.depth,
+            "instance": left.instance,
+            "labels": labels,
+            "T_world_obj": self.truth.object_poses(),
+        }
+        robot = left.instance == -2  # the robot's own pixels: what a real camera's mask says
+        if robot.any():
+            import cv2
+
+            kernel = np.ones((5, 5), np.uint8)
+            extras["self_mask"] = cv2.dilate(robot.astype(np.uint8), kernel).astype(bool)
         return StereoFrame(
             t=t,
             left=rgb_l,
@@ -462,12 +474,7 @@ class SimWorld:
             T_world_camera=T_left,
             depth=depth,
             camera=camera.name,
-            extras={
-                "true_depth": left.depth,
-                "instance": left.instance,
-                "labels": labels,
-                "T_world_obj": self.truth.object_poses(),
-            },
+            extras=extras,
         )
 
     def _bad_exposure_frame(self, camera: SimCamera, t: float, kind: str) -> StereoFrame:
@@ -494,6 +501,20 @@ class SimWorld:
                 "fault": kind,
             },
         )
+
+    def sim_detector(self, miss_rate: float, edge_px: int, merge_rate: float) -> Any:
+        """The simulator's mask source for a scan (its instance map with these detector
+        errors, seeded by the world's seed)."""
+        from pogs_bt.sim.masks import SimDetector, SimDetectorErrors
+
+        return SimDetector(SimDetectorErrors(miss_rate, edge_px, merge_rate), seed=self.seed)
+
+    def attach(self, runtime: Any) -> None:
+        """The run's ground-truth observer: true errors added to its domain events
+        (:mod:`pogs_bt.sim.observer`); behaviours never read the truth themselves."""
+        from pogs_bt.sim.observer import attach_truth
+
+        attach_truth(self, runtime)
 
     def close(self) -> None:
         if self._pool is not None:

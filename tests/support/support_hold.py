@@ -6,13 +6,15 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
-from pogs_bt.belief import Held
+from pogs_bt.belief import BeliefUse, Held
 from pogs_bt.plugins import REGISTRY, behavior
 
 
 class HoldForTest(PogsBehaviour):
     type_name = "hold_for_test"
     summary = "Tests only: record a tool as held at the TCP (T_tcp_obj = identity)."
+
+    belief = BeliefUse(writes=("held",))
 
     class Params(NodeParams):
         object: str = Field(description="The tool's object name.")

@@ -95,7 +95,7 @@ class RememberPlacedForTest(PogsBehaviour):
         object: str = Field(description="Object name (the model's).")
 
     def update(self) -> Status:
-        from pogs_bt.behaviors.tracking import sim_truth_fn
+        from pogs_bt.sim.truth import sim_truth_fn
 
         svc = self.rt.services["tracking"]
         if svc.job is not None and not svc.job.state.done:

@@ -47,7 +47,8 @@ class TrackingRecord:
     confidence: float
     state: str
     seconds: float
-    T_true: list | None = None  # simulation only: the true pose, in the object's frame
+    # the true pose (world frame), filled in by an observer that knows it (the simulator)
+    T_true: list | None = None
 
 
 @dataclass
@@ -84,8 +85,8 @@ class TrackingService:
     reloc_cameras: dict[int, str] = field(default_factory=dict)  # result index -> camera
     _refutes: list[tuple[str, Any, float | None, float | None]] = field(default_factory=list)
     _rests: list[tuple[str, str, Any]] = field(default_factory=list)
-    # simulation only, for metrics: the true pose of each tracked object (our frames)
-    truth: Callable[[], dict[str, Any]] | None = None
+    # told each step's new records (the run's observers see them: in simulation, the truth)
+    on_records: Callable[[list[TrackingRecord]], None] | None = None
     # predicted poses for the warm start (the held object moves with the arm)
     hint: Callable[[], dict[str, Any]] | None = None
     # pixels of a frame that show no object (the robot itself), or None
@@ -287,12 +288,10 @@ class TrackingService:
             self.reloc_results.append({"t": res["t"], **res["relocalized"]})
             if "relocalized_in" in res:
                 self.reloc_cameras[len(self.reloc_results) - 1] = res["relocalized_in"]
-        true = self.truth() if self.truth is not None else {}
+        records = []
         for tr in self.tracker.tracks:
-            rec = tr.summary()
-            self.publish(tr.name, rec)
-            T_true = true.get(tr.name)
-            self.history.append(
+            self.publish(tr.name, tr.summary())
+            records.append(
                 TrackingRecord(
                     res["t"],
                     tr.name,
@@ -300,9 +299,11 @@ class TrackingService:
                     tr.confidence,
                     tr.state,
                     res["seconds"],
-                    None if T_true is None else T_true.tolist(),
                 )
             )
+        if self.on_records is not None:
+            self.on_records(records)
+        self.history.extend(records)
 
     def all_tracking(self) -> bool:
         return self.started and all(t.state == TRACKING for t in self.tracker.tracks)
