@@ -126,6 +126,13 @@ BAD_MISSIONS = [
         "did you mean '/target'",
     ),
     (
+        "belief_nothing_writes",
+        HEADER + "tree:\n  sequence:\n    children:\n      - wait: {duration: 1}\n      - verify: {}\n",
+        "'verify' needs the robot's belief 'last_placement', which no node of this mission",
+        7,
+        "a 'place' before it writes it",
+    ),
+    (
         "malformed_ref",
         HEADER + "tree:\n  wait: {duration: '{two words}'}\n",
         "looks like a blackboard reference",

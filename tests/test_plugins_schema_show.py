@@ -298,3 +298,14 @@ def test_live_view_redraws_statuses_and_feedback(tmp_path):
     assert "* long_work [wait]" in frames[0] and "s left" in frames[0]  # RUNNING with feedback
     final = buffer.getvalue()
     assert "✓ main [sequence]" in final and "- long_work [wait]" in final  # halted by the guard
+
+
+def test_plugins_lists_the_belief_each_behaviour_reads_and_writes(capsys):
+    """What grasp, place and verify share through the robot's belief is declared and
+    listed, like their blackboard keys."""
+    assert main(["plugins", "--json"]) == 0
+    belief = {d["name"]: d["belief"] for d in json.loads(capsys.readouterr().out)}
+    assert "held" in belief["grasp"]["writes"]
+    assert belief["place"]["needs"] == ["held"] and "last_placement" in belief["place"]["writes"]
+    assert belief["verify"]["needs"] == ["last_placement"]
+    assert belief["wait"] == {"reads": [], "writes": [], "needs": []}

@@ -69,4 +69,11 @@ def behaviours_markdown(types: list[NodeType]) -> str:
                     f"Reads: {', '.join(t.reads) or '-'}; writes: {', '.join(t.writes) or '-'}",
                     "",
                 ]
+            if t.belief.reads or t.belief.writes:
+                reads = [f + (" (needed)" if f in t.belief.needs else "") for f in t.belief.reads]
+                lines += [
+                    f"Belief: reads {', '.join(reads) or '-'}; "
+                    f"writes {', '.join(t.belief.writes) or '-'}",
+                    "",
+                ]
     return "\n".join(lines) + "\n"
