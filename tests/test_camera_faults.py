@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pogs_bt.behaviors.servo import MarkerWatch
 from pogs_bt.clock import SimClock
 from pogs_bt.jobs import JobTracker
+from pogs_bt.manipulation.marker_watch import MarkerWatch
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.cameras import CameraFault, Intrinsics, StereoFrame
 from pogs_bt.perception.frame_checks import (
@@ -279,7 +279,8 @@ def test_a_marker_hidden_by_the_arm_or_tool_stays_fresh_only_within_its_bound():
 
 
 def test_the_lost_marker_message_names_marker_camera_time_and_the_bounds_it_ran_into():
-    from pogs_bt.behaviors.servo import Servo, lost_message
+    from pogs_bt.behaviors.servo import Servo
+    from pogs_bt.manipulation.marker_watch import lost_message
 
     params = Servo.Params(tool="drill", tip=[0, 0, 0.1], axis=[0, 0, 1], offset=[0, 0, 0.3])
     watch = MarkerWatch(max_age_s=0.5, lost_s=2.0, started_t=0.0)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from pogs_bt.behaviors.servo import adopts_tracked_grip, clearance_lift
+from pogs_bt.manipulation.tool_servo import adopts_tracked_grip, clearance_lift
 
 
 def _pose(z: float, pitch_deg: float = 0.0) -> np.ndarray:

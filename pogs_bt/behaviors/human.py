@@ -1,7 +1,10 @@
-"""Behaviours around people moving things: ``human_perturb`` (simulation) and
-``wait_until_still`` (any world: waits on the tracker)."""
+"""Behaviours around people moving things: ``human_perturb``, ``human_turn_tool`` and
+``human_move_target`` (simulation) and ``wait_until_still`` (any world: waits on the
+tracker)."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from py_trees.common import Status
@@ -98,3 +101,57 @@ class WaitUntilStill(PogsBehaviour):
             return Status.FAILURE
         self.feedback_message = f"waiting, still for {now - self._since:.1f} s"
         return Status.RUNNING
+
+
+@behavior
+class HumanTurnTool(PogsBehaviour):
+    type_name = "human_turn_tool"
+    summary = "Simulation: the human turns the held tool in the gripper by an angle (deg)."
+
+    class Params(NodeParams):
+        angle_deg: float = Field(description="Turn about the grasp axis, deg (sign: direction).")
+
+    def initialise(self) -> None:
+        w = self.rt.world
+        self._end = 0.0
+        if getattr(w, "held", None) is None:
+            self._error = "nothing is held in the simulator"
+            return
+        self._error = ""
+        self._end = w.human.turn_in_gripper(
+            w.held,
+            w.T_tcp_held,
+            math.radians(self.params().angle_deg),
+            self.rt.clock.now(),
+            w.set_held_offset,
+        )
+        self.emit("human_turn_tool", angle_deg=self.params().angle_deg)
+        self.rt.metrics.setdefault("perturbations", []).append(
+            {"t": self.rt.clock.now(), "kind": "turn_tool", "angle_deg": self.params().angle_deg}
+        )
+
+    def update(self) -> Status:
+        if self._error:
+            self.feedback_message = self._error
+            return Status.FAILURE
+        return Status.RUNNING if self.rt.clock.now() < self._end else Status.SUCCESS
+
+
+@behavior
+class HumanMoveTarget(PogsBehaviour):
+    type_name = "human_move_target"
+    summary = "Simulation: the human moves the servo target (tier 1 in the plane, 2 in 3D)."
+
+    class Params(NodeParams):
+        label: str = Field("platform", description="True label of the target object.")
+        tier: int = Field(1, ge=1, le=2, description="1: slide and turn; 2: also lift and tilt.")
+
+    def initialise(self) -> None:
+        self._end = self.rt.world.perturb_target(self.params().label, self.params().tier)
+        self.emit("human_move_target", tier=self.params().tier)
+        self.rt.metrics.setdefault("perturbations", []).append(
+            {"t": self.rt.clock.now(), "kind": "move_target", "tier": self.params().tier}
+        )
+
+    def update(self) -> Status:
+        return Status.RUNNING if self.rt.clock.now() < self._end else Status.SUCCESS
