@@ -112,7 +112,7 @@ def phases(tracker: Tracker) -> list[tuple[object, str]]:
     return [
         (tracker.fit, "optimise"),
         (tracker.fit, "assess_sets"),
-        (tracker, "_hold_still"),
+        (tracker, "hold_still"),
         (tracker, "_turn_search"),
         (tracker, "_resolve_overlaps"),
     ]

@@ -178,7 +178,7 @@ def test_state_thresholds_scale_with_the_objects_reference_confidence(setup):
         (c.confident * c.reference_floor, c.lost_below * c.reference_floor)
     )
     tr.state, tr.reference = "tracking", 0.45
-    tracker._update_state(tr, {"confidence": 0.32, "visible": 1.0}, 0.0)
+    tracker.update_state(tr, {"confidence": 0.32, "visible": 1.0}, 0.0)
     assert tr.state == "tracking"  # 0.32 is confident for this object, not for a box
 
 
@@ -210,14 +210,14 @@ def test_a_pose_whose_appearance_is_not_the_objects_is_not_trusted(setup):
     # confident by geometry but unlike: uncertain, then lost after lost_after frames
     tr.state, tr.low_frames = TRACKING, 0
     looks_fine = {**ev_wrong, "confidence": 0.9, "visible": 1.0}
-    tracker._update_state(tr, looks_fine, 0.0, appearance=False)  # a wrist frame
+    tracker.update_state(tr, looks_fine, 0.0, appearance=False)  # a wrist frame
     assert tr.state == TRACKING
     for k in range(c.lost_after):
-        tracker._update_state(tr, looks_fine, 0.0)
+        tracker.update_state(tr, looks_fine, 0.0)
         assert tr.state == (LOST if k == c.lost_after - 1 else "uncertain"), (k, tr.state)
     # a model whose features never explained the object: geometry decides
     tr.state, tr.low_frames, tr.reference_features = TRACKING, 0, 0.1
-    tracker._update_state(tr, looks_fine, 0.0)
+    tracker.update_state(tr, looks_fine, 0.0)
     assert tr.state == TRACKING
 
 
@@ -563,7 +563,7 @@ def test_a_still_object_keeps_its_pose_a_moved_one_is_followed():
         for a, b in zip(one, batched, strict=True):
             assert a == pytest.approx(b, abs=1e-6)
     before = tracker.holds
-    tracker._hold_still(poses, evidence, held, [g_shelf, g_iron], held_poses)
+    tracker.hold_still(poses, evidence, held, [g_shelf, g_iron], held_poses)
     assert np.allclose(poses[g_shelf], last[g_shelf])  # undone
     assert np.linalg.norm(poses[g_iron][:3, 3] - last[g_iron][:3, 3]) > 0.05  # followed
     assert tracker.holds == before + 1
@@ -632,8 +632,8 @@ def test_an_object_is_seen_moving_only_where_its_new_pose_clearly_fits_better(se
     gains = (c.catch_up_gain + 0.03, c.catch_up_gain - 0.03, 0.3)
     evidence = [{"confidence": 0.6 + gain} for gain in gains]
     # moved 2 cm and clearly better: moving; 2 cm, barely better: wandering; 0.5 cm: at rest
-    assert tracker._seen_moving(poses, evidence, held, [0, 1, 2], last) == {0}
-    assert tracker._seen_moving(poses, evidence, held, [1, 2], last) == set()
+    assert tracker.seen_moving(poses, evidence, held, [0, 1, 2], last) == {0}
+    assert tracker.seen_moving(poses, evidence, held, [1, 2], last) == set()
 
 
 def test_a_search_result_is_checked_turned_half_round(monkeypatch):
@@ -780,7 +780,7 @@ def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
     yawed[:3, :3] = exp_so3(np.array([0.0, 0.0, 0.4])) @ T0[:3, :3]
     tilted = yawed.copy()
     tilted[:3, :3] = exp_so3(np.array([math.radians(12), 0.0, 0.0])) @ yawed[:3, :3]
-    settled = tracker._settled(g, tilted, tilted)
+    settled = tracker.settled(g, tilted, tilted)
     assert math.degrees(pose_error(settled, yawed)[1]) < 1.0  # upright, same yaw
     centre = tracker.shapes.middle[g]
     assert np.allclose(
@@ -788,10 +788,10 @@ def test_an_object_at_rest_stands_as_scanned_one_moving_keeps_its_tilt(setup):
     )
     before = tilted.copy()
     before[0, 3] -= 0.03
-    assert np.allclose(tracker._settled(g, tilted, before), tilted)  # moving: as fitted
+    assert np.allclose(tracker.settled(g, tilted, before), tilted)  # moving: as fitted
     fallen = yawed.copy()
     fallen[:3, :3] = exp_so3(np.array([math.radians(60), 0.0, 0.0])) @ yawed[:3, :3]
-    assert np.allclose(tracker._settled(g, fallen, fallen), fallen)  # on its side: as fitted
+    assert np.allclose(tracker.settled(g, fallen, fallen), fallen)  # on its side: as fitted
 
 
 def test_an_object_refined_standing_turns_about_up_and_keeps_its_tilt(setup):
@@ -897,23 +897,23 @@ def test_a_contested_estimate_is_defended_at_its_best(setup):
     hyp = jigsaw.T_world_obj.copy()
     hyp[:2, 3] = T_iron[:2, 3]
     hyp[:3, :3] = exp_so3(np.array([0.0, 0.0, math.radians(270)])) @ hyp[:3, :3]
-    defended = tracker.search._defend(obs, g_jig, g_iron, hyp, {})["confidence"]
+    defended = tracker.search.defend(obs, g_jig, g_iron, hyp, {})["confidence"]
     assert defended >= max(at_truth - 0.03, as_estimated + 0.15)
     # its estimate 8 cm off as well (run i7): defended at the contested place
     off = iron.T_world_obj.copy()
     off[:2, 3] += [0.08, 0.0]
     iron.T_world_obj = iron.T_prev = off
-    assert tracker.search._defend(obs, g_jig, g_iron, hyp, {})["confidence"] >= at_truth - 0.03
+    assert tracker.search.defend(obs, g_jig, g_iron, hyp, {})["confidence"] >= at_truth - 0.03
     iron.T_world_obj = iron.T_prev = turn @ T_iron
 
     def contest(T_hyp):
         best = {"conf": -1.0, "rank": -math.inf, "T": None, "ev": None, "displaced": []}
-        tracker.search._consider(obs, g_jig, T_hyp, [g_iron], False, best)
+        tracker.search.consider(obs, g_jig, T_hyp, [g_iron], False, best)
         return best
 
     assert contest(hyp)["T"] is None  # the iron keeps its place
     # against the estimate as it stood, the jigsaw would have won it (what i4 did)
-    tracker.search._defend = lambda obs, g, h, at, best: {  # no feature gain: the full margin
+    tracker.search.defend = lambda obs, g, h, at, best: {  # no feature gain: the full margin
         "confidence": as_estimated,
         "features": math.inf,
     }
@@ -1018,11 +1018,11 @@ def test_better_appearance_lowers_the_contest_margin_never_below_zero():
     c = tracker.cfg
     iron = {"confidence": 0.78, "features": 0.29}
     jigsaw = {"confidence": 0.70, "features": 0.13}
-    margin = tracker.search._contest_margin(iron, jigsaw)
+    margin = tracker.search.contest_margin(iron, jigsaw)
     assert margin == pytest.approx(c.relocalize_margin - c.contest_feature_weight * 0.16)
     assert iron["confidence"] >= jigsaw["confidence"] + margin
-    assert tracker.search._contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
-    assert tracker.search._contest_margin({"features": 5.0}, jigsaw) == 0.0
+    assert tracker.search.contest_margin(jigsaw, iron) == c.relocalize_margin  # worse: full margin
+    assert tracker.search.contest_margin({"features": 5.0}, jigsaw) == 0.0
 
 
 def test_gaussians_follow_each_objects_pose_update(setup):

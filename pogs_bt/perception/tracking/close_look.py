@@ -4,35 +4,54 @@ at rest, and tried half turned.
 
 From the tracking camera a near-symmetric object half turned explains the frame about
 as well as the truth (:meth:`CloseLook.half_turn_check` has the measurements); a view
-from above, close, mostly tells them apart. It updates the estimates of its
-:class:`~pogs_bt.perception.tracking.tracker.Tracker` and uses its fitter and shapes.
-torch + numpy only.
+from above, close, mostly tells them apart. Its inputs are explicit
+(:class:`CloseLook`'s arguments): the tracks it updates, the fitter, the shapes, the
+settings, what is held, the appearance and upright tests; the
+:class:`~pogs_bt.perception.tracking.tracker.Tracker` passes its own. torch + numpy only.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pogs_bt.geometry import rot_z, turn_about
 from pogs_bt.perception.tracking.observation import Observation
-from pogs_bt.perception.tracking.track import LOST, TRACKING
+from pogs_bt.perception.tracking.track import LOST, TRACKING, ObjectTrack
 
 if TYPE_CHECKING:
-    from pogs_bt.perception.tracking.tracker import Tracker
+    from pogs_bt.perception.tracking.config import TrackerConfig
+    from pogs_bt.perception.tracking.object_shapes import ObjectShapes
+    from pogs_bt.perception.tracking.pose_fit import PoseFitter
+    from pogs_bt.perception.tracking.search import Unlike
 
 
 class CloseLook:
-    """Refines named objects in a close view, for one tracker."""
+    """Refines named objects in a close view.
 
-    def __init__(self, tracker: Tracker):
-        self.tracker = tracker
-        self.cfg = tracker.cfg
-        self.fit = tracker.fit
-        self.shapes = tracker.shapes
-        self.tracks = tracker.tracks  # the tracker's own list: its estimates
+    ``tracks``: the estimates, updated in place where a look is taken (the caller's own
+    list, indexed like the fitter's objects); ``fit``: refines and assesses poses;
+    ``shapes``: the objects' shapes (centre, up axis, levelled pose); ``config``: the
+    look's settings (``refine_*``, ``half_turn_*``, ``upright_snap_deg``, ``accept_*``,
+    ``min_visible``, ``relocalize_iterations``); ``held``: the names of the objects held
+    now (left as they are); ``unlike``: the appearance test (:meth:`Tracker.unlike`);
+    ``upright``: does object g at pose T stand as scanned (:meth:`Tracker.upright`)?"""
+
+    def __init__(
+        self,
+        tracks: list[ObjectTrack],
+        fit: PoseFitter,
+        shapes: ObjectShapes,
+        config: TrackerConfig,
+        held: Callable[[], Collection[str]],
+        unlike: Unlike,
+        upright: Callable[[int, np.ndarray], bool],
+    ):
+        self.tracks, self.fit, self.shapes, self.cfg = tracks, fit, shapes, config
+        self.held, self.unlike, self.upright = held, unlike, upright
         self.half_turns_found = 0  # close looks that found an object half turned
         self.levelled_found = 0  # close looks that stood a tilted estimate up
 
@@ -56,7 +75,7 @@ class CloseLook:
             tr, ev = self.tracks[g], evidence[g]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             ok = ev["visible"] >= c.min_visible and ev["confidence"] >= accept
-            out[tr.name] = ok = ok and not self.tracker.unlike(tr, ev, obs)
+            out[tr.name] = ok = ok and not self.unlike(tr, ev, obs)
             if ok:
                 tr.T_world_obj = tr.T_prev = refined[g]
                 tr.confidence, tr.evidence, tr.t = ev["confidence"], ev, obs.t
@@ -68,7 +87,7 @@ class CloseLook:
     def _standing(self, gs: list[int], poses: list[np.ndarray]) -> tuple[int, ...]:
         """Of objects ``gs``, those a close look refines standing: not held, and tilted
         less than ``upright_snap_deg`` from their scanned stance, as tracking at rest
-        stands them (:meth:`Tracker._settled`). Refined freely from the wrist camera 42 cm above,
+        stands them (:meth:`Tracker.settled`). Refined freely from the wrist camera 42 cm above,
         a trained shoe came out 4-11 degrees tilted, from the truth too, its yaw within 1-4
         degrees: seen from above, a tilt changes the picture little, and a grasp planned at
         its heel moves with it (bench/RESULTS.md, 2026-12-18, tenth session)."""
@@ -76,8 +95,7 @@ class CloseLook:
         return tuple(
             g
             for g in gs
-            if self.tracks[g].name not in self.tracker.hinted
-            and self.shapes.up_cos(g, poses[g]) >= cos
+            if self.tracks[g].name not in self.held() and self.shapes.up_cos(g, poses[g]) >= cos
         )
 
     def half_turn_check(
@@ -124,7 +142,7 @@ class CloseLook:
 
         An object held (hinted) is left alone."""
         tr = self.tracks[g]
-        if tr.name in self.tracker.hinted:
+        if tr.name in self.held():
             return
         c = self.cfg
 
@@ -139,7 +157,7 @@ class CloseLook:
         if refined_standing:  # refined standing already: its half turn stands too
             start, standing = self.shapes.levelled(g, poses[g]), True
             base = refined[g], evidence[g]
-        elif self.tracker.upright(g, poses[g]):
+        elif self.upright(g, poses[g]):
             start, standing = poses[g], False
             base = refined[g], evidence[g]
         elif not c.half_turn_level_tilted:
@@ -162,4 +180,4 @@ class CloseLook:
         if (turned or standing) and choice[1]["confidence"] >= evidence[g]["confidence"]:
             refined[g], evidence[g] = choice
             self.half_turns_found += turned
-            self.levelled_found += standing and not self.tracker.upright(g, poses[g])
+            self.levelled_found += standing and not self.upright(g, poses[g])

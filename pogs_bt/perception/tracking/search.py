@@ -7,18 +7,20 @@ a full circle of yaw hypotheses is scored cheaply (:meth:`PoseFitter.score` at i
 xy shift), and the best few distinct ones are refined with the tracker's optimiser and
 judged: not where touch refuted the object, not floating, not where its appearance says
 it is something else, and where another estimate stands only if clearly more confident
-than that object at its best (:meth:`ObjectSearch._defend`). The published POGS code
+than that object at its best (:meth:`ObjectSearch.defend`). The published POGS code
 raises an error when an object leaves its window instead.
 
-It reads and updates the estimates of its
-:class:`~pogs_bt.perception.tracking.tracker.Tracker` (the tracks, what is held, the
-appearance test) and shares its fitter, shapes, relations and refutations.
-torch + numpy (+ scikit-learn's DBSCAN) only.
+Its inputs are explicit (:class:`ObjectSearch`'s arguments): the tracks it reads and
+updates, the scan poses, the fitter that renders and refines, the objects' shapes, how
+they stand to each other, what touch refuted, the settings, what is held and the
+appearance test. The :class:`~pogs_bt.perception.tracking.tracker.Tracker` owns them
+all and passes its own. torch + numpy (+ scikit-learn's DBSCAN) only.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,26 +31,49 @@ from pogs_bt.perception.tracking.observation import Observation
 from pogs_bt.perception.tracking.track import LOST, TRACKING, ObjectTrack
 
 if TYPE_CHECKING:
-    from pogs_bt.perception.tracking.tracker import Tracker
+    from pogs_bt.perception.tracking.config import TrackerConfig
+    from pogs_bt.perception.tracking.object_shapes import ObjectShapes
+    from pogs_bt.perception.tracking.pose_fit import PoseFitter
+    from pogs_bt.perception.tracking.refutations import Refutations
+    from pogs_bt.perception.tracking.relations import ObjectRelations
+
+#: does this evidence (:meth:`PoseFitter.assess`) in this frame say the track's pose is
+#: another object (:meth:`Tracker.unlike`)?
+Unlike = Callable[[ObjectTrack, dict[str, float], Observation], bool]
 
 
 class ObjectSearch:
-    """Finds objects anywhere in the workspace, at any yaw, for one tracker."""
+    """Finds objects anywhere in the workspace, at any yaw.
 
-    def __init__(self, tracker: Tracker):
-        self.tracker = tracker
-        self.cfg = tracker.cfg
-        self.fit = tracker.fit
-        self.shapes = tracker.shapes
-        self.relations = tracker.relations
-        self.refutations = tracker.refutations
-        self.tracks = tracker.tracks  # the tracker's own list: its estimates
-        self.T0 = tracker.T0  # the scan poses
-        self.table_z = tracker.model.table_z
-        # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
-        # 5 cm margin): a search looks for objects there, not on the robot or the floor
-        lo, hi = tracker.model.extent_xy(2.0)
-        self.workspace = (lo - 0.05, hi + 0.05)
+    ``tracks``: the estimates, read and updated in place (the caller's own list, one per
+    object, indexed like the fitter's objects); ``T0``: the objects' scan poses
+    (``T_world_obj``); ``fit``: renders, scores, refines and assesses poses; ``shapes``,
+    ``relations``, ``refutations``: the objects' shapes, how two stand, what touch
+    refuted; ``config``: the search's settings (``relocalize_*``, ``accept_*``,
+    ``claim_of_reference``, ``contest_feature_weight``, ``defend_refine``, ``seed``);
+    ``table_z``: the table's height (world, m); ``workspace``: the (lo, hi) xy corners
+    (world, m) a search looks in; ``held``: the names of the objects held now (searched
+    anywhere the arm is; never displaced); ``unlike``: the appearance test."""
+
+    def __init__(
+        self,
+        tracks: list[ObjectTrack],
+        T0: list[np.ndarray],
+        fit: PoseFitter,
+        shapes: ObjectShapes,
+        relations: ObjectRelations,
+        refutations: Refutations,
+        config: TrackerConfig,
+        table_z: float,
+        workspace: tuple[np.ndarray, np.ndarray],
+        held: Callable[[], Collection[str]],
+        unlike: Unlike,
+    ):
+        self.tracks, self.T0 = tracks, T0
+        self.fit, self.shapes = fit, shapes
+        self.relations, self.refutations = relations, refutations
+        self.cfg, self.table_z, self.workspace = config, table_z, workspace
+        self.held, self.unlike = held, unlike
 
     def claims(self, tr: ObjectTrack) -> bool:
         """Does this estimate explain its pixels well enough to keep other objects'
@@ -90,7 +115,7 @@ class ObjectSearch:
         in tracking, each estimate then claiming the other's points, and a search of the
         free points alone finds the refuted place again every time (bench/RESULTS.md,
         2026-12-15, fifth session). A hypothesis on claimed points is contested
-        (:meth:`_consider`): the claimer is judged at its best."""
+        (:meth:`consider`): the claimer is judged at its best."""
         with torch.no_grad():
             r = self.fit.render(obs, [t.T_world_obj for t in self.tracks])
         claimed = torch.zeros_like(obs.above_table)
@@ -163,7 +188,7 @@ class ObjectSearch:
                     T[:3, 3] = xyz
                     hyps.append(self.fit.best_shift(obs, g, T))
             others = [h for h, t in enumerate(self.tracks) if h != g and t.state != LOST]
-            free = tr.name in self.tracker.hinted  # held: may be anywhere the arm is
+            free = tr.name in self.held()  # held: may be anywhere the arm is
             hyps = [
                 hyp
                 for hyp in hyps
@@ -180,14 +205,14 @@ class ObjectSearch:
             }
 
             for T in self.distinct(hyps, c.relocalize_refine):
-                self._consider(obs, g, T, others, free, best)
+                self.consider(obs, g, T, others, free, best)
             if best["T"] is not None:
                 # the best hypothesis turned half round: an iron lifted and turned by a
                 # person was found 180 degrees off at 0.66 (its shape nearly fills the
                 # same depth either way) and grasped, placed and regrasped that way; the
                 # cheap score had not put its true yaw among the refined
                 half = turn_about(best["T"][:3, 3], rot_z(math.pi))
-                self._consider(obs, g, half @ best["T"], others, free, best)
+                self.consider(obs, g, half @ best["T"], others, free, best)
             best_conf, best_T, best_ev = best["conf"], best["T"], best["ev"]
             accept = max(c.accept_relocalized, c.accept_of_reference * tr.reference)
             found = best_T is not None and best_conf >= accept
@@ -195,9 +220,9 @@ class ObjectSearch:
                 poses = [t.T_world_obj for t in self.tracks]
                 held, _ = self.fit.optimise(obs, poses, [g], c.relocalize_iterations)
                 held_ev = self.fit.assess(obs, held)[g]
-                if held_ev[
-                    "confidence"
-                ] + c.relocalize_margin >= best_conf and not self.tracker.unlike(tr, held_ev, obs):
+                if held_ev["confidence"] + c.relocalize_margin >= best_conf and not self.unlike(
+                    tr, held_ev, obs
+                ):
                     best_T, best_conf, best_ev = held[g], held_ev["confidence"], held_ev
                     found = best_conf >= accept
             if found:
@@ -237,7 +262,7 @@ class ObjectSearch:
                 break
         return chosen
 
-    def _consider(
+    def consider(
         self,
         obs: Observation,
         g: int,
@@ -257,7 +282,7 @@ class ObjectSearch:
         # the jigsaw's estimate had slid onto the iron's points and, at 0.45
         # confidence, kept the lost iron from ever being found there)
         blocking = [h for h in others if self.relations.overlap(g, T, h, poses[h])]
-        if any(self.tracks[h].name in self.tracker.hinted for h in blocking):
+        if any(self.tracks[h].name in self.held() for h in blocking):
             return  # never where the gripper holds something
         view = [self._out_of_view(P) if h in blocking else P for h, P in enumerate(poses)]
         refined, _ = self.fit.optimise(obs, view, [g], c.relocalize_iterations)
@@ -273,7 +298,7 @@ class ObjectSearch:
         ev = self.fit.assess(
             obs, [self._out_of_view(P) if h in clash else P for h, P in enumerate(refined)]
         )[g]
-        if self.tracker.unlike(tr, ev, obs):
+        if self.unlike(tr, ev, obs):
             return  # its appearance says it is something else (see Tracker.unlike)
         if contenders:
             # each contender judged in this frame without this object: its track's
@@ -281,10 +306,10 @@ class ObjectSearch:
             # onto the iron's place (0.77 there) explained a wrist view of it at 0.33-0.48
             # while the iron's model scored 0.80 (it used to be refused outright)
             incumbent = max(
-                (self._defend(obs, g, h, refined[g], best) for h in contenders),
+                (self.defend(obs, g, h, refined[g], best) for h in contenders),
                 key=lambda e: e["confidence"],
             )
-            if ev["confidence"] < incumbent["confidence"] + self._contest_margin(ev, incumbent):
+            if ev["confidence"] < incumbent["confidence"] + self.contest_margin(ev, incumbent):
                 return
         away = float(np.linalg.norm(refined[g][:2, 3] - tr.T_world_obj[:2, 3]))
         rank = ev["confidence"] - c.relocalize_distance_cost * away
@@ -297,7 +322,7 @@ class ObjectSearch:
                 h for h in blocking if self.contested(g, refined[g], h, poses[h])
             ]
 
-    def _contest_margin(self, challenger: dict[str, float], incumbent: dict[str, float]) -> float:
+    def contest_margin(self, challenger: dict[str, float], incumbent: dict[str, float]) -> float:
         """How much more confident a search hypothesis must be than the estimate it would
         displace: ``relocalize_margin``, less ``contest_feature_weight`` times how much
         better the hypothesis explains the pixels' features (never below zero: it must
@@ -311,7 +336,7 @@ class ObjectSearch:
         gain = max(0.0, challenger["features"] - incumbent["features"])
         return max(0.0, self.cfg.relocalize_margin - self.cfg.contest_feature_weight * gain)
 
-    def _defend(
+    def defend(
         self, obs: Observation, g: int, h: int, at: np.ndarray, best: dict[str, Any]
     ) -> dict[str, float]:
         """How well object h explains this frame, with g out of view, at its best: its

@@ -98,7 +98,7 @@ class Tracker:
         self.shapes = ObjectShapes.of(model, objects, self.T0, self.cfg.seed)
         self.hinted: set[str] = set()  # objects given a hint on the last step: held
         self.turns_found = 0  # objects found turned by the turn search (_turn_search)
-        self.holds = 0  # object-frames kept at the last pose (_hold_still)
+        self.holds = 0  # object-frames kept at the last pose (hold_still)
         self.catch_ups = 0  # frames given more iterations (_catch_up)
         self._in_motion: set[int] = set()  # objects seen moving in the last frame (_catch_up)
         self._turned: set[int] = set()  # ... on this step
@@ -106,8 +106,31 @@ class Tracker:
         self._start_source = ""  # the camera the tracker started on (see _same_view)
         self.refutations = Refutations(self.cfg.refuted_for_s)  # see refute
         self.relations = ObjectRelations(self.shapes, self.cfg, model.table_z)
-        self.search = ObjectSearch(self)  # see relocalize
-        self.close_look = CloseLook(self)  # see refine
+        # the scanned workspace (xy of the model's opaque Gaussians, 2nd-98th percentile,
+        # 5 cm margin): a search looks for objects there, not on the robot or the floor
+        lo, hi = model.extent_xy(2.0)
+        self.search = ObjectSearch(  # see relocalize
+            self.tracks,
+            self.T0,
+            self.fit,
+            self.shapes,
+            self.relations,
+            self.refutations,
+            self.cfg,
+            model.table_z,
+            (lo - 0.05, hi + 0.05),
+            held=lambda: self.hinted,
+            unlike=self.unlike,
+        )
+        self.close_look = CloseLook(  # see refine
+            self.tracks,
+            self.fit,
+            self.shapes,
+            self.cfg,
+            held=lambda: self.hinted,
+            unlike=self.unlike,
+            upright=self.upright,
+        )
         self.timings: list[float] = []
 
     def observe(
@@ -169,7 +192,7 @@ class Tracker:
         if c.keep_upright:
             for g in moving:
                 if self.tracks[g].name not in hints:
-                    poses[g] = self._settled(g, poses[g], self.tracks[g].T_world_obj)
+                    poses[g] = self.settled(g, poses[g], self.tracks[g].T_world_obj)
         free = (
             [
                 g
@@ -182,8 +205,8 @@ class Tracker:
         last = [t.T_world_obj for t in self.tracks]
         if free:  # the fit and the last poses judged in one batch
             evidence, held = self.fit.assess_sets(obs, [poses, last])
-            self._hold_still(poses, evidence, held, free, last)
-            self._in_motion = self._seen_moving(poses, evidence, held, free, last)
+            self.hold_still(poses, evidence, held, free, last)
+            self._in_motion = self.seen_moving(poses, evidence, held, free, last)
         else:
             evidence = self.fit.assess(obs, poses)
             self._in_motion = set()
@@ -210,7 +233,7 @@ class Tracker:
                 # continue (most of the jump is catching up with what the optimiser missed)
                 turned = g in self._turned
                 tr.T_prev, tr.T_world_obj = (poses[g] if turned else tr.T_world_obj), poses[g]
-            self._update_state(tr, evidence[g], obs.t, self._same_view(obs))
+            self.update_state(tr, evidence[g], obs.t, self._same_view(obs))
             tr.steady = tr.steady + 1 if tr.state != LOST else 0
             tr.recent = tr.confidence if tr.steady <= 1 else 0.8 * tr.recent + 0.2 * tr.confidence
         self._resolve_overlaps()
@@ -219,7 +242,7 @@ class Tracker:
 
     def _catch_up(self, moving: list[int], hints: dict[str, Hint]) -> int:
         """Extra iterations for this frame (``catch_up_iterations``, else 0) after an object
-        not held was seen moving (:meth:`_seen_moving`): constant velocity lags an object a
+        not held was seen moving (:meth:`seen_moving`): constant velocity lags an object a
         person speeds up, and at the frame's usual iterations the fit falls further behind
         each frame. A frame where nothing moved pays nothing.
 
@@ -237,7 +260,7 @@ class Tracker:
             return c.catch_up_iterations
         return 0
 
-    def _seen_moving(
+    def seen_moving(
         self,
         poses: list[np.ndarray],
         evidence: list[dict[str, float]],
@@ -260,7 +283,7 @@ class Tracker:
             and evidence[g]["confidence"] >= held[g]["confidence"] + c.catch_up_gain
         }
 
-    def _hold_still(
+    def hold_still(
         self,
         poses: list[np.ndarray],
         evidence: list[dict[str, float]],
@@ -286,7 +309,7 @@ class Tracker:
                 poses[g], evidence[g] = last[g], held[g]
                 self.holds += 1
 
-    def _settled(self, g: int, T: np.ndarray, last: np.ndarray) -> np.ndarray:
+    def settled(self, g: int, T: np.ndarray, last: np.ndarray) -> np.ndarray:
         """An object at rest (moved under ``rest_motion`` since the last frame) and
         tilted less than ``upright_snap_deg`` from how it was scanned stands as scanned:
         its tilt is put back, about its centre, keeping its yaw. Things at rest stand on
@@ -403,11 +426,14 @@ class Tracker:
                 worse.state, worse.low_frames, worse.steady = LOST, 0, 0
                 worse.losses += 1
 
-    def _update_state(
+    def update_state(
         self, tr: ObjectTrack, ev: dict[str, float], t: float, appearance: bool = True
     ) -> None:
-        """``appearance``: the frame is from the camera the references were set in, so
-        the features may refute a pose (see :meth:`unlike`)."""
+        """Take a frame's evidence (:meth:`PoseFitter.assess`) at time ``t`` (s) as the
+        track's, and move its state: tracking where confident (:meth:`thresholds`),
+        uncertain, lost after ``lost_after`` poor frames; out of sight it holds still.
+        ``appearance``: the frame is from the camera the references were set in, so the
+        features may refute a pose (see :meth:`unlike`)."""
         c = self.cfg
         tr.evidence, tr.confidence, tr.t = ev, ev["confidence"], t
         if tr.state == LOST:
@@ -522,7 +548,7 @@ class Tracker:
         if self.cfg.hold_still:  # where the scan pose explains the frame as well, it stands
             scan = [T.copy() for T in self.T0]
             ev, held = self.fit.assess_sets(obs, [poses, scan])
-            self._hold_still(poses, ev, held, list(range(self.G)), scan)
+            self.hold_still(poses, ev, held, list(range(self.G)), scan)
         else:
             ev = self.fit.assess(obs, poses)
         misfit = []
