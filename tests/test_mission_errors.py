@@ -127,7 +127,8 @@ BAD_MISSIONS = [
     ),
     (
         "belief_nothing_writes",
-        HEADER + "tree:\n  sequence:\n    children:\n      - wait: {duration: 1}\n      - verify: {}\n",
+        HEADER
+        + "tree:\n  sequence:\n    children:\n      - wait: {duration: 1}\n      - verify: {}\n",
         "'verify' needs the robot's belief 'last_placement', which no node of this mission",
         7,
         "a 'place' before it writes it",

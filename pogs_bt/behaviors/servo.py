@@ -26,7 +26,7 @@ from pogs_bt.manipulation.marker_watch import (
     MarkerWatch,
     lost_message,
 )
-from pogs_bt.manipulation.tool_servo import ServoAim, ToolServo
+from pogs_bt.manipulation.tool_servo import ToolServo
 from pogs_bt.plugins import behavior
 
 
@@ -51,8 +51,6 @@ class ServoJob(SteppedJob):
         self.t0: float | None = None
         self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
         self.holding = False  # the arm was stopped on a stale marker pose
-        # simulation only: the errors against the tool's true pose, for the metrics
-        self.true_errors: list[tuple[float, float, float]] = []
 
     def _tracked_tool(self) -> Any | None:
         """The tool's track now, or None without tracking or without that track."""
@@ -84,6 +82,7 @@ class ServoJob(SteppedJob):
             self.t0 = now
             hidden_max = math.inf if p.marker_hidden_max_s is None else p.marker_hidden_max_s
             looks.watch = MarkerWatch(p.marker_max_age_s, p.marker_lost_s, now, hidden_max)
+            self.b.emit("servo_started", record=False, tool=self.tool)
         looks.poll(now)
         decision = looks.watch.update(now)
         if decision == "lost":
@@ -105,7 +104,19 @@ class ServoJob(SteppedJob):
         self.holding = False
         assert looks.T_world_marker is not None
         aim = self.ctl.measure(now, looks.T_world_marker)
-        self._record_true_error(now, aim)
+        # the run's observers see each step's goal (in simulation: the true errors)
+        self.b.emit(
+            "servo_sample",
+            record=False,
+            attach={
+                "t": now,
+                "tool": self.tool,
+                "tip": self.ctl.tip,
+                "axis": self.ctl.axis,
+                "goal_tip": aim.goal_tip,
+                "goal_axis": aim.goal_axis,
+            },
+        )
         inside = self.ctl.command(now, aim)
         self.message = self.ctl.message
         return self._end_if_due(now, inside)
@@ -127,39 +138,16 @@ class ServoJob(SteppedJob):
         return True
 
     def summary(self, inside: bool) -> dict:
-        """Metrics: the controller's summary (perturbations judged on the true errors in
-        simulation, else the tracked) and the marker looks' counts."""
-        judged = ("true", self.true_errors) if self.true_errors else None
-        out = self.ctl.summary(inside, self.b.rt.metrics.get("perturbations", []), judged)
+        """Metrics: the controller's summary (perturbations judged on the errors against
+        the believed tool pose) and the marker looks' counts; in simulation the observer
+        judges them on the tool's true pose instead (``judged_on: true``, and
+        ``mean_true_error_cm``)."""
+        out = self.ctl.summary(inside, self.b.rt.metrics.get("perturbations", []))
         out.update(self.looks.summary())
-        if self.true_errors:
-            out["mean_true_error_cm"] = round(
-                100 * float(np.mean([e[1] for e in self.true_errors])), 2
-            )
+        asked = {"tolerance_m": self.p.tolerance, "tolerance_deg": self.p.tolerance_deg}
+        observed = self.b.emit("servo_done", record=False, **asked)
+        out.update({k: v for k, v in observed.items() if k not in asked})
         return out
-
-    # -- simulator truth: the true errors (to be replaced by a simulator observer) ----
-    def _true_tool_pose(self) -> np.ndarray | None:
-        svc = self.b.rt.services.get("tracking")
-        if svc is None or svc.truth is None:
-            return None
-        return svc.truth().get(self.tool)
-
-    def _record_true_error(self, now: float, aim: ServoAim) -> None:
-        """The step's errors against the tool's true pose, where the simulator gives it
-        (``true_errors``; ``judged_on`` and ``mean_true_error_cm`` in the summary)."""
-        T_true = self._true_tool_pose()
-        if T_true is None:
-            return
-        tip_t = T_true[:3, :3] @ self.ctl.tip + T_true[:3, 3]
-        ax_t = T_true[:3, :3] @ self.ctl.axis
-        self.true_errors.append(
-            (
-                now,
-                float(np.linalg.norm(tip_t - aim.goal_tip)),
-                math.degrees(math.acos(np.clip(ax_t @ aim.goal_axis, -1, 1))),
-            )
-        )
 
     def cancel(self) -> None:
         self.robot.end_servo()

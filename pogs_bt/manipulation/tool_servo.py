@@ -232,19 +232,13 @@ class ToolServo:
         if self.left_at is not None:
             self.unrecovered += 1
 
-    def summary(
-        self,
-        inside: bool,
-        perturbations: list[dict],
-        judged: tuple[str, ErrorSeries] | None = None,
-    ) -> dict:
+    def summary(self, inside: bool, perturbations: list[dict]) -> dict:
         """Metrics: the recoveries, the errors, the two rules' counts, and per
         perturbation (``perturbations``: the records of who moved what, when) the
-        recovery judged on ``judged`` (its name and series) where given, else on the
-        errors against the believed tool pose (``tracked``)."""
+        recovery judged on the errors against the believed tool pose (``tracked``)."""
         from pogs_bt.viz.servo_recovery import recoveries
 
-        judged_on, series = judged if judged is not None else ("tracked", self.errors)
+        judged_on, series = "tracked", self.errors
         t_end = series[-1][0] if series else 0.0
         per = recoveries(series, perturbations, t_end, self.p.tolerance, self.p.tolerance_deg)
         return {

@@ -171,7 +171,7 @@ class TruthObserver:
     def _on_servo_done(
         self, event: dict[str, Any], attach: Mapping[str, Any]
     ) -> dict[str, Any] | None:
-        series, self._servo = self._servo, []
+        series = self._servo  # kept until the next episode: a summary may be asked twice
         if not series:
             return None
         from pogs_bt.viz.servo_recovery import recoveries
