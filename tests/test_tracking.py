@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from pogs_bt.behaviors.tracking import sim_truth_fn
 from pogs_bt.clock import SimClock
 from pogs_bt.geometry import exp_so3, pose_error, yaw_of, yaw_pose
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.perception.tracking.search import ObjectSearch
 from pogs_bt.perception.tracking.tracker import LOST, TRACKING, Hint, Tracker, TrackerConfig
 from pogs_bt.sim.oracle_model import oracle_model
+from pogs_bt.sim.truth import sim_truth_fn
 from pogs_bt.sim.world import SimSettings, SimWorld
 
 
@@ -410,7 +410,7 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     robot = run.runtime.service("robot")
     tracked = run.runtime.services["tracking"].tracker.track("drill")
     tracked.state = TRACKING
-    first = track._held_hint()["drill"]  # the carried pose starts from this frame's TCP
+    first = track.held_hint()["drill"]  # the carried pose starts from this frame's TCP
     T_tcp = robot.kin.fk(robot.state().q)
     assert isinstance(first, Hint)
     np.testing.assert_allclose(first.axis, T_tcp[:3, 1])
@@ -424,7 +424,7 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     tracked.T_world_obj = turned
     robot.q = robot.q + np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.0])  # the arm moves on
     T_now = robot.kin.fk(robot.state().q)
-    carried = track._held_hint()["drill"].T_world_obj
+    carried = track.held_hint()["drill"].T_world_obj
     np.testing.assert_allclose(carried, T_now @ np.linalg.inv(T_tcp) @ turned, atol=1e-9)
     grip = T_now @ run.runtime.belief.held.T_tcp_obj
     assert pose_error(carried, grip)[1] > 0.25  # the turn is kept, not reset to the grip
@@ -434,10 +434,10 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
     drifted = turned.copy()
     drifted[:3, 3] += 0.15 * turned[:3, 0]
     tracked.T_world_obj = drifted
-    regrips = track._regrips
-    back = track._held_hint()["drill"].T_world_obj
+    regrips = track.regrips
+    back = track.held_hint()["drill"].T_world_obj
     np.testing.assert_allclose(back, T_now @ run.runtime.belief.held.T_tcp_obj)
-    assert track._regrips == regrips + 1
+    assert track.regrips == regrips + 1
 
 
 def test_a_held_object_may_turn_about_the_grip_axis_not_slide_or_tilt_off_it():

@@ -68,6 +68,25 @@ def test_no_deciding_module_imports_the_simulator_or_reads_its_truth() -> None:
     assert not problems, "\n".join(problems)
 
 
+def test_the_layers_under_the_behaviours_import_no_tree_and_no_blackboard() -> None:
+    """manipulation/, perception/ and motion/ take their inputs explicitly: no py_trees,
+    no blackboard, no behaviour module (the behaviours are thin over them)."""
+    banned = ("py_trees", "pogs_bt.behaviors", "pogs_bt.blackboard")
+    problems = []
+    for folder in ("manipulation", "perception", "motion"):
+        for path in sorted((PACKAGE / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                for name in names:
+                    if any(name == b or name.startswith(b + ".") for b in banned):
+                        problems.append(f"{path}: line {node.lineno} imports {name}")
+    assert not problems, "\n".join(problems)
+
+
 def test_the_scan_catches_an_import_of_the_simulator_and_a_read_of_its_truth() -> None:
     """The boundary check itself: each form it must catch, caught."""
     for source in (

@@ -14,7 +14,7 @@ from pydantic import Field
 
 from pogs_bt import blackboard
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams
-from pogs_bt.behaviors.looks import WristFrameLook, arm_camera_frame, arm_cameras
+from pogs_bt.behaviors.looks import arm_cameras
 from pogs_bt.behaviors.objects import (
     forget_placements,
     hold_payload,
@@ -32,6 +32,7 @@ from pogs_bt.manipulation.grasp_sequence import (
     WristLook,
 )
 from pogs_bt.manipulation.grasping import GraspPlanner, GraspSettings, ObjectSurface
+from pogs_bt.manipulation.looks import WristFrameLook, arm_camera_frame
 from pogs_bt.plugins import behavior
 
 

@@ -18,7 +18,6 @@ from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.manipulation.looks import (
     CloseLookJob,
     LookAroundJob,
-    WristFrameLook,  # noqa: F401  for behaviors.grasp until it imports manipulation.looks
     arm_camera_frame,
 )
 from pogs_bt.plugins import behavior

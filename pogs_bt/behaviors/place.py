@@ -22,7 +22,7 @@ from pogs_bt.behaviors.objects import (
 )
 from pogs_bt.belief import BeliefUse, Placement, PutDown
 from pogs_bt.jobs import Job, JobFailed
-from pogs_bt.manipulation import placing  # the module, not names: a cycle via motion_steps
+from pogs_bt.manipulation.placing import PlacePlanner, TableView, in_frame
 from pogs_bt.plugins import behavior
 
 
@@ -99,14 +99,14 @@ class Place(JobBehaviour):
         name = held.name
         obj = model.object(name)
         means = model.splat.params["means"].detach().cpu().numpy()
-        table = placing.TableView(
+        table = TableView(
             z=model.table_z,
             bounds=lambda: model.extent_xy(5.0),
             others=lambda xy: others_points(self.rt, name, np.append(xy, 0.0), radius=0.6),
             occupied=self.rt.belief.occupied_spots,
             now=self.rt.clock.now,
         )
-        place = placing.PlacePlanner(
+        place = PlacePlanner(
             p,
             robot,
             planner,
@@ -115,7 +115,7 @@ class Place(JobBehaviour):
             self.emit,
             name,
             held.T_tcp_obj,
-            placing.in_frame(means[obj.indices], obj.T_world_obj),
+            in_frame(means[obj.indices], obj.T_world_obj),
         )
         self._place = place
         self._T_target: np.ndarray | None = None
@@ -129,7 +129,7 @@ class Place(JobBehaviour):
             pts, _ = object_points(self.rt, p.onto)
             self._T_target = T_target.copy()
             # the middle of the Gaussians that show a surface goes over the target's
-            surface = placing.in_frame(means[surface_indices(model, obj)], obj.T_world_obj)
+            surface = in_frame(means[surface_indices(model, obj)], obj.T_world_obj)
             place.aim_on_target(T_target, pts, surface)
         return place.make_job(self.rt.jobs)
 

@@ -131,7 +131,7 @@ class Track(PogsBehaviour):
 
         self._tcp_then: tuple[str, np.ndarray] | None = None  # (held name, TCP at last hint)
         self._in_grip = True  # the held object's last carried estimate was in the grip
-        self._regrips = 0  # warm starts put back to the grasp's grip (see grip_offset)
+        self.regrips = 0  # warm starts put back to the grasp's grip (see grip_offset)
         old = service_of(self)
         if old is not None:
             old.stop()
@@ -172,7 +172,7 @@ class Track(PogsBehaviour):
         svc.on_records = lambda records: self.emit(
             "tracking_step", record=False, attach={"records": records}
         )
-        svc.hint = self._held_hint
+        svc.hint = self.held_hint
         svc.on_camera = lambda camera, fault: report_camera(self, camera, fault)
         if p.self_filter:
             svc.exclude = self._robot_pixels
@@ -202,7 +202,7 @@ class Track(PogsBehaviour):
         self.feedback_message = ", ".join(f"{n}: {s}" for n, s in states.items())
         return Status.SUCCESS
 
-    def _held_hint(self) -> dict[str, np.ndarray]:
+    def held_hint(self) -> dict[str, np.ndarray]:
         """Warm starts: the held object moves with the arm; a just-placed object is where
         it was put down (one frame, then tracking carries on).
 
@@ -240,7 +240,7 @@ class Track(PogsBehaviour):
                     if slip <= p.grip_slip and tilt <= p.grip_tilt_deg:
                         hint = carried
                     else:
-                        self._regrips += 1
+                        self.regrips += 1
                         if self._in_grip:  # news only when it leaves the grip
                             self.emit(
                                 "held_estimate_regripped",
@@ -293,7 +293,7 @@ class Track(PogsBehaviour):
             "losses": losses,
             "recoveries": recoveries,
             "restarts": len(services) - 1,
-            "held_regrips": self._regrips,
+            "held_regrips": self.regrips,
             # close looks (Tracker.refine) that turned an estimate half round / stood it up
             "look_half_turns": sum(s.tracker.close_look.half_turns_found for s in services),
             "look_levelled": sum(s.tracker.close_look.levelled_found for s in services),

@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from pogs_bt.behaviors.motion_steps import Check, Step, StepsJob, offset_pose
 from pogs_bt.geometry import pose_error
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.manipulation.grasping import GraspPlan, GraspPlanner, grasp_shift, same_grip_nearest
+from pogs_bt.manipulation.steps import Check, Step, StepsJob, offset_pose
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from pogs_bt.behaviors.motion_steps import offset_pose
 from pogs_bt.geometry import pose_error
+from pogs_bt.manipulation.steps import offset_pose
 
 # a parallel gripper's half turn about its approach (tool z): the same grip
 HALF_TURN = np.diag([-1.0, -1.0, 1.0, 1.0])

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from pogs_bt.behaviors.motion_steps import Check, Step, StepsJob, offset_pose
 from pogs_bt.geometry import rot_z, yaw_of
 from pogs_bt.jobs import Job, JobFailed
+from pogs_bt.manipulation.steps import Check, Step, StepsJob, offset_pose
 from pogs_bt.motion.trajectory import PlanningError
 
 OCCUPIED_FOR_S = 120.0  # how long a place a touch-down found taken stays taken, s

@@ -365,7 +365,7 @@ class PoseFitter:
         self, obs: Observation, pose_sets: list[list[np.ndarray]]
     ) -> list[list[dict[str, float]]]:
         """:meth:`assess` of B pose sets of one frame at once (one batched render and
-        one set of ops: a step judges its fit and the last poses, see Tracker._hold_still)."""
+        one set of ops: a step judges its fit and the last poses, see Tracker.hold_still)."""
         c = self.cfg
         r = self.render_sets(obs, pose_sets)
         own = r["weights"] > 0.5  # (B, H, W, G)
