@@ -441,7 +441,7 @@ def test_the_held_objects_warm_start_moves_with_the_arm_and_names_the_grip_axis(
 
 
 def test_a_held_object_may_turn_about_the_grip_axis_not_slide_or_tilt_off_it():
-    from pogs_bt.behaviors.tracking import grip_offset
+    from pogs_bt.perception.tracking.warm_start import grip_offset
 
     T_tcp = np.eye(4)
     T_tcp[:3, :3] = exp_so3(np.array([0.3, -0.2, 1.0]))

@@ -13,5 +13,6 @@ from pogs_bt.behaviors import (  # noqa: F401
     scene,
     servo,
     tracking,
+    tracking_checks,
     verify,
 )

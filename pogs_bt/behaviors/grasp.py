@@ -30,9 +30,10 @@ from pogs_bt.manipulation.grasp_sequence import (
     GraspSequence,
     SequenceSettings,
     WristLook,
+    settings_of,
 )
 from pogs_bt.manipulation.grasping import GraspPlanner, GraspSettings, ObjectSurface
-from pogs_bt.manipulation.looks import WristFrameLook, arm_camera_frame
+from pogs_bt.manipulation.looks import arm_camera_frame, wrist_look
 from pogs_bt.plugins import behavior
 
 
@@ -56,25 +57,19 @@ class Grasp(JobBehaviour):
             35.0,
             gt=0,
             lt=90,
-            description="Where the cone and the sections give fewer than 'candidates' "
-            "grasps, also those within this, ranked after: normals from a splat are a few "
-            "degrees off, and a shoe's curved heel gave one grasp at 25 degrees, twelve at "
-            "35 (half of them held in the simulator, bench/grasp_hold.py).",
+            description="Where the cone and the sections give fewer than 'candidates', "
+            "also grasps within this, ranked after: a splat's normals are a few degrees off.",
         )
-
         sections: bool = Field(
             True,
             description="Where the cone gives fewer than 'candidates': top-down grasps "
-            "across the object's narrow side, slice by slice (a shoe by its heel; all of "
-            "them held on a trained shoe at its true place), ranked before the wider cone.",
+            "across the object's narrow side, slice by slice, ranked before the wider cone.",
         )
         rank_by: Literal["pad_alignment", "score"] = Field(
             "pad_alignment",
-            description="Order of the candidates: 'pad_alignment', every sampler's grasps "
-            "by how squarely both pads would meet the object with its pose 1 cm / 4 deg off "
-            "(pad_contact.py; the first close held a trained shoe 98% of the time in the "
-            "simulator, ranked by 'score' 50%); 'score', the samplers' own scores, sections "
-            "and the wider cone only filling in.",
+            description="Order: 'pad_alignment', every sampler's grasps by how squarely both "
+            "pads meet the object with its pose 1 cm / 4 deg off; 'score', the samplers' own, "
+            "sections and the wider cone only filling in.",
         )
         look: bool = Field(
             True,
@@ -86,57 +81,49 @@ class Grasp(JobBehaviour):
             0.42,
             gt=0.15,
             le=0.8,
-            description="Camera to object for the look, m (stereo "
-            "from the 6 cm wrist pair is biased closer than about 35 cm).",
+            description="Camera to object for the look, m (the 6 cm wrist pair's stereo is "
+            "biased closer than about 35 cm).",
         )
         max_correction: float = Field(
             0.05,
             gt=0,
-            description="A wrist look that finds the object where the grasp it was planned "
-            "for moves farther than this (m) ends the grasp: a retry plans on the new pose.",
+            description="A look that moves the planned grasp farther than this (m) ends the "
+            "grasp: a retry plans on the new pose.",
         )
         max_turn_deg: float = Field(
             20.0,
             gt=0,
-            description="The same for a look by which the grasp turns more than this (the "
+            description="The same for a look that turns the grasp more than this (the "
             "fingers turned half round about the approach count as the same grasp).",
         )
         max_empty_closes: int = Field(
             4,
             ge=1,
-            description="Closes on air after which the candidates left (planned on the "
-            "same pose) are not tried: the pose is off, and a grasp that then happens to "
-            "hold is held where the robot does not believe (a shoe held on the 5th "
-            "candidate was placed 4.4 cm off). The pick's retry searches. Not fewer: a "
-            "shoe's tight grasps miss once or twice with the pose right (held on the 3rd, "
-            "0.3-1.4 cm from the belief; at 2, resets ran out of retries).",
+            description="Closes on air after which the candidates left on the same pose are "
+            "not tried (the pose is off; a later hold would be where the robot does not "
+            "believe); the pick's retry searches.",
         )
         look_search_below: float = Field(
             0.8,
             ge=0,
             le=1,
-            description="An object not 'tracking', or at a confidence under this fraction "
-            "of its reference: the look searches the wrist view (its estimate competing) "
-            "instead of refining the estimate (a shoe 11 cm and 50 deg off: refined 9.7 cm "
-            "off and taken; searched, 1.1 cm); one refined and still under it is searched "
-            "too (a shoe 7 cm / 21 deg off refined to 155 deg off at 0.48 of 0.63; "
-            "searched, 1.1 cm / 5 deg).",
+            description="An object not 'tracking', or under this fraction of its reference "
+            "confidence, is searched for in the wrist view instead of refined; one refined "
+            "and still under it is searched too.",
         )
         relooks: int = Field(
             1,
             ge=0,
             le=3,
-            description="Where the look sees the object farther than 'max_correction' or "
-            "'max_turn_deg' from the plan, the grasps are planned there and the wrist camera "
-            "looks again from above the new place, this many times, before the grasp ends to "
-            "let a retry plan (which does the same at the cost of a pick attempt).",
+            description="Where the look sees the object beyond 'max_correction' or "
+            "'max_turn_deg', plan there and look again from above, this many times, before "
+            "the grasp ends for a retry to plan.",
         )
         replan_after_look: bool = Field(
             True,
-            description="Plan the grasps again on the pose the look saw (else the grasps "
-            "planned before it are moved with its correction): grasps planned on a shoe "
-            "tracked 9 degrees tilted, moved with the look that stood it up, held 38% of "
-            "the time, planned on it standing 100% (bench/grasp_hold.py).",
+            description="Plan the grasps again on the pose the look saw (else move the ones "
+            "planned before it with its correction): the samplers' choices depend on how "
+            "the estimate stands.",
         )
 
     sequence: GraspSequence | None = None
@@ -157,9 +144,7 @@ class Grasp(JobBehaviour):
             pts, normals = model_points(model, model.object(p.object), T_world_obj)
             return ObjectSurface(pts, normals, others_points(self.rt, p.object, pts.mean(0)))
 
-        settings = GraspSettings(
-            p.candidates, p.pre_grasp, p.cone_deg, p.wider_cone_deg, p.sections, p.rank_by
-        )
+        settings = settings_of(GraspSettings, p)
         planner = GraspPlanner(
             robot.kin, lambda: robot.state().q, surface, model.table_z, gripper.stroke, settings
         )
@@ -170,16 +155,7 @@ class Grasp(JobBehaviour):
             planned_on,
             plan,
             planner,
-            SequenceSettings(
-                p.pre_grasp,
-                p.lift,
-                p.look_distance,
-                p.max_correction,
-                p.max_turn_deg,
-                p.max_empty_closes,
-                p.relooks,
-                p.replan_after_look,
-            ),
+            settings_of(SequenceSettings, p),
             robot,
             gripper,
             robot.planner.scaled(p.speed_scale) if p.speed_scale else robot.planner,
@@ -208,29 +184,14 @@ class Grasp(JobBehaviour):
         return int(self.rt.clock.now() * 1000) % 2**31
 
     def _wrist_look(self, p: Any) -> WristLook | None:
-        """The pre-grasp look: a tracking search (or refinement) for the object in the
-        wrist camera's frame; None without tracking or without that camera."""
+        """The pre-grasp look, or None without tracking or without that camera."""
         svc = self.rt.services.get("tracking")
         cameras = arm_cameras(self.rt)
         if svc is None or not svc.started or p.look_camera not in cameras:
             return None
-        robot, name, camera = self.rt.service("robot"), p.object, cameras[p.look_camera]
-
-        def start(finished: Any) -> Job:
-            tr = svc.tracker.track(name)
-            first = tr.state != "tracking" or tr.confidence < p.look_search_below * tr.reference
-            look = WristFrameLook(
-                svc,
-                name,
-                lambda: arm_camera_frame(camera, robot),
-                p.look_camera,
-                p.look_search_below,
-                first,
-            )
-            look.on_result = lambda result: finished(result.get(name, False), look.searched)
-            return look
-
-        return WristLook(start, lambda: svc.tracker.track(name).T_world_obj.copy())
+        robot, camera = self.rt.service("robot"), cameras[p.look_camera]
+        frame = lambda: arm_camera_frame(camera, robot)  # noqa: E731
+        return wrist_look(svc, p.object, frame, p.look_camera, p.look_search_below)
 
     def _aimed_at(self) -> np.ndarray:
         """The pose the grasps were aimed at (as planned, moved by a look's correction)."""

@@ -1,5 +1,6 @@
-"""Tracking behaviours: ``track`` (start/stop the service), ``tracking_ok``, ``relocalize``
-(the wrist camera's looks are :mod:`pogs_bt.behaviors.looks`).
+"""``track``: start (or stop) the tracking service (``tracking_ok`` and ``relocalize``
+are :mod:`pogs_bt.behaviors.tracking_checks`; the wrist camera's looks
+:mod:`pogs_bt.behaviors.looks`).
 
 The service (:mod:`pogs_bt.perception.tracking.service`) runs beside the tree and
 publishes ``/tracking/<object>`` = {pose, xyz, yaw, t, confidence, state}; these
@@ -8,7 +9,6 @@ behaviours start it, ask it questions and ask it to search.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -16,11 +16,12 @@ from py_trees.common import Status
 from pydantic import Field, model_validator
 
 from pogs_bt import blackboard
-from pogs_bt.behaviors.base import Condition, NodeParams, PogsBehaviour
+from pogs_bt.behaviors.base import NodeParams, PogsBehaviour
 from pogs_bt.behaviors.cameras import report_camera
 from pogs_bt.behaviors.tracker_settings import TrackerSettings, tracker_config
 from pogs_bt.belief import BeliefUse
 from pogs_bt.blackboard import declare_key
+from pogs_bt.perception.tracking.warm_start import HeldWarmStart
 from pogs_bt.plugins import behavior
 
 declare_key(
@@ -34,25 +35,6 @@ declare_key(
 
 def service_of(behaviour: PogsBehaviour) -> Any:
     return behaviour.rt.services.get("tracking")
-
-
-def grip_offset(
-    T_world_obj: np.ndarray, T_world_tcp: np.ndarray, T_tcp_obj: np.ndarray
-) -> tuple[float, float]:
-    """How far the fingers at ``T_world_tcp`` are from holding the object at
-    ``T_world_obj`` as the grasp holds it (``T_tcp_obj``): the TCP's distance (m) from
-    where the grasp has it in the object, and the grip axis' tilt (deg) there.
-
-    A tool turns in the fingers about the grip axis (TCP y) through the TCP, which
-    changes neither; it may slide and tilt a little. Much more is the estimate, not the
-    tool."""
-    T_obj_tcp_now = np.linalg.inv(T_world_obj) @ T_world_tcp
-    T_obj_tcp_grasp = np.linalg.inv(T_tcp_obj)
-    slip = float(np.linalg.norm(T_obj_tcp_now[:3, 3] - T_obj_tcp_grasp[:3, 3]))
-    a, b = T_obj_tcp_now[:3, 1], T_obj_tcp_grasp[:3, 1]
-    # atan2, not acos: exact near zero, where acos turns rounding into a visible angle;
-    # the fingers close on either side, so the axis may read either way round
-    return slip, math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), abs(float(a @ b))))
 
 
 @behavior
@@ -129,9 +111,7 @@ class Track(PogsBehaviour):
             return
         from pogs_bt.perception.tracking.service import ServiceSettings, make_service
 
-        self._tcp_then: tuple[str, np.ndarray] | None = None  # (held name, TCP at last hint)
-        self._in_grip = True  # the held object's last carried estimate was in the grip
-        self.regrips = 0  # warm starts put back to the grasp's grip (see grip_offset)
+        self._warm = HeldWarmStart()  # the held object's warm start, frame to frame
         old = service_of(self)
         if old is not None:
             old.stop()
@@ -203,57 +183,32 @@ class Track(PogsBehaviour):
         return Status.SUCCESS
 
     def held_hint(self) -> dict[str, np.ndarray]:
-        """Warm starts: the held object moves with the arm; a just-placed object is where
-        it was put down (one frame, then tracking carries on).
-
-        The held object's last tracked pose is carried by the arm's motion since that
-        frame (``T_tcp_now @ inv(T_tcp_then) @ T_tracked``), not reset to the grip
-        recorded at the grasp: a tool turned in the hand stays turned in the warm start,
-        so the tracker follows a 30-degree turn over frames instead of restarting from
-        the old grip every frame. Lost, not yet tracked, or carried out of the grip
-        (:func:`grip_offset` past ``grip_slip`` or ``grip_tilt_deg``): the recorded
-        grip: the fingers cannot let a tool go that far, and an estimate left to drift
-        off a held tool does not come back (bench/RESULTS.md, 2026-12-17). The held
-        object's hint carries the grip axis (TCP y, the line between the finger pads,
-        through the TCP): the one axis a tool can turn about in the fingers, which the
-        tracker searches when the fit degrades."""
-        from pogs_bt.perception.tracking.tracker import Hint
-
+        """Warm starts for the next frame: an object just put down is where it was put
+        (one frame); the held object is carried by the arm
+        (:class:`~pogs_bt.perception.tracking.warm_start.HeldWarmStart`)."""
         out: dict[str, Any] = dict(self.rt.belief.hints)
         self.rt.belief.hints.clear()
         held = self.rt.belief.held
         if not held:
-            self._tcp_then = None
+            self._warm.forget()
             return out
-        robot = self.rt.service("robot")
+        robot, svc, p = self.rt.service("robot"), service_of(self), self.params()
+        try:
+            track = svc.tracker.track(held.name) if svc is not None else None
+        except KeyError:
+            track = None
         T_tcp = robot.kin.fk(robot.state().q)
-        hint = T_tcp @ held.T_tcp_obj
-        svc = service_of(self)
-        then = self._tcp_then
-        if svc is not None and then is not None and then[0] == held.name:
-            try:
-                tr = svc.tracker.track(held.name)
-                if tr.state != "lost":
-                    carried = T_tcp @ np.linalg.inv(then[1]) @ tr.T_world_obj
-                    p = self.params()
-                    slip, tilt = grip_offset(carried, T_tcp, held.T_tcp_obj)
-                    if slip <= p.grip_slip and tilt <= p.grip_tilt_deg:
-                        hint = carried
-                    else:
-                        self.regrips += 1
-                        if self._in_grip:  # news only when it leaves the grip
-                            self.emit(
-                                "held_estimate_regripped",
-                                object=held.name,
-                                slip_m=round(slip, 4),
-                                tilt_deg=round(tilt, 1),
-                            )
-                    self._in_grip = hint is carried
-            except KeyError:
-                pass
-        self._tcp_then = (held.name, T_tcp)
-        out[held.name] = Hint(hint, pivot=T_tcp[:3, 3].copy(), axis=T_tcp[:3, 1].copy())
+        out[held.name], left = self._warm.hint(
+            held.name, held.T_tcp_obj, T_tcp, track, p.grip_slip, p.grip_tilt_deg
+        )
+        if left is not None:  # news only when the estimate leaves the grip
+            self.emit("held_estimate_regripped", object=held.name, **left)
         return out
+
+    @property
+    def regrips(self) -> int:
+        """Warm starts put back to the grasp's grip (the carried estimate left it)."""
+        return self._warm.regrips
 
     def _robot_pixels(self, frame: Any) -> np.ndarray:
         """The robot's pixels in ``frame``, from the joint angles at the frame's time."""
@@ -312,95 +267,3 @@ class Track(PogsBehaviour):
                     fh.write(json.dumps(h.__dict__) + "\n")
             metrics["plot"] = str(tracking_plot(history, self.rt.run_dir / "tracking.png"))
         self.rt.metrics["tracking"] = metrics
-
-
-@behavior
-class TrackingOk(Condition):
-    type_name = "tracking_ok"
-    summary = (
-        "Holds while the object is tracked with at least the given confidence, from a "
-        "camera without a fault."
-    )
-
-    class Params(NodeParams):
-        object: str = Field(description="Object name, e.g. '{target.name}'.")
-        min_confidence: float = Field(0.5, ge=0, le=1, description="Lowest confidence that holds.")
-        allow_uncertain: bool = Field(
-            False, description="Also hold while 'uncertain' (briefly unseen)."
-        )
-
-    def update(self) -> Status:
-        p = self.params()
-        svc = service_of(self)
-        if svc is None:
-            self.feedback_message = "tracking is not running"
-            return Status.FAILURE
-        try:
-            tr = svc.tracker.track(p.object)
-        except KeyError as exc:
-            self.feedback_message = str(exc)
-            return Status.FAILURE
-        if svc.refute_pending(p.object):
-            self.feedback_message = f"{p.object}: not where tracked (a grasp found nothing)"
-            return Status.FAILURE
-        if svc.camera_fault:
-            self.feedback_message = f"{p.object}: not followed now, {svc.camera_fault}"
-            return Status.FAILURE
-        ok_states = {"tracking", "uncertain"} if p.allow_uncertain else {"tracking"}
-        ok = tr.state in ok_states and (
-            tr.confidence >= p.min_confidence or tr.state == "uncertain"
-        )
-        self.feedback_message = f"{p.object}: {tr.state} ({tr.confidence:.2f})"
-        return Status.SUCCESS if ok else Status.FAILURE
-
-
-@behavior
-class Relocalize(PogsBehaviour):
-    type_name = "relocalize"
-    summary = "Ask the tracker to search for objects (default: the lost ones); wait for it."
-
-    class Params(NodeParams):
-        objects: list[str] | None = Field(None, description="Objects to search (default: lost).")
-        attempts: int = Field(3, ge=1, le=20, description="Searches before giving up.")
-
-    def initialise(self) -> None:
-        self._asked = 0
-        self._seen = 0
-        self._names: list[str] | None = None
-
-    def update(self) -> Status:
-        p = self.params()
-        svc = service_of(self)
-        if svc is None or not svc.started:
-            self.feedback_message = "tracking is not running"
-            return Status.FAILURE
-        if self._names is None:
-            # only searches from now on count (an old result may be from before a grasp
-            # found the object missing)
-            self._seen = len(svc.reloc_results)
-            self._names = p.objects or [t.name for t in svc.tracker.tracks if t.state == "lost"]
-            if not self._names:
-                self.feedback_message = "nothing is lost"
-                return Status.SUCCESS
-        if len(svc.reloc_results) > self._seen:
-            new = svc.reloc_results[self._seen :]
-            self._seen = len(svc.reloc_results)
-            found = {n for r in new for n, ok in r.items() if n != "t" and ok}
-            self._names = [n for n in self._names if n not in found]
-            if not self._names:
-                self.emit("relocalized", attempts=self._asked)
-                self.feedback_message = f"found after {self._asked} search(es)"
-                return Status.SUCCESS
-        if (
-            self._asked >= p.attempts
-            and len(svc.reloc_results) >= self._seen
-            and (not svc.search_pending and (svc.job is None or svc.job.state.done))
-        ):
-            self.feedback_message = f"not found after {p.attempts} searches: {self._names}"
-            self.emit("relocalize_failed", objects=self._names)
-            return Status.FAILURE
-        if not svc.search_pending and self._asked < p.attempts:
-            svc.request_relocalize(self._names)
-            self._asked += 1
-        self.feedback_message = f"searching for {', '.join(self._names)} ({self._asked})"
-        return Status.RUNNING

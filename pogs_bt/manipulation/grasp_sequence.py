@@ -13,6 +13,7 @@ sequence learns on the way; the ``grasp`` behaviour reads it to record and refut
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -97,6 +98,12 @@ class GraspHooks:
     refute: Callable[[str], None]
     emit: Callable[..., Any]
     seed: Callable[[], int]
+
+
+def settings_of(kind: type[Any], params: Any) -> Any:
+    """A settings dataclass filled from the attributes of the same names on ``params``
+    (a behaviour's parameters)."""
+    return kind(**{f.name: getattr(params, f.name) for f in dataclasses.fields(kind)})
 
 
 @dataclass

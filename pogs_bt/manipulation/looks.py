@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from pogs_bt.jobs import Job, JobFailed, JobState, SteppedJob
+from pogs_bt.manipulation.grasp_sequence import WristLook
 from pogs_bt.motion.safety import SafetyViolation
 from pogs_bt.motion.trajectory import PlanningError
 
@@ -127,6 +128,24 @@ class WristFrameLook(SteppedJob):
         if self.sub is not None and not self.sub.state.done:
             self.sub.cancel()
         super().cancel()
+
+
+def wrist_look(
+    svc: Any, name: str, frame: Callable[[], Any], camera: str, search_below: float
+) -> WristLook:
+    """The grasp's look at ``name`` in the wrist camera's ``frame`` (a
+    :class:`~pogs_bt.manipulation.grasp_sequence.WristLook`): a search where the object is
+    not ``tracking`` or under ``search_below`` of its reference confidence, else a
+    refinement (searched too where it stays under)."""
+
+    def start(finished: Callable[[bool, bool], None]) -> Job:
+        tr = svc.tracker.track(name)
+        first = tr.state != "tracking" or tr.confidence < search_below * tr.reference
+        look = WristFrameLook(svc, name, frame, camera, search_below, first)
+        look.on_result = lambda result: finished(result.get(name, False), look.searched)
+        return look
+
+    return WristLook(start, lambda: svc.tracker.track(name).T_world_obj.copy())
 
 
 def arm_move_step(job: Any, q: Callable[[], np.ndarray], what: str, now: float) -> bool:
