@@ -1,10 +1,14 @@
 """The tracker's settings (:class:`~pogs_bt.perception.tracking.tracker.Tracker`).
 
-One field per setting, each with one line of meaning and unit (``metadata["doc"]``,
-read by :func:`setting_docs` and by the ``track`` behaviour, whose ``settings:`` takes
-any of them from a mission). The measurements behind the defaults are in
-bench/RESULTS.md. A plain dataclass: tracking imports no pydantic, so it runs on a bare
-GPU machine; missions validate these through the behaviour.
+One group of settings per owner (the fit, its loss, object states, the search, turn
+searches, rest and support, close looks, appearance), each field with one line of
+meaning and unit (``metadata["doc"]``, read by :func:`setting_docs` and by the ``track``
+behaviour, whose ``settings:`` takes any of them from a mission). :class:`TrackerConfig`
+is all of them, flat, as the tracker reads them; a part that reads only its own group
+takes that group (:class:`RestSettings` for the object relations). The measurements
+behind the defaults are in bench/RESULTS.md. Plain dataclasses: tracking imports no
+pydantic, so it runs on a bare GPU machine; missions validate these through the
+behaviour.
 """
 
 from __future__ import annotations
@@ -21,12 +25,12 @@ def setting(default: Any, doc: str, ge: float = 0.0, le: float | None = None) ->
 
 
 @dataclass
-class TrackerConfig:
-    """Every setting of the tracker, by what it tunes: the frame's fit, its loss, the
-    object states, the search for lost objects, the turn searches, resting and support,
-    the wrist camera's close looks, appearance as evidence."""
+class FitSettings:
+    """The frame's pose fit: the optimiser, the warm start, catching up with a
+    moving object, holding a still one
+    (:class:`~pogs_bt.perception.tracking.tracker.Tracker`,
+    :class:`~pogs_bt.perception.tracking.pose_fit.PoseFitter`)."""
 
-    # --- the frame's pose fit ---
     iterations: int = setting(8, "Optimiser (Adam) steps per frame.", ge=1, le=100)
     lr_rot: float = setting(0.02, "Rotation step at a frame's first iteration, rad.", ge=0, le=1)
     lr_trans: float = setting(
@@ -56,7 +60,14 @@ class TrackerConfig:
     )
     hold_margin: float = setting(0.0, "How much worse (confidence) before a pose is held.")
     seed: int = setting(0, "Seed of the tracker's random choices (search samples).")
-    # --- the loss and the renderer ---
+
+
+@dataclass
+class LossSettings:
+    """The fit's loss and the renderer behind it
+    (:mod:`~pogs_bt.perception.tracking.pose_fit`,
+    :mod:`~pogs_bt.perception.tracking.render_loss`)."""
+
     feature_weight: float = setting(1.0, "Weight of the feature (DINO) term in the loss.")
     depth_weight: float = setting(0.3, "Weight of the stereo-depth term in the loss.")
     depth_scale: float = setting(
@@ -77,7 +88,12 @@ class TrackerConfig:
     fused_loss: bool = setting(
         True, "On CUDA, the loss and its gradient as two Triton kernels where Triton imports."
     )
-    # --- object states ---
+
+
+@dataclass
+class StateSettings:
+    """When an object is tracking, uncertain or lost (the tracker's object states)."""
+
     depth_tolerance: float = setting(0.02, "A pixel's depth agrees within this, m.")
     confident: float = setting(0.4, "Confidence at or above this: tracking.")
     lost_below: float = setting(0.3, "Confidence below this for lost_after frames: lost.")
@@ -91,7 +107,14 @@ class TrackerConfig:
     reference_floor: float = setting(
         0.5, "Thresholds scale down with a lower reference, to this fraction at most."
     )
-    # --- the search for lost objects ---
+
+
+@dataclass
+class SearchSettings:
+    """The search for lost objects and what a touch refuted
+    (:class:`~pogs_bt.perception.tracking.search.ObjectSearch`,
+    :class:`~pogs_bt.perception.tracking.refutations.Refutations`)."""
+
     relocalize_yaws: int = setting(12, "Yaws tried at each candidate place.", ge=1, le=72)
     relocalize_candidates: int = setting(
         6, "Candidate places (clusters of free points).", ge=1, le=50
@@ -134,7 +157,13 @@ class TrackerConfig:
     )
     refuted_for_s: float = setting(60.0, "... for this long, s of tracker time ...")
     refuted_yaw_deg: float = setting(8.0, "... nor a pose within this yaw of it, deg.")
-    # --- turns in the fingers and on the table ---
+
+
+@dataclass
+class TurnSettings:
+    """The tracker's searches over turns: about the grip axis for a held object,
+    about world up for one on the table."""
+
     turn_search_below: float = setting(
         0.85, "A held object under this fraction of its reference: turns are searched."
     )
@@ -156,7 +185,13 @@ class TrackerConfig:
     upright_deg: float = setting(
         15.0, "... for an object standing within this of its scanned tilt, deg."
     )
-    # --- resting and support ---
+
+
+@dataclass
+class RestSettings:
+    """Objects at rest and on each other (the tracker,
+    :class:`~pogs_bt.perception.tracking.relations.ObjectRelations`)."""
+
     keep_upright: bool = setting(
         True, "An object at rest, tilted under upright_snap_deg, stands as scanned."
     )
@@ -171,7 +206,13 @@ class TrackerConfig:
     rest_radius: float = setting(
         0.05, "An object put on another rests there until either moves this far, m."
     )
-    # --- the wrist camera's close looks (refine) ---
+
+
+@dataclass
+class CloseLookSettings:
+    """The wrist camera's close looks
+    (:class:`~pogs_bt.perception.tracking.close_look.CloseLook`)."""
+
     refine_half_turn: bool = setting(True, "A close look also tries each object half turned.")
     refine_standing: bool = setting(
         True, "A close look refines a standing object levelled, turned about up alone."
@@ -194,13 +235,34 @@ class TrackerConfig:
     half_turn_shift: bool = setting(
         True, "The half-turned candidate starts at the cheap score's best shift."
     )
-    # --- appearance as evidence ---
+
+
+@dataclass
+class EvidenceSettings:
+    """Appearance as evidence against a pose (the tracker)."""
+
     feature_evidence_min: float = setting(
         0.3, "Objects whose features explained their pixels this well at the start ..."
     )
     features_of_reference: float = setting(
         0.25, "... are not at a pose whose features explain them under this fraction."
     )
+
+
+@dataclass
+class TrackerConfig(
+    EvidenceSettings,
+    CloseLookSettings,
+    RestSettings,
+    TurnSettings,
+    SearchSettings,
+    StateSettings,
+    LossSettings,
+    FitSettings,
+):
+    """Every setting of the tracker, one group per owner (the bases, listed last to
+    first so the fields keep the order above): a mission sets any of them by name under
+    ``track: {settings: {...}}``."""
 
 
 def setting_docs() -> dict[str, str]:

@@ -17,14 +17,14 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from pogs_bt.perception.tracking.config import TrackerConfig
+from pogs_bt.perception.tracking.config import RestSettings
 from pogs_bt.perception.tracking.object_shapes import ObjectShapes
 
 
 class ObjectRelations:
     """Geometric relations between objects, and what the robot put on what."""
 
-    def __init__(self, shapes: ObjectShapes, config: TrackerConfig, table_z: float):
+    def __init__(self, shapes: ObjectShapes, config: RestSettings, table_z: float):
         self.shapes = shapes
         self.cfg = config
         self.table_z = table_z
