@@ -35,6 +35,7 @@ from pogs_bt.clock import SimClock
 from pogs_bt.geometry import exp_so3, rot_z, turn_about
 from pogs_bt.manipulation.grasping import grasp_candidates
 from pogs_bt.motion.config import RobotSettings
+from pogs_bt.motion.gripper import ROBOTIQ_STROKES
 from pogs_bt.perception.scene_model import SceneModel
 from pogs_bt.sim import physics
 from pogs_bt.sim.truth import sim_truth_fn
@@ -147,7 +148,7 @@ def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where:
                     nrm,
                     obstacles,
                     model.table_z,
-                    0.085,
+                    ROBOTIQ_STROKES["2f85"],
                     settings.candidates,
                     settings.cone_deg,
                     settings.wider_cone_deg,
@@ -159,7 +160,7 @@ def hold_rates(world: SimWorld, model: SceneModel, a: argparse.Namespace, where:
                 D = T_est @ np.linalg.inv(T_plan)  # the look's correction: stood up
                 for g in grasps:
                     c = physics.grasp_contact(
-                        movable, D @ g.T_world_tcp, 0.085, world.settings.friction
+                        movable, D @ g.T_world_tcp, ROBOTIQ_STROKES["2f85"], world.settings.friction
                     )
                     held.append(c is not None and c.obj is target)
                     by_source[g.source].append(held[-1])
