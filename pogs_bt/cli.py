@@ -258,6 +258,34 @@ def cmd_sim_scenes(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_camera_check(args: argparse.Namespace) -> int:
+    from pogs_bt.devices.cameras.check import check_camera, format_report
+    from pogs_bt.mission import load
+    from pogs_bt.paths import PathPolicy
+
+    mission = load(Path(args.mission), trust_paths=args.trust_paths)
+    world = mission.section("world")
+    cameras = getattr(world.settings, "cameras", None)
+    if not cameras:
+        raise PogsError(
+            f"{args.mission}: world.backend {world.backend} configures no cameras "
+            "(world: {backend: real, cameras: {...}})"
+        )
+    names = args.camera or list(cameras)
+    unknown = [n for n in names if n not in cameras]
+    if unknown:
+        raise PogsError(f"no camera {', '.join(unknown)}; cameras: {', '.join(cameras)}")
+    paths = PathPolicy(mission.file, trusted=args.trust_paths)
+    out = Path(args.output)
+    reports = [check_camera(n, cameras[n], paths, args.seconds, out) for n in names]
+    for report in reports:
+        print(format_report(report))
+    (out / "camera_check.json").write_text(
+        json.dumps(reports, indent=1, default=str) + "\n", encoding="utf-8"
+    )
+    return 0 if all("fault" not in r and r["frames"] > 0 for r in reports) else 3
+
+
 # --- parser ----------------------------------------------------------------------------
 
 
@@ -419,6 +447,31 @@ def _parser() -> argparse.ArgumentParser:
     )
     p = sim_sub.add_parser("scenes", help="list the built-in scenes and assets")
     p.set_defaults(fn=cmd_sim_scenes)
+
+    camera = sub.add_parser(
+        "camera",
+        help="the real cell's cameras: check them",
+        description="Open the cameras a mission's real world configures.",
+    )
+    camera_sub = camera.add_subparsers(
+        dest="camera_command", metavar="CAMERA_COMMAND", required=True
+    )
+    p = camera_sub.add_parser(
+        "check",
+        help="resolution, fps, dropped frames, valid depth and a picture per camera",
+        description="Open the cameras of MISSION's world (world: {backend: real, cameras: "
+        "...}), read them for a few seconds, print resolution, measured fps, dropped "
+        "frames and the fraction of valid stereo depth, and write camera_check_<name>.png "
+        "(left, right, depth) and camera_check.json. Exit 3 when a camera gives nothing.",
+    )
+    p.set_defaults(fn=cmd_camera_check)
+    p.add_argument("mission", help="a mission whose world configures the cameras")
+    p.add_argument("--camera", action="append", help="only this camera (repeatable)")
+    p.add_argument("--seconds", type=float, default=3.0, help="how long to read (default 3)")
+    p.add_argument("-o", "--output", default=".", help="folder for the pictures (default .)")
+    p.add_argument(
+        "--trust-paths", action="store_true", help="read files outside the mission's folders"
+    )
 
     from pogs_bt.perception.splat.cli import register as register_splat
 

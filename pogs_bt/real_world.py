@@ -10,25 +10,44 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from pogs_bt.clock import Clock
+from pogs_bt.devices.cameras.config import CameraConfig, open_camera
 from pogs_bt.errors import PogsError
 from pogs_bt.motion.config import RobotSettings
 from pogs_bt.motion.gripper import RobotiqGripper
 from pogs_bt.motion.site import DEFAULT_SITE_FILE, SITE_ENV, load_site, site_file, tighten
 from pogs_bt.motion.ur_rtde_driver import URRobot
+from pogs_bt.paths import PathPolicy
 from pogs_bt.world import WorldBackend, register_backend
 
 log = logging.getLogger("pogs_bt.real")
 
 
 class RealSettings(BaseModel):
+    """A real cell: the arm and gripper come from the ``robot`` section; the stereo
+    cameras are configured here (:mod:`pogs_bt.devices.cameras.config`)."""
+
     model_config = ConfigDict(extra="forbid")
+
+    cameras: dict[str, CameraConfig] = Field(
+        default_factory=dict,
+        description="Stereo cameras by name (static, wrist ...): driver, source, "
+        "calibration file, pose.",
+    )
 
 
 class RealWorld:
-    def __init__(self, robot_settings: RobotSettings, clock: Clock) -> None:
+    """Services: ``robot``, ``gripper`` and, where configured, ``cameras``."""
+
+    def __init__(
+        self,
+        robot_settings: RobotSettings,
+        clock: Clock,
+        cameras: dict[str, CameraConfig] | None = None,
+        paths: PathPolicy | None = None,
+    ) -> None:
         if robot_settings.driver != "ur_rtde":
             raise PogsError("world.backend real needs robot.driver: ur_rtde")
         if clock.simulated:
@@ -70,14 +89,36 @@ class RealWorld:
             motion_timeout_s=g.motion_timeout_s,
         )
         self.gripper.activate()
+        if cameras:  # no 'cameras' service without any: a mission that needs one says so
+            self.cameras = self._open_cameras(cameras, paths or PathPolicy())
+
+    def _open_cameras(self, configs: dict[str, CameraConfig], paths: PathPolicy) -> dict:
+        """Every configured camera, opened (a carried one moves with the TCP); one that
+        fails to open closes those opened before it."""
+        robot = self.robot
+        opened: dict = {}
+        try:
+            for name, config in configs.items():
+                opened[name] = open_camera(
+                    name, config, self.clock, paths, lambda: robot.kin.fk(robot.state().q)
+                )
+        except BaseException:
+            for camera in opened.values():
+                camera.close()
+            raise
+        return opened
 
     def close(self) -> None:
+        for camera in getattr(self, "cameras", {}).values():
+            camera.close()
         self.robot.close()
         self.gripper.close_connection()
 
 
 def _make(settings: RealSettings, mission: Any, clock: Clock) -> RealWorld:
-    return RealWorld(mission.section("robot") or RobotSettings(driver="ur_rtde"), clock)
+    paths = PathPolicy(mission.file, trusted=getattr(mission, "trust_paths", False))
+    robot = mission.section("robot") or RobotSettings(driver="ur_rtde")
+    return RealWorld(robot, clock, settings.cameras, paths)
 
 
 register_backend(

@@ -1,0 +1,138 @@
+"""The ``cameras:`` of a real world: which driver, where its images come from, its
+calibration file and where it sits, validated with the mission (file:line:col).
+
+.. code-block:: yaml
+
+    world:
+      backend: real
+      cameras:
+        static: {driver: uvc_stereo, source: 0, calibration: calib/SN1234.conf,
+                 resolution: HD, T_world_camera: [[...], [...], [...], [0, 0, 0, 1]]}
+        wrist:  {driver: uvc_stereo, source: 1, calibration: calib/SN5678.conf,
+                 resolution: VGA, mount: [[...], [...], [...], [0, 0, 0, 1]]}
+
+A static camera gives ``T_world_camera`` (the robot base is the world frame); a camera
+the arm carries gives ``mount``, ``T_tcp_camera``. Both are the physical left camera's
+pose (OpenCV optical frame). Relative file paths are read from the mission's folder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from pogs_bt.clock import Clock
+from pogs_bt.paths import PathPolicy
+
+Pose = list[list[float]]
+
+
+def rigid_problem(T: Any) -> str:
+    """Why ``T`` is not a rigid transform (a 4x4 with a rotation and 0 0 0 1 below), or ''."""
+    M = np.asarray(T, float)
+    if M.shape != (4, 4):
+        return f"a pose is 4 x 4, not {' x '.join(str(n) for n in M.shape)}"
+    if not np.isfinite(M).all():
+        return "a pose's numbers must be finite"
+    if not np.allclose(M[3], [0, 0, 0, 1], atol=1e-9):
+        return "a pose's last row is 0 0 0 1"
+    R = M[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+        return "a pose's upper 3 x 3 must be a rotation (orthonormal, determinant 1)"
+    if np.linalg.norm(M[:3, 3]) > 5.0:
+        return "a camera more than 5 m from the robot's base or its TCP is not on this cell"
+    return ""
+
+
+class CameraConfig(BaseModel):
+    """One stereo camera of a real world."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    driver: Literal["uvc_stereo"] = Field(
+        "uvc_stereo",
+        description="uvc_stereo: a side-by-side stereo camera through OpenCV (a ZED "
+        "without its SDK), or a video file of one.",
+    )
+    source: int | str = Field(
+        description="A device index (0, 1 ...) or a side-by-side stereo video file."
+    )
+    calibration: str = Field(
+        description="The pair's calibration: a ZED factory file (SN<serial>.conf) or an "
+        "OpenCV stereo calibration YAML."
+    )
+    resolution: Literal["2K", "FHD", "HD", "VGA"] = Field(
+        "HD", description="Per-eye resolution, the ZED's names (a .conf holds each)."
+    )
+    fps: float = Field(30.0, gt=0, le=120, description="Frames per second asked of the device.")
+    timeout_s: float = Field(
+        1.0, gt=0, le=10, description="No new frame for this long is a camera fault, s."
+    )
+    T_world_camera: Pose | None = Field(
+        None, description="A static camera's pose in the world (the robot base frame)."
+    )
+    mount: Pose | None = Field(
+        None, description="A carried camera's pose in the TCP frame (T_tcp_camera)."
+    )
+
+    @field_validator("source")
+    @classmethod
+    def _source(cls, value: int | str) -> int | str:
+        if isinstance(value, int) and not 0 <= value < 64:
+            raise ValueError("a device index is 0 to 63")
+        if isinstance(value, str) and not value:
+            raise ValueError("give a device index or a video file")
+        return value
+
+    @model_validator(mode="after")
+    def _one_pose(self) -> CameraConfig:
+        if (self.T_world_camera is None) == (self.mount is None):
+            raise ValueError("give either T_world_camera (a static camera) or mount (carried)")
+        problem = rigid_problem(self.T_world_camera if self.mount is None else self.mount)
+        if problem:
+            raise ValueError(problem)
+        return self
+
+
+def _resolve(text: str, paths: PathPolicy, what: str) -> Path:
+    path = Path(text)
+    if not path.is_absolute() and paths.mission_file is not None:
+        path = Path(paths.mission_file).resolve().parent / path
+    return paths.readable(path, what)
+
+
+def open_camera(
+    name: str,
+    config: CameraConfig,
+    clock: Clock,
+    paths: PathPolicy,
+    T_world_tcp: Callable[[], np.ndarray] | None = None,
+    realtime: bool = True,
+) -> Any:
+    """The camera ``name`` as configured; a carried one moves with ``T_world_tcp()``."""
+    from pogs_bt.devices.cameras.calibration import load_calibration
+    from pogs_bt.devices.cameras.uvc_stereo import UvcStereoCamera
+
+    calibration = load_calibration(
+        _resolve(config.calibration, paths, f"camera {name}: calibration"), config.resolution
+    )
+    source: int | Path = (
+        config.source
+        if isinstance(config.source, int)
+        else _resolve(config.source, paths, f"camera {name}: video")
+    )
+    if config.mount is not None:
+        if T_world_tcp is None:
+            raise ValueError(f"camera {name} is carried (mount): it needs the arm's TCP pose")
+        mount = np.asarray(config.mount, float)
+        pose = lambda: T_world_tcp() @ mount  # noqa: E731
+    else:
+        fixed = np.asarray(config.T_world_camera, float)
+        pose = lambda: fixed  # noqa: E731
+    return UvcStereoCamera(
+        name, source, calibration, clock, pose, config.fps, config.timeout_s, realtime
+    )
