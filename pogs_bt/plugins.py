@@ -42,6 +42,7 @@ class NodeType:
     reads: tuple[str, ...] = ()
     writes: tuple[str, ...] = ()
     belief: BeliefUse = field(default_factory=BeliefUse)  # the Belief fields it reads, writes
+    services: tuple[str, ...] = ()  # the world's services it needs (robot, cameras ...)
     origin: str = "builtin"
     aliases: tuple[str, ...] = ()
 
@@ -81,6 +82,7 @@ class Registry:
             reads=tuple(getattr(cls, "reads", ())),
             writes=tuple(getattr(cls, "writes", ())),
             belief=_belief_use(cls),
+            services=tuple(getattr(cls, "services", ())),
             origin=origin or cls.__module__,
             aliases=tuple(getattr(cls, "aliases", ())),
         )
@@ -194,6 +196,7 @@ def describe(node_type: NodeType) -> dict[str, Any]:
             "writes": list(node_type.belief.writes),
             "needs": list(node_type.belief.needs),
         },
+        "services": list(node_type.services),
     }
 
 

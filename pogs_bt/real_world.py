@@ -129,5 +129,8 @@ register_backend(
         "A real UR arm (ur-rtde).",
         simulated=False,
         clocks=("auto", "wall"),
+        provides=lambda settings: frozenset(
+            {"robot", "gripper", "robot_settings", *(["cameras"] if settings.cameras else [])}
+        ),
     )
 )

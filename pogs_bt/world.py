@@ -27,6 +27,9 @@ class WorldBackend:
     description: str
     simulated: bool = True
     clocks: tuple[str, ...] = ("auto", "sim", "wall")  # the world.clock values it runs on
+    # the services (robot, gripper, cameras ...) a world with these settings offers, for
+    # the loader's check of what the tree's nodes need; None: not declared, not checked
+    provides: Callable[[Any], frozenset[str]] | None = None
 
 
 _BACKENDS: dict[str, WorldBackend] = {}
@@ -128,5 +131,6 @@ register_backend(
         settings=EmptySettings,
         factory=lambda settings, mission, clock: EmptyWorld(clock),
         description="Nothing but a clock.",
+        provides=lambda settings: frozenset(),
     )
 )

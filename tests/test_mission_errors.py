@@ -134,6 +134,14 @@ BAD_MISSIONS = [
         "a 'place' before it writes it",
     ),
     (
+        "service_the_world_lacks",
+        HEADER + "tree:\n  sequence:\n    children:\n      - wait: {duration: 1}\n"
+        "      - gripper: {action: open}\n",
+        "'gripper' needs the world's gripper; world.backend empty offers nothing here",
+        7,
+        "",
+    ),
+    (
         "malformed_ref",
         HEADER + "tree:\n  wait: {duration: '{two words}'}\n",
         "looks like a blackboard reference",

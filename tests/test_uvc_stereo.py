@@ -296,3 +296,29 @@ def test_the_cameras_page_example_is_a_valid_world():
     settings = RealSettings.model_validate({"cameras": example["world"]["cameras"]})
     assert settings.cameras["static"].T_world_camera is not None
     assert settings.cameras["wrist"].mount is not None
+
+
+def test_a_real_mission_that_tracks_without_cameras_fails_validation_at_the_node(tmp_path):
+    from pogs_bt.errors import MissionError
+    from pogs_bt.mission import load
+
+    path = tmp_path / "cell.yaml"
+    path.write_text(
+        "mission: cell\nrobot: {driver: ur_rtde, host: 127.0.0.1}\nworld: {backend: real}\n"
+        "tree:\n  sequence:\n    children:\n      - gripper: {action: open}\n"
+        "      - track: {camera: static}\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(MissionError) as info:
+        load(path)
+    (problem,) = info.value.problems
+    assert "'track' needs the world's cameras" in str(problem) and problem.loc.line == 8
+    assert "configure world.cameras" in problem.hint
+    _zed_conf(tmp_path / "SN1.conf", np.zeros(3))
+    text = path.read_text().replace(
+        "world: {backend: real}",
+        "world:\n  backend: real\n  cameras:\n    static: {source: 0, calibration: SN1.conf,"
+        f" T_world_camera: {POSE}}}",
+    )
+    path.write_text(text, encoding="utf-8")
+    assert load(path).name == "cell"  # with a camera configured it validates

@@ -37,6 +37,7 @@ def report_camera(b: PogsBehaviour, camera: str, fault: CameraFault | None) -> N
 @behavior
 class CameraOk(Condition):
     type_name = "camera_ok"
+    services = ("cameras",)
     summary = "Holds while the camera delivers fresh frames that are neither black nor saturated."
 
     class Params(NodeParams):

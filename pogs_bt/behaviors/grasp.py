@@ -40,6 +40,7 @@ from pogs_bt.plugins import behavior
 @behavior
 class Grasp(JobBehaviour):
     type_name = "grasp"
+    services = ("robot", "gripper")
     summary = "Grasp an object of the scene model: antipodal grasps on its Gaussians, best first."
 
     belief = BeliefUse(reads=("put_down",), writes=("held", "put_down"))

@@ -17,6 +17,7 @@ from pogs_bt.plugins import behavior
 @behavior
 class HumanPerturb(PogsBehaviour):
     type_name = "human_perturb"
+    services = ("human",)
     summary = (
         "Simulation: the scripted human moves objects (tier 1: yaw up to 90 deg; tier 2: "
         "any yaw); succeeds when the hand is done."
@@ -106,6 +107,7 @@ class WaitUntilStill(PogsBehaviour):
 @behavior
 class HumanTurnTool(PogsBehaviour):
     type_name = "human_turn_tool"
+    services = ("human",)
     summary = "Simulation: the human turns the held tool in the gripper by an angle (deg)."
 
     class Params(NodeParams):
@@ -140,6 +142,7 @@ class HumanTurnTool(PogsBehaviour):
 @behavior
 class HumanMoveTarget(PogsBehaviour):
     type_name = "human_move_target"
+    services = ("human",)
     summary = "Simulation: the human moves the servo target (tier 1 in the plane, 2 in 3D)."
 
     class Params(NodeParams):

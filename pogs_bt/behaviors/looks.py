@@ -39,6 +39,7 @@ def service_of_rt(rt: Any, what: str = "look around") -> Any:
 @behavior
 class LookAround(JobBehaviour):
     type_name = "look_around"
+    services = ("robot", "cameras")
     summary = "Search for objects from wrist-camera views over the table (the arm moves)."
 
     class Params(NodeParams):
@@ -73,6 +74,7 @@ class LookAround(JobBehaviour):
 @behavior
 class Look(JobBehaviour):
     type_name = "look"
+    services = ("robot", "cameras")
     summary = (
         "Look at one object with the arm's camera from above (the arm moves) and refine "
         "its tracked pose there; fails where that view does not confirm it."

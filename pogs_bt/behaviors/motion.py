@@ -66,6 +66,7 @@ class _MotionBehaviour(JobBehaviour):
 @behavior
 class MoveJoints(_MotionBehaviour):
     type_name = "move_joints"
+    services = ("robot",)
     summary = "Joint-space move (ruckig, within limits) to a named pose or joint values."
 
     class Params(NodeParams):
@@ -93,6 +94,7 @@ class MoveJoints(_MotionBehaviour):
 @behavior
 class MoveToPose(_MotionBehaviour):
     type_name = "move_to_pose"
+    services = ("robot",)
     summary = "Move the TCP to a pose (joint-space or straight line), absolute or as an offset."
 
     class Params(NodeParams):
@@ -185,6 +187,7 @@ def drop_payload(rt: Any) -> None:
 @behavior
 class GripperAction(JobBehaviour):
     type_name = "gripper"
+    services = ("gripper",)
     summary = "Open or close the gripper; optionally require that it holds (or not) an object."
 
     class Params(NodeParams):

@@ -27,6 +27,7 @@ def workspace_centre(world: Any) -> tuple[float, float, float]:
 @behavior
 class Scan(JobBehaviour):
     type_name = "scan"
+    services = ("robot", "cameras")
     summary = (
         "Move the wrist camera over a hemisphere of views, capture stereo, fuse, save a dataset."
     )

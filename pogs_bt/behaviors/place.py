@@ -29,6 +29,7 @@ from pogs_bt.plugins import behavior
 @behavior
 class Place(JobBehaviour):
     type_name = "place"
+    services = ("robot", "gripper")
     summary = "Place the held object on a target object (or the table), major axes aligned."
 
     belief = BeliefUse(

@@ -157,6 +157,7 @@ class ServoJob(SteppedJob):
 @behavior
 class Servo(JobBehaviour):
     type_name = "servo"
+    services = ("robot", "gripper", "cameras")
     summary = "Servo a held tool's tip onto an ArUco target, correcting for the tool turning."
 
     class Params(NodeParams):

@@ -40,6 +40,7 @@ def service_of(behaviour: PogsBehaviour) -> Any:
 @behavior
 class Track(PogsBehaviour):
     type_name = "track"
+    services = ("cameras",)
     summary = "Start (or stop) the tracking service; start succeeds once the first frame is in."
 
     belief = BeliefUse(reads=("held", "hints"), writes=("hints",))

@@ -134,6 +134,7 @@ class _Ctx:
     reads: list[tuple[str, Loc, str]] = field(default_factory=list)
     belief_writes: set[str] = field(default_factory=set)  # Belief fields some node writes
     belief_needs: list[tuple[str, str, Loc, str]] = field(default_factory=list)  # field, type
+    service_needs: list[tuple[str, str, Loc, str]] = field(default_factory=list)  # ditto
     mission_dir: Path = Path(".")
     limits: InputLimits = field(default_factory=InputLimits)
     paths: PathPolicy = field(default_factory=PathPolicy)
@@ -282,6 +283,7 @@ def _load(
         substituted["tree"] = tree_raw
         root = _parse_node(tree_raw, doc.value_loc("tree"), "", ROOT_SCOPE, ctx)
     _check_reads(ctx)
+    _check_services(ctx, settings.get("world"))
     if ctx.problems:
         raise MissionError(ctx.problems)
     assert root is not None
@@ -776,6 +778,8 @@ def _parse_params(node: NodeDef, node_type: NodeType, body: PosDict, ctx: _Ctx) 
     ctx.belief_writes.update(node_type.belief.writes)
     for needed in node_type.belief.needs:
         ctx.belief_needs.append((needed, node_type.name, node.loc, node.path))
+    for service in node_type.services:
+        ctx.service_needs.append((service, node_type.name, node.loc, node.path))
     if control:
         try:
             filled = model.model_validate({**literals})
@@ -1050,6 +1054,38 @@ def _param_decl(value: Any) -> tuple[Any, bool]:
         required = bool(value.get("required", "default" not in value))
         return value.get("default"), required
     return value, False
+
+
+# --- what the world must offer -----------------------------------------------------------
+
+SERVICE_HINTS = {
+    "cameras": "configure world.cameras (docs/cameras.md), or run it in the simulator",
+    "human": "the scripted person exists only in the simulator (world.backend: sim)",
+    "truth": "only the simulator knows the truth (world.backend: sim)",
+}
+
+
+def _check_services(ctx: _Ctx, world: Any) -> None:
+    """Each node's world services (robot, cameras ...) are among those the mission's
+    world offers, where its backend declares them."""
+    from pogs_bt import world as worlds
+
+    if world is None or not ctx.service_needs:
+        return
+    found = worlds.backend(world.backend)
+    if found is None or found.provides is None:
+        return
+    offered = found.provides(world.settings)
+    for service, type_name, loc, path in ctx.service_needs:
+        if service not in offered:
+            has = ", ".join(sorted(offered)) or "nothing"
+            ctx.problem(
+                f"'{type_name}' needs the world's {service}; world.backend {world.backend} "
+                f"offers {has} here",
+                loc,
+                path,
+                hint=SERVICE_HINTS.get(service, ""),
+            )
 
 
 # --- blackboard reads ------------------------------------------------------------------

@@ -17,6 +17,7 @@ from pogs_bt.plugins import behavior
 @behavior
 class OracleModel(PogsBehaviour):
     type_name = "oracle_model"
+    services = ("truth",)
     summary = (
         "Simulation only: a scene model made from the true meshes (no scan, no training), "
         "for testing what comes after perception. Labelled an oracle in the metrics."

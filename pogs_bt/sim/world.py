@@ -156,6 +156,9 @@ class GroundTruth:
         return held.label if held is not None else None
 
 
+SIM_SERVICES = frozenset({"robot", "gripper", "cameras", "human", "robot_settings", "truth"})
+
+
 class SimWorld:
     """Services: ``robot``, ``gripper``, ``cameras``, ``human``, ``robot_settings``, ``truth``."""
 
@@ -550,5 +553,12 @@ register_check(scene_check)
 
 
 register_backend(
-    WorldBackend("sim", SimSettings, _make, "The built-in simulator (CPU).", clocks=("auto", "sim"))
+    WorldBackend(
+        "sim",
+        SimSettings,
+        _make,
+        "The built-in simulator (CPU).",
+        clocks=("auto", "sim"),
+        provides=lambda settings: SIM_SERVICES,
+    )
 )

@@ -69,6 +69,8 @@ def behaviours_markdown(types: list[NodeType]) -> str:
                     f"Reads: {', '.join(t.reads) or '-'}; writes: {', '.join(t.writes) or '-'}",
                     "",
                 ]
+            if t.services:
+                lines += [f"Needs the world's: {', '.join(t.services)}", ""]
             if t.belief.reads or t.belief.writes:
                 reads = [f + (" (needed)" if f in t.belief.needs else "") for f in t.belief.reads]
                 lines += [
