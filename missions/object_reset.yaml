@@ -14,6 +14,7 @@ params:
   resets: 10
   views: 20
   steps: 300
+  masks: auto        # the scan's mask source: auto is the simulator's detector, tabletop on a real cell
   rate_hz: 2
   model: ""          # a saved model folder; "oracle": true meshes (tests); "": scan + train
 world: {backend: sim, scene: "${scene}"}
@@ -41,7 +42,7 @@ tree:
             - sequence:
                 name: scan_and_train
                 children:
-                  - scan: {n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+                  - scan: {n_views: "${views}", masks: "${masks}", dataset: "{dataset}"}
                   - move_joints: {name: back_home, pose: home}
                   - train: {dataset: "{dataset}", steps: "${steps}"}
       - track: {name: start_tracking, rate_hz: "${rate_hz}", iterations: 6}
@@ -55,7 +56,7 @@ tree:
                 - human_perturb: {name: human, tier: "${tier}"}
                 - wait_until_still: {name: settle, still_s: 1.5}
                 - query: {name: find_pick, text: "${pick}", result: "{pick_obj}"}
-                - subtree: {file: pick, name: pick, args: {object: "{pick_obj.name}"}}
+                - subtree: {file: pick, name: pick, args: {object: "{pick_obj.name}", masks: "${masks}"}}
                 - query: {name: find_place, text: "${place}", result: "{place_obj}"}
                 - retry:
                     name: place_retry
@@ -72,7 +73,7 @@ tree:
                         max_turn_deg: 30
                         limits_from: placed
                 - verify: {name: check_place, settle_s: 0, tolerance: 0.04}
-                - subtree: {file: reset_object, name: reset, args: {object: "{pick_obj.name}"}}
+                - subtree: {file: reset_object, name: reset, args: {object: "{pick_obj.name}", masks: "${masks}"}}
                 - move_joints: {name: home_again, pose: home}
                 - set: {name: count, key: resets_done, value: 1, mode: add}
       - track: {name: stop_tracking, action: stop}

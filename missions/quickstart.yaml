@@ -12,6 +12,7 @@ params:
   tier: 1
   views: 16
   steps: 250
+  masks: auto        # the scan's mask source: auto is the simulator's detector, tabletop on a real cell
 world: {backend: sim, scene: iron_shelf}
 executive: {rate_hz: 20, max_duration_s: 1800}
 tree:
@@ -20,7 +21,7 @@ tree:
     children:
       - gripper: {name: open, action: open}
       - move_joints: {name: home, pose: home}
-      - scan: {name: scan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+      - scan: {name: scan, n_views: "${views}", masks: "${masks}", dataset: "{dataset}"}
       - move_joints: {name: back_home, pose: home}
       - train: {name: train, dataset: "{dataset}", steps: "${steps}", grouping_steps: 200}
       - track: {name: start_tracking, rate_hz: 3, iterations: 6}
@@ -34,7 +35,7 @@ tree:
                 - human_perturb: {name: human, tier: "${tier}"}
                 - wait_until_still: {name: settle, still_s: 1.5}
                 - query: {name: find_iron, text: the clothes iron, result: "{pick}"}
-                - subtree: {file: pick, name: pick, args: {object: "{pick.name}"}}
+                - subtree: {file: pick, name: pick, args: {object: "{pick.name}", masks: "${masks}"}}
                 - query: {name: find_shelf, text: the shelf, result: "{dest}"}
                 - place: {name: place, onto: "{dest.name}"}
                 - move_joints: {name: clear_view, pose: home}
@@ -48,6 +49,6 @@ tree:
                         max_turn_deg: 30
                         limits_from: placed
                 - verify: {name: check, settle_s: 0, tolerance: 0.05}
-                - subtree: {file: reset_object, name: put_back, args: {object: "{pick.name}"}}
+                - subtree: {file: reset_object, name: put_back, args: {object: "{pick.name}", masks: "${masks}"}}
                 - move_joints: {name: home_again, pose: home}
       - track: {name: stop_tracking, action: stop}

@@ -37,7 +37,7 @@ tree:
             - sequence:
                 name: scan_and_train
                 children:
-                  - scan: {n_views: 20, masks: sim_detector, dataset: "{dataset}"}
+                  - scan: {n_views: 20, dataset: "{dataset}"}
                   - move_joints: {name: back_home, pose: home}
                   - train: {dataset: "{dataset}", steps: 300}
       - track: {name: start_tracking, rate_hz: 5, objects: [drill], iterations: 10}

@@ -30,7 +30,7 @@ tree:
                 name: scan_and_train
                 children:
                   - move_joints: {name: home, pose: home}
-                  - scan: {n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+                  - scan: {n_views: "${views}", dataset: "{dataset}"}
                   - train: {dataset: "{dataset}", steps: "${steps}"}
       - move_joints: {name: out_of_view, pose: home}
       - track: {name: start_tracking, rate_hz: 5, iterations: 10}

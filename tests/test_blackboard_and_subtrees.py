@@ -241,3 +241,19 @@ def test_references_inside_a_list_are_read_at_tick_time(write):
     result, _ = run(path)
     assert result.exit_code == 0, result.message
     assert blackboard.read("/names") == ["jigsaw", "fixed"]
+
+
+def test_the_rescan_in_the_recovery_subtree_scans_with_the_missions_mask_source():
+    """recover_tracking's rescan takes its masks from the mission (through pick and
+    reset_object), not the simulator's detector hard-coded: tabletop on a real cell."""
+    from pathlib import Path
+
+    from pogs_bt.mission import load
+
+    mission_file = Path(__file__).resolve().parent.parent / "missions" / "quickstart.yaml"
+    for given, expected in ((None, "auto"), ("tabletop", "tabletop")):
+        mission = load(mission_file, [f"masks={given}"] if given else [])
+        scans = {n.path: n.values.get("masks") for n in mission.root.walk() if n.type == "scan"}
+        rescans = [m for path, m in scans.items() if path.endswith("/rescan")]
+        assert len(rescans) == 2 and set(rescans) == {expected}, scans  # pick and put back
+        assert set(scans.values()) == {expected}

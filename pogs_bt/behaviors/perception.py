@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from py_trees.common import Status
 from pydantic import Field
@@ -46,10 +46,11 @@ class Scan(JobBehaviour):
             None, gt=0, le=1, description="Arm speed during the scan."
         )
         static_camera: bool = Field(True, description="Also capture the static camera.")
-        masks: str = Field(
-            "sim_detector",
+        masks: Literal["auto", "sim_detector", "tabletop", "none"] = Field(
+            "auto",
             description="Instance masks per view: sim_detector (simulator only), tabletop "
-            "(label-free, from depth above the table) or none.",
+            "(label-free, from depth above the table) or none; auto: the simulator's "
+            "detector where there is one, else tabletop.",
         )
         mask_miss_rate: float = Field(0.0, ge=0, le=1, description="sim_detector: masks missed.")
         mask_edge_px: int = Field(0, ge=-10, le=10, description="sim_detector: erode(-)/dilate(+).")
@@ -89,12 +90,17 @@ class Scan(JobBehaviour):
         )
 
     def _mask_source(self, p: Any) -> Any:
-        if p.masks == "none":
+        detector = getattr(self.rt.world, "sim_detector", None)
+        masks = (
+            ("sim_detector" if detector is not None else "tabletop")
+            if p.masks == "auto"
+            else p.masks
+        )
+        if masks == "none":
             return None
-        if p.masks == "tabletop":
+        if masks == "tabletop":
             return "tabletop"
-        if p.masks == "sim_detector":
-            detector = getattr(self.rt.world, "sim_detector", None)
+        if masks == "sim_detector":
             if detector is None:
                 raise JobFailed(
                     "masks: sim_detector needs the simulator; use tabletop on real hardware"

@@ -10,6 +10,7 @@ description: >
 params:
   object: {description: "Object name, e.g. the query result's name."}
   attempts: {default: 3, description: "Track-then-grasp attempts."}
+  masks: {default: auto, description: "Mask source of a rescan (see recover_tracking)."}
   candidates: {default: 6, description: "Grasp candidates per attempt."}
   look: {default: true, description: "Look with the wrist camera before the first candidate."}
   relooks: {default: 1, description: "Looks again from above where the first look saw it far off."}
@@ -21,5 +22,5 @@ tree:
       sequence:
         name: tracked_then_grasp
         children:
-          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
+          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}", masks: "${masks}"}}
           - grasp: {name: grasp, object: "${object}", candidates: "${candidates}", look: "${look}", relooks: "${relooks}"}

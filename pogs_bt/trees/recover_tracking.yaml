@@ -13,6 +13,7 @@ params:
   rescans: {default: 1, description: "Rescan-and-retrain attempts before giving up."}
   views: {default: 16, description: "Views of a rescan."}
   steps: {default: 200, description: "Splat steps of a retrain."}
+  masks: {default: auto, description: "The rescan's mask source (scan's masks: the mission's)."}
 tree:
   selector:
     name: tracked_or_recovered
@@ -30,7 +31,7 @@ tree:
               children:
                 - track: {name: pause_tracking, action: stop}
                 - move_joints: {name: home, pose: home}
-                - scan: {name: rescan, n_views: "${views}", masks: sim_detector, dataset: "{dataset}"}
+                - scan: {name: rescan, n_views: "${views}", masks: "${masks}", dataset: "{dataset}"}
                 - move_joints: {name: back_home, pose: home}
                 - train: {name: retrain, dataset: "{dataset}", steps: "${steps}"}
                 - track: {name: restart_tracking}

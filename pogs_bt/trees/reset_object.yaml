@@ -7,6 +7,7 @@ description: >
 params:
   object: {description: "Object name."}
   attempts: {default: 3, description: "Grasp-and-place attempts (as pick's)."}
+  masks: {default: auto, description: "Mask source of a rescan (see recover_tracking)."}
 tree:
   retry:
     name: reset_attempts
@@ -15,6 +16,6 @@ tree:
       sequence:
         name: pick_and_put_back
         children:
-          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}"}}
+          - subtree: {file: recover_tracking, name: ensure_tracked, args: {object: "${object}", masks: "${masks}"}}
           - grasp: {name: regrasp, object: "${object}"}
           - place: {name: put_back, onto: table}
