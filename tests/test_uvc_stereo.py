@@ -322,3 +322,50 @@ def test_a_real_mission_that_tracks_without_cameras_fails_validation_at_the_node
     )
     path.write_text(text, encoding="utf-8")
     assert load(path).name == "cell"  # with a camera configured it validates
+
+
+def test_a_learned_stereo_network_from_a_local_checkpoint_gives_the_frames_depth(scene, tmp_path):
+    """The learned-stereo slot with a random-init exported network (no weights here):
+    loaded from the mission's folder, run on each rectified pair, its disparity turned
+    into depth; a missing checkpoint is a clear error."""
+    import torch
+
+    from pogs_bt.devices.cameras.config import CameraConfig, open_camera
+    from pogs_bt.errors import PogsError
+    from pogs_bt.paths import PathPolicy
+
+    class TinyStereo(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.conv = torch.nn.Conv2d(6, 1, 3, padding=1)
+
+        def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+            x = torch.cat([left, right], 1) / 255.0
+            return 8.0 + 32.0 * torch.sigmoid(self.conv(x))  # disparity, px
+
+    torch.manual_seed(0)
+    example = (torch.zeros(1, 3, H, W), torch.zeros(1, 3, H, W))
+    torch.export.save(torch.export.export(TinyStereo(), example), str(tmp_path / "stereo_net.pt2"))
+    _zed_conf(tmp_path / "SN7.conf", np.zeros(3))
+    _video(tmp_path / "v.avi", scene["left"], scene["right_parallel"], frames=2)
+    paths = PathPolicy(tmp_path / "cell.yaml")
+    config = CameraConfig(
+        source="v.avi", calibration="SN7.conf", resolution="VGA", T_world_camera=np.eye(4).tolist(),
+        depth="learned", depth_checkpoint="stereo_net.pt2",
+    )  # fmt: skip
+    cam = open_camera("static", config, WallClock(), paths, realtime=False)
+    try:
+        frame = cam.read(2.0)
+    finally:
+        cam.close()
+    assert frame.depth is not None and frame.depth.shape == (H, W)
+    assert frame.depth.dtype == np.float32 and np.isfinite(frame.depth).all()
+    near, far = FX * BASELINE / 40.0, FX * BASELINE / 8.0  # the network's disparity range
+    assert near - 1e-4 <= frame.depth.min() and frame.depth.max() <= far + 1e-4
+    missing = config.model_copy(update={"depth_checkpoint": "none.pt2"})
+    with pytest.raises(PogsError, match="checkpoint not found"):
+        open_camera("static", missing, WallClock(), paths)
+    with pytest.raises(ValueError, match="takes a depth_checkpoint"):
+        CameraConfig(
+            source=0, calibration="x.conf", T_world_camera=np.eye(4).tolist(), depth="learned"
+        )

@@ -15,6 +15,12 @@ import cv2
 import numpy as np
 
 
+def disparities_for(fx: float, baseline: float, min_depth: float = 0.2) -> int:
+    """SGBM's disparity range (px, a multiple of 16, 64 to 256) that reaches down to
+    ``min_depth`` (m) for a pair with focal length ``fx`` (px) and ``baseline`` (m)."""
+    return int(min(256, max(64, np.ceil(fx * baseline / min_depth / 16) * 16)))
+
+
 class StereoDepth(ABC):
     @abstractmethod
     def depth(self, left: np.ndarray, right: np.ndarray, fx: float, baseline: float) -> np.ndarray:
@@ -62,11 +68,13 @@ class SGBMStereo(StereoDepth):
 
 
 class LearnedStereo(StereoDepth):
-    """A learned stereo network (e.g. RAFT-Stereo) from a local TorchScript checkpoint.
+    """A learned stereo network (e.g. RAFT-Stereo) from a local file: a ``torch.export``
+    program (``.pt2``, ``torch.export.save``) or a TorchScript module (``.pt``, the older
+    format torch now deprecates).
 
-    The file must be a TorchScript module taking (left, right) float tensors of shape
-    (1, 3, H, W) in [0, 255] and returning disparity (1, 1, H, W) or (1, H, W).
-    Weights are never downloaded: a missing file is a clear error.
+    It takes (left, right) float tensors of shape (1, 3, H, W) in [0, 255] and returns
+    disparity (px) of shape (1, 1, H, W) or (1, H, W). Weights are never downloaded: a
+    missing file is a clear error.
     """
 
     def __init__(self, checkpoint: str | Path, device: str = "cpu") -> None:
@@ -75,13 +83,16 @@ class LearnedStereo(StereoDepth):
         path = Path(checkpoint)
         if not path.is_file():
             raise FileNotFoundError(
-                f"learned stereo checkpoint not found: {path}. Export a model to TorchScript "
-                "(torch.jit.script/trace) and point perception.stereo.checkpoint at it; "
-                "or use sgbm."
+                f"learned stereo checkpoint not found: {path}. Export a model with "
+                "torch.export (torch.export.save, .pt2) and point the camera's "
+                "depth_checkpoint at it; or use sgbm."
             )
         self.torch = torch
         self.device = device
-        self.model = torch.jit.load(str(path), map_location=device).eval()
+        if path.suffix == ".pt2":
+            self.model = torch.export.load(str(path)).module().to(device)
+        else:
+            self.model = torch.jit.load(str(path), map_location=device).eval()
 
     def depth(self, left: np.ndarray, right: np.ndarray, fx: float, baseline: float) -> np.ndarray:
         torch = self.torch

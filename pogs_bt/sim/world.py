@@ -24,7 +24,7 @@ from pogs_bt.motion.robot import SimRobot
 from pogs_bt.motion.robot_shape import robot_parts
 from pogs_bt.paths import PathPolicy, PathRefused
 from pogs_bt.perception.cameras import Camera, CameraFault, Intrinsics, StereoFrame, look_at
-from pogs_bt.perception.stereo import SGBMStereo
+from pogs_bt.perception.stereo import SGBMStereo, disparities_for
 from pogs_bt.sim import physics
 from pogs_bt.sim.faults import CameraFaults, Fault
 from pogs_bt.sim.human import HumanScript
@@ -84,7 +84,7 @@ class SimCamera(Camera):
         self._cache: tuple[int, StereoFrame] | None = None
         min_depth = 0.15 if spec.mount == "wrist" else 0.35
         self._stereo = SGBMStereo(
-            num_disparities=_disparities(self.intrinsics.fx, spec.baseline, min_depth)
+            num_disparities=disparities_for(self.intrinsics.fx, spec.baseline, min_depth)
         )
         if spec.mount == "static":
             if spec.xyz is None or spec.look_at is None:
@@ -136,10 +136,6 @@ class SimCamera(Camera):
         frame = self.world.render_frame(self, index / self.fps)
         self._cache = (index, frame)
         return frame
-
-
-def _disparities(fx: float, baseline: float, min_depth: float = 0.2) -> int:
-    return int(min(256, max(64, math.ceil(fx * baseline / min_depth / 16) * 16)))
 
 
 class GroundTruth:

@@ -1,7 +1,9 @@
 """``pogs-bt camera check``: open a real world's cameras and say whether they work.
 
-For each camera: its rectified resolution and baseline, the frames per second measured
-over a few seconds and the frames dropped (replaced before they were read), the
+For each camera: its rectified resolution and baseline, the frames per second it
+delivered over a few seconds (its frames' stamps) and those dropped (replaced before
+they were read: here, all but the last), how long one frame takes to rectify with its
+depth, the
 fraction of pixels with stereo depth (SGBM, as the scan and the tracker compute it), the
 median depth, and a picture ``camera_check_<name>.png``: left, right and depth side by
 side, with the depth's colour scale in metres.
@@ -62,20 +64,20 @@ def check_camera(
 
     clock = WallClock()
     camera = open_camera(name, config, clock, paths, T_world_tcp=lambda: np.eye(4))
-    frames: list[float] = []
-    frame = None
-    fault = ""
+    frame, fault, stamps = None, "", []
     try:
         start = time.monotonic()
-        while time.monotonic() - start < seconds:
-            try:
-                frame = camera.read()
-            except CameraFault as exc:
-                fault = exc.why
-                break
-            if not frames or frame.t != frames[-1]:
-                frames.append(frame.t)
-            time.sleep(0.25 / camera.fps)
+        while time.monotonic() - start < seconds:  # the camera's own rate: its stamps
+            t = camera.newest_t()
+            if t is not None and (not stamps or t != stamps[-1]):
+                stamps.append(t)
+            time.sleep(0.2 / camera.fps)
+        try:
+            began = time.monotonic()
+            frame = camera.read()  # rectified, with its depth
+            read_s = time.monotonic() - began
+        except CameraFault as exc:
+            fault = exc.why
         dropped = camera.dropped
     finally:
         camera.close()
@@ -87,15 +89,18 @@ def check_camera(
         "height": camera.intrinsics.height,
         "fx_px": round(camera.intrinsics.fx, 2),
         "baseline_m": round(camera.baseline, 5),
-        "frames": len(frames),
-        "fps": round((len(frames) - 1) / (frames[-1] - frames[0]), 2) if len(frames) > 1 else None,
+        "frames": len(stamps),
+        "fps": round((len(stamps) - 1) / (stamps[-1] - stamps[0]), 2) if len(stamps) > 1 else None,
         "dropped": dropped,
     }
     if fault:
         report["fault"] = fault
     if frame is None:
         return report
-    depth = SGBMStereo().depth(frame.left, frame.right, frame.intrinsics.fx, frame.baseline)
+    report["read_s"] = round(read_s, 3)  # one frame rectified, with its depth
+    depth = frame.depth
+    if depth is None:  # a camera without a depth method: the scan's SGBM
+        depth = SGBMStereo().depth(frame.left, frame.right, frame.intrinsics.fx, frame.baseline)
     valid = depth > 0
     report["valid_depth"] = round(float(valid.mean()), 3)
     report["median_depth_m"] = round(float(np.median(depth[valid])), 3) if valid.any() else None

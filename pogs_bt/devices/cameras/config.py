@@ -26,6 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from pogs_bt.clock import Clock
+from pogs_bt.errors import PogsError
 from pogs_bt.paths import PathPolicy
 
 Pose = list[list[float]]
@@ -72,6 +73,19 @@ class CameraConfig(BaseModel):
     timeout_s: float = Field(
         1.0, gt=0, le=10, description="No new frame for this long is a camera fault, s."
     )
+    depth: Literal["sgbm", "learned"] = Field(
+        "sgbm",
+        description="Depth from the pair: sgbm (OpenCV semi-global matching) or learned "
+        "(a local stereo network, depth_checkpoint).",
+    )
+    depth_checkpoint: str | None = Field(
+        None,
+        description="learned: a torch.export .pt2 (or TorchScript .pt) file taking "
+        "(left, right) to disparity.",
+    )
+    min_depth: float = Field(
+        0.25, gt=0.05, le=2, description="Nearest depth SGBM searches for, m (its disparities)."
+    )
     T_world_camera: Pose | None = Field(
         None, description="A static camera's pose in the world (the robot base frame)."
     )
@@ -95,6 +109,8 @@ class CameraConfig(BaseModel):
         problem = rigid_problem(self.T_world_camera if self.mount is None else self.mount)
         if problem:
             raise ValueError(problem)
+        if (self.depth == "learned") != (self.depth_checkpoint is not None):
+            raise ValueError("depth: learned takes a depth_checkpoint (and only it does)")
         return self
 
 
@@ -125,6 +141,7 @@ def open_camera(
         if isinstance(config.source, int)
         else _resolve(config.source, paths, f"camera {name}: video")
     )
+    stereo = stereo_of(name, config, calibration, paths)
     if config.mount is not None:
         if T_world_tcp is None:
             raise ValueError(f"camera {name} is carried (mount): it needs the arm's TCP pose")
@@ -134,5 +151,22 @@ def open_camera(
         fixed = np.asarray(config.T_world_camera, float)
         pose = lambda: fixed  # noqa: E731
     return UvcStereoCamera(
-        name, source, calibration, clock, pose, config.fps, config.timeout_s, realtime
+        name, source, calibration, clock, pose, config.fps, config.timeout_s, realtime, stereo
+    )
+
+
+def stereo_of(name: str, config: CameraConfig, calibration: Any, paths: PathPolicy) -> Any:
+    """The depth method of camera ``name``: SGBM with the disparities its rectified pair
+    needs down to ``min_depth``, or the learned network from its local checkpoint."""
+    from pogs_bt.perception.stereo import LearnedStereo, SGBMStereo, disparities_for
+
+    if config.depth == "learned":
+        assert config.depth_checkpoint is not None
+        try:
+            return LearnedStereo(_resolve(config.depth_checkpoint, paths, f"camera {name}: depth"))
+        except FileNotFoundError as exc:
+            raise PogsError(f"camera {name}: {exc}") from None
+    rect = calibration.rectification()
+    return SGBMStereo(
+        num_disparities=disparities_for(rect.intrinsics.fx, rect.baseline, config.min_depth)
     )

@@ -5,7 +5,8 @@ the left eye in its left half and the right eye in its right half. A video file 
 images goes through the same code (it is how the driver is tested, and how a recorded
 session is looked at again). A grab thread keeps the newest frame only, stamped with the
 run's clock when it arrived; :meth:`UvcStereoCamera.read` rectifies it with the pair's
-calibration (:mod:`pogs_bt.devices.cameras.calibration`) and hands it out as a
+calibration (:mod:`pogs_bt.devices.cameras.calibration`), computes its depth (SGBM or a
+learned network, :mod:`pogs_bt.perception.stereo`) and hands it out as a
 :class:`~pogs_bt.perception.cameras.StereoFrame` (RGB, row-aligned), or raises a
 :class:`~pogs_bt.perception.cameras.CameraFault` when no frame came within the timeout:
 a camera that stopped, was unplugged or reached the end of its file.
@@ -24,6 +25,7 @@ import numpy as np
 from pogs_bt.clock import Clock
 from pogs_bt.devices.cameras.calibration import CalibrationError, StereoCalibration
 from pogs_bt.perception.cameras import Camera, CameraFault, StereoFrame
+from pogs_bt.perception.stereo import StereoDepth
 
 
 def split_side_by_side(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -53,10 +55,12 @@ class UvcStereoCamera(Camera):
         fps: float = 30.0,
         timeout_s: float = 1.0,
         realtime: bool = True,
+        stereo: StereoDepth | None = None,
     ) -> None:
         self.name, self.source, self.clock = name, source, clock
         self.fps, self.timeout_s, self.realtime = float(fps), float(timeout_s), realtime
         self._pose = T_world_camera
+        self._stereo = stereo  # depth of each frame handed out (None: the frames have none)
         self._calibration = calibration
         self._rect = calibration.rectification()
         self.intrinsics = self._rect.intrinsics
@@ -155,6 +159,9 @@ class UvcStereoCamera(Camera):
             t, image = newest
         left_img, right_img = split_side_by_side(image)
         left_img, right_img = self._rect.apply(left_img, right_img)
+        depth = None
+        if self._stereo is not None:
+            depth = self._stereo.depth(left_img, right_img, self.intrinsics.fx, self.baseline)
         frame = StereoFrame(
             t=t,
             left=left_img,
@@ -162,6 +169,7 @@ class UvcStereoCamera(Camera):
             intrinsics=self.intrinsics,
             baseline=self.baseline,
             T_world_camera=self.T_world_camera(),
+            depth=depth,
             camera=self.name,
         )
         with self._cond:
