@@ -286,6 +286,35 @@ def cmd_camera_check(args: argparse.Namespace) -> int:
     return 0 if all("fault" not in r and r["frames"] > 0 for r in reports) else 3
 
 
+def cmd_label(args: argparse.Namespace) -> int:
+    from pogs_bt.perception.labelling import label_model, model_objects
+
+    folder = Path(args.model)
+    labels: dict[str, str] = {}
+    for item in args.set:
+        key, sep, label = item.partition("=")
+        if not sep:
+            raise PogsError(f"--set {item!r}: give ID=LABEL (or NAME=LABEL)")
+        labels[key.strip()] = label.strip().strip('"')
+    objects = model_objects(folder)
+    if not labels and sys.stdin.isatty():  # ask, object by object
+        picture = folder / "scene.png"
+        if picture.is_file():
+            print(f"the objects, numbered: {picture}")
+        for o in objects:
+            answer = input(f"label for {o['id']} ({o['name']}) [{o['label'] or 'none'}]: ")
+            if answer.strip():
+                labels[str(o["id"])] = answer.strip()
+    if labels:
+        for name, label in label_model(folder, labels):
+            print(f"{name}: {label}")
+        objects = model_objects(folder)
+    for o in objects:
+        size = " x ".join(f"{100 * v:.0f}" for v in o["size"])
+        print(f"{o['id']:3d}  {o['name']:20s} {o['label'] or '(no label)':20s} {size} cm")
+    return 0
+
+
 # --- parser ----------------------------------------------------------------------------
 
 
@@ -447,6 +476,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     p = sim_sub.add_parser("scenes", help="list the built-in scenes and assets")
     p.set_defaults(fn=cmd_sim_scenes)
+
+    p = sub.add_parser(
+        "label",
+        help="name the objects of a saved scene model",
+        description="List the objects of a scene model saved by 'train' (id, name, label, "
+        "size) and set labels, which language queries match: --set ID=LABEL (or "
+        "NAME=LABEL), or one by one in the terminal when no --set is given.",
+    )
+    p.set_defaults(fn=cmd_label)
+    p.add_argument("model", help="a model folder written by 'train'")
+    p.add_argument("--set", action="append", default=[], metavar="ID=LABEL", help="a label")
 
     camera = sub.add_parser(
         "camera",

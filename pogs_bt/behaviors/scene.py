@@ -154,6 +154,11 @@ class LoadModel(JobBehaviour):
     class Params(NodeParams):
         directory: InputPath = Field(description="A model folder written by 'train'.")
         device: str = Field("auto", description="auto, cpu or cuda.")
+        labels: dict[str, str] = Field(
+            default_factory=dict,
+            description="Labels for objects found without one, by id or name "
+            "({1: clothes iron}): what language queries match, for this run.",
+        )
         model: OutputKey = Field("scene_model", description="Written: the model folder.")
 
     def make_job(self) -> Job:
@@ -175,6 +180,16 @@ class LoadModel(JobBehaviour):
         return ThreadJob("load scene model", run)
 
     def on_success(self, result: Any) -> Status:
+        from pogs_bt.perception.labelling import LabelError, apply_labels
+
+        labels = self.params().labels
+        if labels:
+            try:
+                named = apply_labels(result.objects, labels)
+            except LabelError as exc:
+                self.feedback_message = str(exc)
+                return Status.FAILURE
+            self.emit("objects_labelled", labels=dict(named))
         publish_scene_model(self, result, self._dir, "model")
         self.feedback_message = f"{len(result.objects)} objects"
         return Status.SUCCESS
@@ -198,6 +213,7 @@ class Query(PogsBehaviour):
         )
 
     def update(self) -> Status:
+        from pogs_bt.perception.labelling import unlabelled_hint
         from pogs_bt.perception.language import NoMatch, resolve
 
         p = self.params()
@@ -219,10 +235,15 @@ class Query(PogsBehaviour):
         else:
             labelled = [o for o in model.objects if o.label]
             try:
+                if not labelled:
+                    raise NoMatch(f"no object can match '{p.text}'")
                 m = resolve(p.text, [o.label for o in labelled], p.threshold)
             except NoMatch as exc:
-                self.feedback_message = str(exc)
-                self.emit("query_failed", text=p.text, reason=str(exc))
+                why = str(exc)
+                if len(labelled) < len(model.objects):  # say how to name the others
+                    why += "; " + unlabelled_hint(model.objects)
+                self.feedback_message = why
+                self.emit("query_failed", text=p.text, reason=why)
                 return Status.FAILURE
             # two objects with one label: the larger (more Gaussians) wins, deterministically
             obj = max((o for o in labelled if o.label == m.label), key=lambda o: len(o.indices))
