@@ -99,6 +99,10 @@ def prepare(
         attach = getattr(world, "attach", None)  # a world's observers of the run (truth)
         if attach is not None:
             attach(runtime)
+        if world_settings.record and run_dir is not None:
+            from pogs_bt.devices.recording import Recorder
+
+            Recorder(world, runtime, run_dir / "recording")
         blackboard.reset()
         for key, value in mission.blackboard.items():
             blackboard.write(blackboard.ROOT_SCOPE.resolve(str(key)), value)

@@ -62,11 +62,16 @@ class WorldSettings(BaseModel):
 
     model_config = ConfigDict(extra="allow", allow_inf_nan=False)
 
-    backend: str = Field("sim", description="World backend: " + "sim, real or empty.")
+    backend: str = Field("sim", description="World backend: sim, real, replay or empty.")
     clock: Literal["auto", "sim", "wall"] = Field(
         "auto", description="auto: simulated time for simulated worlds, wall time otherwise."
     )
     seed: int = Field(0, ge=0, lt=2**32, description="Random seed of everything simulated.")
+    record: bool = Field(
+        False,
+        description="Record what the cameras saw and the joints into the run directory "
+        "(recording/), for the replay world.",
+    )
 
     @model_validator(mode="after")
     def _check_backend(self) -> WorldSettings:
@@ -124,6 +129,7 @@ class EmptyWorld:
 
 register_backend_module("sim", "pogs_bt.sim.world")
 register_backend_module("real", "pogs_bt.real_world")
+register_backend_module("replay", "pogs_bt.devices.replay")
 
 register_backend(
     WorldBackend(
