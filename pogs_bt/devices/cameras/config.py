@@ -54,17 +54,24 @@ class CameraConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    driver: Literal["uvc_stereo"] = Field(
+    driver: Literal["uvc_stereo", "realsense"] = Field(
         "uvc_stereo",
         description="uvc_stereo: a side-by-side stereo camera through OpenCV (a ZED "
-        "without its SDK), or a video file of one.",
+        "without its SDK), or a video file of one; realsense: an Intel RealSense D4xx's "
+        "infrared pair and depth (pyrealsense2).",
     )
     source: int | str = Field(
-        description="A device index (0, 1 ...) or a side-by-side stereo video file."
+        description="uvc_stereo: a device index (0, 1 ...) or a side-by-side stereo video "
+        "file; realsense: a device index or its serial number."
     )
-    calibration: str = Field(
-        description="The pair's calibration: a ZED factory file (SN<serial>.conf) or an "
-        "OpenCV stereo calibration YAML."
+    calibration: str | None = Field(
+        None,
+        description="uvc_stereo: the pair's calibration, a ZED factory file "
+        "(SN<serial>.conf) or an OpenCV stereo calibration YAML (a RealSense reports "
+        "its own).",
+    )
+    emitter: bool = Field(
+        True, description="realsense: the projector on (better depth, dots in the images)."
     )
     resolution: Literal["2K", "FHD", "HD", "VGA"] = Field(
         "HD", description="Per-eye resolution, the ZED's names (a .conf holds each)."
@@ -109,6 +116,10 @@ class CameraConfig(BaseModel):
         problem = rigid_problem(self.T_world_camera if self.mount is None else self.mount)
         if problem:
             raise ValueError(problem)
+        if self.driver == "uvc_stereo" and self.calibration is None:
+            raise ValueError("uvc_stereo needs a calibration file")
+        if self.driver == "realsense" and self.resolution not in ("HD", "VGA"):
+            raise ValueError("a RealSense streams HD (1280x720) or VGA (640x480)")
         if (self.depth == "learned") != (self.depth_checkpoint is not None):
             raise ValueError("depth: learned takes a depth_checkpoint (and only it does)")
         return self
@@ -133,6 +144,15 @@ def open_camera(
     from pogs_bt.devices.cameras.calibration import load_calibration
     from pogs_bt.devices.cameras.uvc_stereo import UvcStereoCamera
 
+    pose = _pose_of(name, config, T_world_tcp)
+    if config.driver == "realsense":  # rectified by the device, with its own depth
+        from pogs_bt.devices.cameras.realsense import RealSenseCamera
+
+        return RealSenseCamera(
+            name, config.source, clock, pose, config.resolution, config.fps,
+            config.timeout_s, config.emitter,
+        )  # fmt: skip
+    assert config.calibration is not None
     calibration = load_calibration(
         _resolve(config.calibration, paths, f"camera {name}: calibration"), config.resolution
     )
@@ -142,17 +162,22 @@ def open_camera(
         else _resolve(config.source, paths, f"camera {name}: video")
     )
     stereo = stereo_of(name, config, calibration, paths)
+    return UvcStereoCamera(
+        name, source, calibration, clock, pose, config.fps, config.timeout_s, realtime, stereo
+    )
+
+
+def _pose_of(
+    name: str, config: CameraConfig, T_world_tcp: Callable[[], np.ndarray] | None
+) -> Callable[[], np.ndarray]:
+    """The camera's pose now: fixed, or the TCP's times the mount."""
     if config.mount is not None:
         if T_world_tcp is None:
             raise ValueError(f"camera {name} is carried (mount): it needs the arm's TCP pose")
         mount = np.asarray(config.mount, float)
-        pose = lambda: T_world_tcp() @ mount  # noqa: E731
-    else:
-        fixed = np.asarray(config.T_world_camera, float)
-        pose = lambda: fixed  # noqa: E731
-    return UvcStereoCamera(
-        name, source, calibration, clock, pose, config.fps, config.timeout_s, realtime, stereo
-    )
+        return lambda: T_world_tcp() @ mount
+    fixed = np.asarray(config.T_world_camera, float)
+    return lambda: fixed
 
 
 def stereo_of(name: str, config: CameraConfig, calibration: Any, paths: PathPolicy) -> Any:
