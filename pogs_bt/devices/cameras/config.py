@@ -54,15 +54,16 @@ class CameraConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    driver: Literal["uvc_stereo", "realsense"] = Field(
+    driver: Literal["uvc_stereo", "zed", "realsense"] = Field(
         "uvc_stereo",
         description="uvc_stereo: a side-by-side stereo camera through OpenCV (a ZED "
-        "without its SDK), or a video file of one; realsense: an Intel RealSense D4xx's "
-        "infrared pair and depth (pyrealsense2).",
+        "without its SDK), or a video file of one; zed: a ZED through the ZED SDK (pyzed), "
+        "rectified with its own depth; realsense: an Intel RealSense D4xx's infrared pair "
+        "and depth (pyrealsense2).",
     )
     source: int | str = Field(
         description="uvc_stereo: a device index (0, 1 ...) or a side-by-side stereo video "
-        "file; realsense: a device index or its serial number."
+        "file; zed, realsense: a device index or its serial number."
     )
     calibration: str | None = Field(
         None,
@@ -145,6 +146,12 @@ def open_camera(
     from pogs_bt.devices.cameras.uvc_stereo import UvcStereoCamera
 
     pose = _pose_of(name, config, T_world_tcp)
+    if config.driver == "zed":  # rectified by the SDK, with its own depth
+        from pogs_bt.devices.cameras.zed import ZedCamera
+
+        return ZedCamera(
+            name, config.source, clock, pose, config.resolution, config.fps, config.timeout_s
+        )
     if config.driver == "realsense":  # rectified by the device, with its own depth
         from pogs_bt.devices.cameras.realsense import RealSenseCamera
 

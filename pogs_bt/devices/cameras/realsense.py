@@ -13,15 +13,14 @@ is a :class:`~pogs_bt.perception.cameras.CameraFault`.
 from __future__ import annotations
 
 import contextlib
-import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from pogs_bt.clock import Clock
-from pogs_bt.perception.cameras import Camera, CameraFault, Intrinsics, StereoFrame
+from pogs_bt.devices.cameras.latest import LatestFrameCamera
+from pogs_bt.perception.cameras import CameraFault, Intrinsics, StereoFrame
 
 # the infrared modes a D4xx streams at 30 fps, by the names the ZED files use
 REALSENSE_RESOLUTIONS: dict[str, tuple[int, int]] = {"HD": (1280, 720), "VGA": (640, 480)}
@@ -54,7 +53,7 @@ def depth_to_metres(z16: np.ndarray, scale: float) -> np.ndarray:
     return z16.astype(np.float32) * np.float32(scale)
 
 
-class RealSenseCamera(Camera):
+class RealSenseCamera(LatestFrameCamera):
     """A RealSense D4xx's infrared pair and depth (see the module docstring); ``source``
     is a device index (in the order the library lists them) or a serial number."""
 
@@ -70,8 +69,7 @@ class RealSenseCamera(Camera):
         emitter: bool = True,
     ) -> None:
         rs = import_realsense(name)
-        self.name, self.clock, self._pose = name, clock, T_world_camera
-        self.fps, self.timeout_s = float(fps), float(timeout_s)
+        super().__init__(name, clock, T_world_camera, fps, timeout_s)
         devices = list(rs.context().query_devices())
         if not devices:
             raise CameraFault(name, "no RealSense device is connected")
@@ -104,64 +102,22 @@ class RealSenseCamera(Camera):
         k = left.get_intrinsics()
         self.intrinsics = Intrinsics(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy)
         self.baseline = float(abs(left.get_extrinsics_to(right).translation[0]))
-        self._rs = rs
-        self._newest: StereoFrame | None = None
-        self._cond = threading.Condition()
-        self._stop = threading.Event()
-        self.stopped_why = ""
-        self._thread = threading.Thread(target=self._grab, name=f"camera {name}", daemon=True)
-        self._thread.start()
+        self._wait_ms = int(1000 * max(self.timeout_s, 2.0 / self.fps))
+        self.start_grabbing()
 
-    def _grab(self) -> None:
-        wait_ms = int(1000 * max(self.timeout_s, 2.0 / self.fps))
-        while not self._stop.is_set():
-            try:
-                frames = self._pipeline.wait_for_frames(wait_ms)
-            except RuntimeError as exc:  # no frame within the wait: unplugged, stopped
-                self.stopped_why = str(exc)
-                continue
-            t = self.clock.now()
-            left = ir_to_rgb(np.asanyarray(frames.get_infrared_frame(1).get_data()))
-            right = ir_to_rgb(np.asanyarray(frames.get_infrared_frame(2).get_data()))
-            depth = depth_to_metres(np.asanyarray(frames.get_depth_frame().get_data()), self._scale)
-            frame = StereoFrame(
-                t=t,
-                left=left,
-                right=right,
-                intrinsics=self.intrinsics,
-                baseline=self.baseline,
-                T_world_camera=self._pose(),
-                depth=depth,
-                camera=self.name,
-            )
-            with self._cond:
-                self._newest, self.stopped_why = frame, ""
-                self._cond.notify_all()
-
-    def T_world_camera(self) -> np.ndarray:
-        return self._pose()
-
-    def newest_t(self) -> float | None:
-        with self._cond:
-            return None if self._newest is None else self._newest.t
-
-    def read(self, timeout_s: float | None = None) -> StereoFrame:
-        timeout = self.timeout_s if timeout_s is None else float(timeout_s)
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                frame = self._newest
-                if frame is not None and self.clock.now() - frame.t <= timeout:
-                    return frame
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    why = f" ({self.stopped_why})" if self.stopped_why else ""
-                    raise CameraFault(self.name, f"no frame within {timeout:.2f} s{why}")
-                self._cond.wait(min(left, 0.05))
+    def grab_once(self) -> StereoFrame | None:
+        try:
+            frames = self._pipeline.wait_for_frames(self._wait_ms)
+        except RuntimeError as exc:  # no frame within the wait: unplugged, stopped
+            self.stopped_why = str(exc)
+            return None
+        left = ir_to_rgb(np.asanyarray(frames.get_infrared_frame(1).get_data()))
+        right = ir_to_rgb(np.asanyarray(frames.get_infrared_frame(2).get_data()))
+        depth = depth_to_metres(np.asanyarray(frames.get_depth_frame().get_data()), self._scale)
+        return self.frame(left, right, depth)
 
     def close(self) -> None:
         """Stop the grab thread and the device's streams."""
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+        self.stop_grabbing()
         with contextlib.suppress(RuntimeError):  # already stopped (unplugged)
             self._pipeline.stop()
