@@ -277,6 +277,7 @@ def cmd_camera_check(args: argparse.Namespace) -> int:
         raise PogsError(f"no camera {', '.join(unknown)}; cameras: {', '.join(cameras)}")
     paths = PathPolicy(mission.file, trusted=args.trust_paths)
     out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
     reports = [check_camera(n, cameras[n], paths, args.seconds, out) for n in names]
     for report in reports:
         print(format_report(report))

@@ -90,17 +90,22 @@ class RealWorld:
         )
         self.gripper.activate()
         if cameras:  # no 'cameras' service without any: a mission that needs one says so
-            self.cameras = self._open_cameras(cameras, paths or PathPolicy())
+            try:
+                self.cameras = self._open_cameras(cameras, paths or PathPolicy())
+            except BaseException:  # the arm and gripper are connected: let them go
+                self.robot.close()
+                self.gripper.close_connection()
+                raise
 
     def _open_cameras(self, configs: dict[str, CameraConfig], paths: PathPolicy) -> dict:
-        """Every configured camera, opened (a carried one moves with the TCP); one that
-        fails to open closes those opened before it."""
+        """Every configured camera, opened (a carried one is posed by the kinematics and
+        the robot's camera_mount); one that fails to open closes those opened before it."""
         robot = self.robot
         opened: dict = {}
         try:
             for name, config in configs.items():
                 opened[name] = open_camera(
-                    name, config, self.clock, paths, lambda: robot.kin.fk(robot.state().q)
+                    name, config, self.clock, paths, lambda: robot.kin.fk_camera(robot.state().q)
                 )
         except BaseException:
             for camera in opened.values():

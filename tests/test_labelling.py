@@ -67,7 +67,7 @@ def test_a_query_on_unlabelled_objects_says_how_to_name_them(unlabelled_model, t
 def test_a_load_model_labels_mapping_names_them_for_the_run(unlabelled_model, tmp_path):
     objects = json.loads((unlabelled_model / "meta.json").read_text())["scene_model"]["objects"]
     iron = next(o for o in objects if o["name"].startswith("clothes_iron"))
-    labels = f', labels: {{"{iron["id"]}": clothes iron}}'
+    labels = f", labels: {{{iron['id']}: clothes iron}}"  # an id as YAML gives it: a number
     result, run = _run(_mission(tmp_path, unlabelled_model, labels))
     assert result.outcome.value == "succeeded", result.message
     (query,) = run.runtime.events.of_kind("query")

@@ -72,7 +72,7 @@ def test_camera_check_on_a_realsense_that_is_not_there_exits_3(tmp_path, capsys)
         encoding="utf-8",
     )
     assert main(["camera", "check", str(mission), "-o", str(tmp_path / "out")]) == 3
-    assert "no RealSense device is connected" in capsys.readouterr().err
+    assert "no RealSense device is connected" in capsys.readouterr().out
 
 
 # --- the ZED SDK driver and what the SDK-backed drivers share -------------------------
@@ -117,10 +117,13 @@ def test_the_sdk_drivers_hand_out_the_newest_frame_and_fault_when_frames_stop():
         def __init__(self) -> None:
             super().__init__("static", WallClock(), lambda: np.eye(4), fps=50, timeout_s=0.3)
             self.intrinsics, self.baseline = Intrinsics(4, 3, 2.0, 2.0, 1.5, 1.0), 0.12
-            self.left_to_give, self.given = threading.Semaphore(0), 0
+            self.left_to_give, self.given, self.failed_once = threading.Semaphore(0), 0, False
             self.start_grabbing()
 
         def grab_once(self):
+            if self.given == 0 and not self.failed_once:  # a bad first frame
+                self.failed_once = True
+                raise RuntimeError("incomplete frameset")
             if not self.left_to_give.acquire(timeout=0.05):
                 self.stopped_why = "the device gave nothing"
                 return None
@@ -138,8 +141,9 @@ def test_the_sdk_drivers_hand_out_the_newest_frame_and_fault_when_frames_stop():
         while cam.given < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
         time.sleep(0.1)
-        frame = cam.read()
+        frame = cam.read()  # the grab loop went on past the bad frame
         assert frame.left[0, 0, 0] == 3 and cam.read() is frame  # the newest, the same
+        assert cam.grabbed == 3 and cam.dropped == 2  # two replaced before any read
         assert frame.T_world_camera.shape == (4, 4) and cam.newest_t() == frame.t
         time.sleep(0.4)  # no new frame for longer than the timeout
         with pytest.raises(CameraFault, match="the device gave nothing"):

@@ -236,7 +236,7 @@ def test_camera_check_on_a_zed_video_reports_depth_within_3_percent(scene, tmp_p
     [
         ("    static: {source: 0, calibration: SN.conf}\n", "either T_world_camera"),
         (f"    static: {{source: 0, calibration: SN.conf, T_world_camera: {POSE},\n"
-         f"             mount: {POSE}}}\n", "either T_world_camera"),
+         "             carried: true}\n", "either T_world_camera"),
         ("    static: {source: 0, calibration: SN.conf,\n"
          "             T_world_camera: [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}\n",
          "must be a rotation"),
@@ -258,26 +258,30 @@ def test_a_wrong_camera_configuration_is_a_located_mission_error(tmp_path, camer
     assert fragment in text and "cell.yaml:" in text, text
 
 
-def test_a_carried_camera_moves_with_the_tcp_and_a_static_one_stays(scene, tmp_path):
+def test_a_carried_camera_moves_with_the_arms_mount_and_a_static_one_stays(scene, tmp_path):
     from pogs_bt.devices.cameras.config import CameraConfig, open_camera
     from pogs_bt.paths import PathPolicy
 
-    _zed_conf(tmp_path / "SN5.conf", np.zeros(3))
-    _video(tmp_path / "wrist.avi", scene["left"], scene["right_parallel"], frames=2)
-    mount = [[0, -1, 0, 0.0], [1, 0, 0, 0.05], [0, 0, 1, 0.02], [0, 0, 0, 1]]
-    config = CameraConfig(source="wrist.avi", calibration="SN5.conf", resolution="VGA", mount=mount)
-    tcp = {"T": np.eye(4)}
+    _zed_conf(tmp_path / "SN5.conf", scene["rvec"])
+    _video(tmp_path / "wrist.avi", scene["left"], scene["right_turned"], frames=2)
+    config = CameraConfig(
+        source="wrist.avi", calibration="SN5.conf", resolution="VGA", carried=True
+    )
+    mount = {"T": np.eye(4)}
     paths = PathPolicy(tmp_path / "cell.yaml")
-    cam = open_camera("wrist", config, WallClock(), paths, lambda: tcp["T"], realtime=False)
+    cam = open_camera("wrist", config, WallClock(), paths, lambda: mount["T"], realtime=False)
     try:
-        tcp["T"] = _pose(np.eye(3), np.array([0.4, 0.1, 0.3]))
-        assert np.allclose(cam.T_world_camera(), tcp["T"] @ np.asarray(mount, float))
+        mount["T"] = _pose(np.eye(3), np.array([0.4, 0.1, 0.3]))
+        # the frames' camera: the mount's pose turned by the rectification, not moved
+        assert np.allclose(cam.T_world_camera(), mount["T"] @ cam.T_physical_frame)
+        assert not np.allclose(cam.T_physical_frame[:3, :3], np.eye(3))
+        assert np.allclose(cam.T_physical_frame[:3, 3], 0)
     finally:
         cam.close()
-    with pytest.raises(ValueError, match="needs the arm's TCP pose"):
+    with pytest.raises(ValueError, match="needs the arm's camera mount pose"):
         open_camera("wrist", config, WallClock(), paths, None)
     outside = CameraConfig(
-        source="/etc/hostname", calibration="SN5.conf", resolution="VGA", mount=mount
+        source="/etc/hostname", calibration="SN5.conf", resolution="VGA", carried=True
     )
     with pytest.raises(Exception, match="outside the mission's folders"):
         open_camera("wrist", outside, WallClock(), paths, lambda: np.eye(4))
@@ -295,7 +299,7 @@ def test_the_cameras_page_example_is_a_valid_world():
     example = yaml.safe_load(re.search(r"```yaml\n(.*?)```", page, re.S).group(1))
     settings = RealSettings.model_validate({"cameras": example["world"]["cameras"]})
     assert settings.cameras["static"].T_world_camera is not None
-    assert settings.cameras["wrist"].mount is not None
+    assert settings.cameras["wrist"].carried
 
 
 def test_a_real_mission_that_tracks_without_cameras_fails_validation_at_the_node(tmp_path):

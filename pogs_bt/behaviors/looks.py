@@ -14,6 +14,7 @@ from py_trees.common import Status
 from pydantic import Field
 
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams
+from pogs_bt.belief import BeliefUse
 from pogs_bt.jobs import Job, JobFailed
 from pogs_bt.manipulation.looks import (
     CloseLookJob,
@@ -74,6 +75,7 @@ class LookAround(JobBehaviour):
 @behavior
 class Look(JobBehaviour):
     type_name = "look"
+    belief = BeliefUse(reads=("put_down",))
     services = ("robot", "cameras")
     summary = (
         "Look at one object with the arm's camera from above (the arm moves) and refine "

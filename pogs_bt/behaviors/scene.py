@@ -154,7 +154,7 @@ class LoadModel(JobBehaviour):
     class Params(NodeParams):
         directory: InputPath = Field(description="A model folder written by 'train'.")
         device: str = Field("auto", description="auto, cpu or cuda.")
-        labels: dict[str, str] = Field(
+        labels: dict[int | str, str] = Field(
             default_factory=dict,
             description="Labels for objects found without one, by id or name "
             "({1: clothes iron}): what language queries match, for this run.",

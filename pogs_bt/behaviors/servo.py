@@ -19,6 +19,7 @@ from pydantic import Field
 
 from pogs_bt.behaviors.base import JobBehaviour, NodeParams
 from pogs_bt.behaviors.cameras import report_camera
+from pogs_bt.belief import BeliefUse
 from pogs_bt.jobs import Job, JobFailed, SteppedJob
 from pogs_bt.manipulation.marker_watch import (
     MarkerCamera,
@@ -51,6 +52,7 @@ class ServoJob(SteppedJob):
         self.t0: float | None = None
         self._geometry: tuple[np.ndarray, float] | None = None  # the tool's points, table z
         self.holding = False  # the arm was stopped on a stale marker pose
+        b.emit("servo_started", record=False, tool=self.tool)  # a new episode for observers
 
     def _tracked_tool(self) -> Any | None:
         """The tool's track now, or None without tracking or without that track."""
@@ -82,7 +84,6 @@ class ServoJob(SteppedJob):
             self.t0 = now
             hidden_max = math.inf if p.marker_hidden_max_s is None else p.marker_hidden_max_s
             looks.watch = MarkerWatch(p.marker_max_age_s, p.marker_lost_s, now, hidden_max)
-            self.b.emit("servo_started", record=False, tool=self.tool)
         looks.poll(now)
         decision = looks.watch.update(now)
         if decision == "lost":
@@ -157,6 +158,7 @@ class ServoJob(SteppedJob):
 @behavior
 class Servo(JobBehaviour):
     type_name = "servo"
+    belief = BeliefUse(reads=("held",), writes=("held",), needs=("held",))
     services = ("robot", "gripper", "cameras")
     summary = "Servo a held tool's tip onto an ArUco target, correcting for the tool turning."
 

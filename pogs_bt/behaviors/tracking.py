@@ -151,7 +151,7 @@ class Track(PogsBehaviour):
             p.objects,
         )
         svc.on_records = lambda records: self.emit(
-            "tracking_step", record=False, attach={"records": records}
+            "tracking_step", record=False, attach={"records": records, "model": model}
         )
         svc.hint = self.held_hint
         svc.on_camera = lambda camera, fault: report_camera(self, camera, fault)

@@ -57,7 +57,8 @@ class Verify(PogsBehaviour):
             "tolerance_m": p.tolerance,
         }
         # in simulation the observer adds the true errors (true_error_m, on the target)
-        rec = self.emit("verified", attach={"T_goal": goal, "T_target": placed.T_target}, **rec)
+        seen_by = {"T_goal": goal, "T_target": placed.T_target, "model": svc.tracker.model}
+        rec = self.emit("verified", attach=seen_by, **rec)
         self.rt.metrics.setdefault("placements", []).append(rec)
         self.feedback_message = f"{name} {err * 100:.1f} cm from the goal"
         return Status.SUCCESS if rec["ok"] else Status.FAILURE

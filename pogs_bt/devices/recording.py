@@ -111,6 +111,7 @@ class Recorder:
         self.robot = getattr(world, "robot", None)
         self.gripper = getattr(world, "gripper", None)
         self._joints = (folder / JOINTS).open("w", encoding="utf-8")
+        self._ticks = 0
         settings = getattr(world, "robot_settings", None)
         manifest = {
             "format_version": FORMAT_VERSION,
@@ -126,13 +127,20 @@ class Recorder:
         runtime.finalizers.append(self.close)
 
     def tick(self, now: float) -> None:
-        """Note the joints and the gripper's opening at ``now`` (s, run clock)."""
+        """Note the joints and the gripper's opening at ``now`` (s, run clock); a device
+        that cannot be read now is noted as such, never a reason to stop the run."""
         line: dict[str, Any] = {"t": now}
-        if self.robot is not None:
-            line["q"] = np.asarray(self.robot.state().q, float).tolist()
-        if self.gripper is not None:
-            line["width"] = float(self.gripper.width())
+        try:
+            if self.robot is not None:
+                line["q"] = np.asarray(self.robot.state().q, float).tolist()
+            if self.gripper is not None:
+                line["width"] = float(self.gripper.width())
+        except Exception as exc:  # a driver's read failing: the recording says so
+            line["unread"] = f"{type(exc).__name__}: {exc}"
         self._joints.write(json.dumps(line) + "\n")
+        self._ticks += 1
+        if self._ticks % 20 == 0:  # a killed run keeps nearly all of it
+            self._joints.flush()
 
     def close(self) -> None:
         if not self._joints.closed:

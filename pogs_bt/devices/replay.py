@@ -124,14 +124,18 @@ class _Recorded:
         self.lines, self.times, self.clock = lines, [float(x["t"]) for x in lines], clock
 
     def now(self) -> dict[str, Any]:
+        """The newest line at or before now (the first before it; {} with none)."""
         k = max(bisect.bisect_right(self.times, self.clock.now() + 1e-9) - 1, 0)
         return self.lines[k] if self.lines else {}
 
 
 class _State:
-    def __init__(self, q: np.ndarray) -> None:
-        self.q = q
+    """The recorded joints at one moment: at rest as far as a replay is concerned."""
+
+    def __init__(self, q: np.ndarray, t: float) -> None:
+        self.q, self.t = q, t
         self.qd = np.zeros_like(q)
+        self.moving = False
 
 
 class ReplayRobot:
@@ -141,7 +145,17 @@ class ReplayRobot:
         self.kin, self.planner, self._recorded = kin, planner, recorded
 
     def state(self) -> _State:
-        return _State(np.asarray(self._recorded.now().get("q"), float))
+        line = self._recorded.now()
+        if "q" not in line:
+            raise ReplayError("the recording has no joints at this time")
+        return _State(np.asarray(line["q"], float), float(line["t"]))
+
+    def faults(self) -> list[str]:
+        """A motion node asks first: the one answer a replay has."""
+        return [REFUSED]
+
+    def stop(self) -> None:
+        """Nothing moves: already at rest."""
 
     def execute(self, *args: Any, **kwargs: Any) -> Any:
         raise PogsError(REFUSED)

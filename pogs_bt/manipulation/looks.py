@@ -172,12 +172,14 @@ def arm_move_step(job: Any, q: Callable[[], np.ndarray], what: str, now: float) 
 
 def arm_camera_frame(camera: Any, robot: Any, max_age_s: float = 0.2) -> Any:
     """A frame of the camera the arm carries, posed by the arm's kinematics
-    (``T_world_camera`` from the joints; what a real wrist camera's driver cannot know
-    by itself; the scan does the same). The frame must be at most ``max_age_s`` old (s,
-    the looks' settle time), or it may be from before the arm came to rest, with the
-    wrong pose: a CameraFault otherwise (the search it feeds then finds nothing there)."""
+    (``T_world_camera`` from the joints and the robot's ``camera_mount``, times the
+    driver's rectification turn; the scan does the same). The frame must be at most
+    ``max_age_s`` old (s, the looks' settle time), or it may be from before the arm came
+    to rest, with the wrong pose: a CameraFault otherwise (the search it feeds then
+    finds nothing there)."""
     frame = camera.read(max_age_s)
-    return dataclasses.replace(frame, T_world_camera=robot.kin.fk_camera(robot.state().q))
+    T = robot.kin.fk_camera(robot.state().q) @ getattr(camera, "T_physical_frame", np.eye(4))
+    return dataclasses.replace(frame, T_world_camera=T)
 
 
 class LookAroundJob(SteppedJob):

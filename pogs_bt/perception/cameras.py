@@ -106,6 +106,8 @@ class Camera(ABC):
     baseline: float
     fps: float
     timeout_s: float = 1.0  # read()'s default: the oldest newest-frame it hands out, s
+    # the frames' camera in the physical camera's frame: a rectifying driver turns it
+    T_physical_frame: np.ndarray = np.eye(4)
 
     @abstractmethod
     def T_world_camera(self) -> np.ndarray:

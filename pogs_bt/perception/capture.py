@@ -168,7 +168,8 @@ class ScanJob(SteppedJob):
             if self.sub is None:
                 cam = self.cameras["wrist"]
                 q = self.robot.state().q
-                T = self.robot.kin.fk_camera(q)  # the pose from kinematics, not from the sim
+                # the pose from kinematics (not the sim's), with the driver's rectification
+                T = self.robot.kin.fk_camera(q) @ getattr(cam, "T_physical_frame", np.eye(4))
                 # a frame from before the arm came to rest would get this view's pose
                 age = self.s.settle_s + 1.0 / cam.fps
                 self._start(ThreadJob("capture", lambda ctx: (capture(cam, age), T)))

@@ -12,7 +12,8 @@ Events observed (the fields added):
 * ``scene_model_trained`` (``evaluate``; attached ``model``): ``truth``, the scores of
   objects and grouping (:func:`~pogs_bt.sim.evaluate.evaluate_scene_model`); the model
   gets its truth offsets (:func:`~pogs_bt.sim.truth.sim_truth_offsets`) before it is saved.
-* ``tracking_step`` (attached ``records``, not recorded): each record's ``T_true``.
+* ``tracking_step`` (attached ``records`` and the tracker's ``model``, not recorded):
+  each record's ``T_true``.
 * ``tracking_ended`` (attached ``history``, not recorded): ``truth``, the tracking errors
   per object and overall (:func:`~pogs_bt.viz.tracking_plot.tracking_errors`).
 * ``grasp_look`` (attached ``T_world_obj``, the pose seen): ``true_error_cm``,
@@ -21,7 +22,8 @@ Events observed (the fields added):
   ``true_object_held``, ``true_object_right``, ``true_hold_error_cm``,
   ``true_hold_high_cm`` (how much higher it is believed than it is: a place lowers the
   object by what it believes).
-* ``verified`` (``object``, ``on``; attached ``T_goal``, ``T_target``): ``true_error_m``
+* ``verified`` (``object``, ``on``; attached ``T_goal``, ``T_target``, the tracker's
+  ``model``): ``true_error_m``
   (xy, the object to the goal) and ``true_error_on_target_m`` (to the goal moved with
   the target's tracking error: what a tape measure would say).
 * ``servo_started``, ``servo_sample`` (attached ``t``, ``tool``, ``tip`` and ``axis`` in
@@ -61,9 +63,10 @@ class TruthObserver:
     def _model(self) -> Any:
         return self.runtime.services.get("scene_model")
 
-    def _true_poses(self) -> dict[str, np.ndarray] | None:
-        """Each named object's true pose in our frame now, or None without truth offsets."""
-        model = self._model()
+    def _true_poses(self, model: Any = None) -> dict[str, np.ndarray] | None:
+        """Each named object's true pose in our frame now, or None without truth offsets;
+        ``model``: the scene model the belief came from (default: the run's)."""
+        model = model if model is not None else self._model()
         truth = sim_truth_fn(model, self.world) if model is not None else None
         return truth() if truth is not None else None
 
@@ -82,7 +85,7 @@ class TruthObserver:
 
     def _on_tracking_step(self, event: dict[str, Any], attach: Mapping[str, Any]) -> None:
         records = attach.get("records") or []
-        true = self._true_poses() or {}
+        true = self._true_poses(attach.get("model")) or {}
         for record in records:
             T_true = true.get(record.name)
             record.T_true = None if T_true is None else T_true.tolist()
@@ -135,7 +138,7 @@ class TruthObserver:
         self, event: dict[str, Any], attach: Mapping[str, Any]
     ) -> dict[str, Any] | None:
         goal = attach.get("T_goal")
-        truth = self._true_poses()
+        truth = self._true_poses(attach.get("model"))
         if goal is None or truth is None:
             return None
         true = truth.get(event.get("object", ""))

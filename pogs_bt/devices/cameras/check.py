@@ -20,6 +20,7 @@ import numpy as np
 
 from pogs_bt.clock import WallClock
 from pogs_bt.devices.cameras.config import CameraConfig, open_camera
+from pogs_bt.errors import PogsError
 from pogs_bt.paths import PathPolicy
 from pogs_bt.perception.cameras import CameraFault, StereoFrame
 
@@ -63,7 +64,11 @@ def check_camera(
     from pogs_bt.perception.stereo import SGBMStereo
 
     clock = WallClock()
-    camera = open_camera(name, config, clock, paths, T_world_tcp=lambda: np.eye(4))
+    try:
+        camera = open_camera(name, config, clock, paths, T_world_mount=lambda: np.eye(4))
+    except (PogsError, ValueError, OSError) as exc:  # its report says why; the others go on
+        return {"camera": name, "driver": config.driver, "source": config.source,
+                "frames": 0, "fault": str(exc)}  # fmt: skip
     frame, fault, stamps = None, "", []
     try:
         start = time.monotonic()
@@ -78,7 +83,7 @@ def check_camera(
             read_s = time.monotonic() - began
         except CameraFault as exc:
             fault = exc.why
-        dropped = camera.dropped
+        dropped = getattr(camera, "dropped", None)
     finally:
         camera.close()
     report: dict[str, Any] = {
@@ -112,6 +117,10 @@ def check_camera(
 
 def format_report(report: dict[str, Any]) -> str:
     """One camera's report as the lines the command prints."""
+    if "width" not in report:  # it did not open
+        return (
+            f"camera {report['camera']} ({report['driver']}, {report['source']}): {report['fault']}"
+        )
     lines = [
         f"camera {report['camera']} ({report['driver']}, {report['source']}): "
         f"{report['width']}x{report['height']} rectified, fx {report['fx_px']} px, "

@@ -9,11 +9,13 @@ calibration file and where it sits, validated with the mission (file:line:col).
         static: {driver: uvc_stereo, source: 0, calibration: calib/SN1234.conf,
                  resolution: HD, T_world_camera: [[...], [...], [...], [0, 0, 0, 1]]}
         wrist:  {driver: uvc_stereo, source: 1, calibration: calib/SN5678.conf,
-                 resolution: VGA, mount: [[...], [...], [...], [0, 0, 0, 1]]}
+                 resolution: VGA, carried: true}
 
-A static camera gives ``T_world_camera`` (the robot base is the world frame); a camera
-the arm carries gives ``mount``, ``T_tcp_camera``. Both are the physical left camera's
-pose (OpenCV optical frame). Relative file paths are read from the mission's folder.
+A static camera gives ``T_world_camera`` (the robot base is the world frame), the
+physical left camera's pose (OpenCV optical frame); a camera the arm carries says
+``carried: true`` and is posed by the arm's kinematics and the robot section's hand-eye
+``camera_mount`` (one source for the mount, which the scan and the looks use too).
+Relative file paths are read from the mission's folder.
 """
 
 from __future__ import annotations
@@ -97,8 +99,10 @@ class CameraConfig(BaseModel):
     T_world_camera: Pose | None = Field(
         None, description="A static camera's pose in the world (the robot base frame)."
     )
-    mount: Pose | None = Field(
-        None, description="A carried camera's pose in the TCP frame (T_tcp_camera)."
+    carried: bool = Field(
+        False,
+        description="The arm carries it: posed by the kinematics and robot.camera_mount "
+        "(the hand-eye), not by T_world_camera.",
     )
 
     @field_validator("source")
@@ -112,9 +116,9 @@ class CameraConfig(BaseModel):
 
     @model_validator(mode="after")
     def _one_pose(self) -> CameraConfig:
-        if (self.T_world_camera is None) == (self.mount is None):
-            raise ValueError("give either T_world_camera (a static camera) or mount (carried)")
-        problem = rigid_problem(self.T_world_camera if self.mount is None else self.mount)
+        if (self.T_world_camera is None) != self.carried:
+            raise ValueError("give either T_world_camera (a static camera) or carried: true")
+        problem = rigid_problem(self.T_world_camera) if self.T_world_camera is not None else ""
         if problem:
             raise ValueError(problem)
         if self.driver == "uvc_stereo" and self.calibration is None:
@@ -138,14 +142,15 @@ def open_camera(
     config: CameraConfig,
     clock: Clock,
     paths: PathPolicy,
-    T_world_tcp: Callable[[], np.ndarray] | None = None,
+    T_world_mount: Callable[[], np.ndarray] | None = None,
     realtime: bool = True,
 ) -> Any:
-    """The camera ``name`` as configured; a carried one moves with ``T_world_tcp()``."""
+    """The camera ``name`` as configured; a carried one is where ``T_world_mount()`` (the
+    kinematics times the robot's ``camera_mount``) says."""
     from pogs_bt.devices.cameras.calibration import load_calibration
     from pogs_bt.devices.cameras.uvc_stereo import UvcStereoCamera
 
-    pose = _pose_of(name, config, T_world_tcp)
+    pose = _pose_of(name, config, T_world_mount)
     if config.driver == "zed":  # rectified by the SDK, with its own depth
         from pogs_bt.devices.cameras.zed import ZedCamera
 
@@ -175,14 +180,13 @@ def open_camera(
 
 
 def _pose_of(
-    name: str, config: CameraConfig, T_world_tcp: Callable[[], np.ndarray] | None
+    name: str, config: CameraConfig, T_world_mount: Callable[[], np.ndarray] | None
 ) -> Callable[[], np.ndarray]:
-    """The camera's pose now: fixed, or the TCP's times the mount."""
-    if config.mount is not None:
-        if T_world_tcp is None:
-            raise ValueError(f"camera {name} is carried (mount): it needs the arm's TCP pose")
-        mount = np.asarray(config.mount, float)
-        return lambda: T_world_tcp() @ mount
+    """The physical camera's pose now: fixed, or where the arm's mount is."""
+    if config.carried:
+        if T_world_mount is None:
+            raise ValueError(f"camera {name} is carried: it needs the arm's camera mount pose")
+        return T_world_mount
     fixed = np.asarray(config.T_world_camera, float)
     return lambda: fixed
 

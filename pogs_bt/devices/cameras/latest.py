@@ -32,6 +32,9 @@ class LatestFrameCamera(Camera):
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self.stopped_why = ""  # the device's last complaint ('' once frames come again)
+        self.grabbed = 0  # frames taken from the device
+        self.dropped = 0  # frames replaced before anyone read them
+        self._read_t: float | None = None  # the stamp of the last frame handed out
         self._thread: threading.Thread | None = None
 
     def start_grabbing(self) -> None:
@@ -46,11 +49,19 @@ class LatestFrameCamera(Camera):
 
     def _loop(self) -> None:
         while not self._stop.is_set():
-            frame = self.grab_once()
+            try:
+                frame = self.grab_once()
+            except Exception as exc:  # a bad frame or a pose read failing: say so, go on
+                self.stopped_why = f"{type(exc).__name__}: {exc}"
+                self._stop.wait(0.1)
+                continue
             if frame is None:
                 continue
             with self._cond:
+                if self._newest is not None and self._newest.t != self._read_t:
+                    self.dropped += 1
                 self._newest, self.stopped_why = frame, ""
+                self.grabbed += 1
                 self._cond.notify_all()
 
     def frame(self, left: np.ndarray, right: np.ndarray, depth: np.ndarray | None) -> StereoFrame:
@@ -80,6 +91,7 @@ class LatestFrameCamera(Camera):
             while True:
                 frame = self._newest
                 if frame is not None and self.clock.now() - frame.t <= timeout:
+                    self._read_t = frame.t
                     return frame
                 left = deadline - time.monotonic()
                 if left <= 0:

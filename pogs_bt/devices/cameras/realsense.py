@@ -93,6 +93,17 @@ class RealSenseCamera(LatestFrameCamera):
             profile = self._pipeline.start(config)
         except RuntimeError as exc:
             raise CameraFault(name, f"RealSense {serial} would not start: {exc}") from None
+        try:
+            self._configure(rs, profile, emitter)
+        except BaseException:  # started but not usable: let the device go
+            with contextlib.suppress(RuntimeError):
+                self._pipeline.stop()
+            raise
+        self._wait_ms = int(1000 * max(self.timeout_s, 2.0 / self.fps))
+        self.start_grabbing()
+
+    def _configure(self, rs: Any, profile: Any, emitter: bool) -> None:
+        """Depth scale, projector, intrinsics and baseline from the started device."""
         sensor = profile.get_device().first_depth_sensor()
         self._scale = float(sensor.get_depth_scale())
         if sensor.supports(rs.option.emitter_enabled):
@@ -102,8 +113,6 @@ class RealSenseCamera(LatestFrameCamera):
         k = left.get_intrinsics()
         self.intrinsics = Intrinsics(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy)
         self.baseline = float(abs(left.get_extrinsics_to(right).translation[0]))
-        self._wait_ms = int(1000 * max(self.timeout_s, 2.0 / self.fps))
-        self.start_grabbing()
 
     def grab_once(self) -> StereoFrame | None:
         try:

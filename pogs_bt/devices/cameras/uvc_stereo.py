@@ -40,10 +40,15 @@ def split_side_by_side(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class UvcStereoCamera(Camera):
     """A side-by-side stereo camera (``source``: a device index or a video file path).
 
+    A device that gives no image ``DEVICE_RETRIES`` reads in a row is given up; one read
+    that fails (a USB hiccup) is retried.
+
     ``calibration`` is the pair's, scaled to the images it gives; ``T_world_camera`` the
     physical left camera's pose now (a function: a wrist camera moves with the arm). A
     video file is played at its own frame rate (``realtime``) or as fast as it decodes.
     """
+
+    DEVICE_RETRIES = 20
 
     def __init__(
         self,
@@ -65,10 +70,14 @@ class UvcStereoCamera(Camera):
         self._rect = calibration.rectification()
         self.intrinsics = self._rect.intrinsics
         self.baseline = self._rect.baseline
-        self._T_left_rect = self._rect.T_left_rectified()
-        self._newest: tuple[float, np.ndarray] | None = None
-        self._frame: StereoFrame | None = None  # the newest, rectified (read() reuses it)
+        self.T_physical_frame = self._rect.T_left_rectified()
+        # the newest image: (t, image, T_world_camera then, sequence number)
+        self._newest: tuple[float, np.ndarray, np.ndarray, int] | None = None
+        self._sequence = 0
+        self._frame: StereoFrame | None = None  # the last converted frame (read() reuses it)
+        self._converted = -1  # its sequence number
         self._cond = threading.Condition()
+        self._convert = threading.Lock()
         self._stop = threading.Event()
         self.stopped_why = ""  # why the grab thread ended ('' while it runs)
         self.grabbed = 0  # frames taken from the device
@@ -109,23 +118,35 @@ class UvcStereoCamera(Camera):
     def _grab(self) -> None:
         period = 1.0 / self.fps
         next_at = time.monotonic()
+        misses = 0  # a device's reads in a row that gave nothing
         while not self._stop.is_set():
             ok, image = self._capture.read()
             if not ok or image is None:
+                if isinstance(self.source, int) and misses < self.DEVICE_RETRIES:
+                    misses += 1  # a USB or V4L2 hiccup: try again before giving up
+                    self.stopped_why = f"the device gave no image ({misses} in a row)"
+                    self._stop.wait(0.05)
+                    continue
                 self.stopped_why = (
                     "end of the video file"
                     if not isinstance(self.source, int)
                     else "the device gave no image"
                 )
                 break
+            misses = 0
             t = self.clock.now()
+            try:
+                pose = self.T_world_camera()  # where the camera was when the image came
+            except Exception as exc:  # the arm's state not readable now: skip this image
+                self.stopped_why = f"no pose for the image: {type(exc).__name__}: {exc}"
+                continue
             with self._cond:
-                if self._newest is not None and (
-                    self._frame is None or self._frame.t != self._newest[0]
-                ):
+                if self._newest is not None and self._converted != self._sequence:
                     self.dropped += 1
-                self._newest = (t, image)
+                self._sequence += 1
+                self._newest = (t, image, pose, self._sequence)
                 self.grabbed += 1
+                self.stopped_why = ""
                 self._cond.notify_all()
             if self.realtime and not isinstance(self.source, int):
                 next_at += period
@@ -136,7 +157,7 @@ class UvcStereoCamera(Camera):
 
     def T_world_camera(self) -> np.ndarray:
         """The rectified left camera's pose now (the frames' camera)."""
-        return self._pose() @ self._T_left_rect
+        return self._pose() @ self.T_physical_frame
 
     def newest_t(self) -> float | None:
         with self._cond:
@@ -154,30 +175,32 @@ class UvcStereoCamera(Camera):
                 if left <= 0 or (self.stopped_why and not self._thread.is_alive()):
                     raise CameraFault(self.name, self._silence(newest, timeout))
                 self._cond.wait(min(left, 0.05))
-            if self._frame is not None and self._frame.t == newest[0]:
-                return self._frame  # latest-only: the same frame until a newer one
-            t, image = newest
-        left_img, right_img = split_side_by_side(image)
-        left_img, right_img = self._rect.apply(left_img, right_img)
-        depth = None
-        if self._stereo is not None:
-            depth = self._stereo.depth(left_img, right_img, self.intrinsics.fx, self.baseline)
-        frame = StereoFrame(
-            t=t,
-            left=left_img,
-            right=right_img,
-            intrinsics=self.intrinsics,
-            baseline=self.baseline,
-            T_world_camera=self.T_world_camera(),
-            depth=depth,
-            camera=self.name,
-        )
-        with self._cond:
-            if self._newest is not None and self._newest[0] == t:
-                self._frame = frame
-        return frame
+        # one consumer converts a frame while the others wait for it (one SGBM matcher)
+        with self._convert:
+            with self._cond:
+                t, image, pose, sequence = self._newest if self._newest is not None else newest
+                if self._frame is not None and self._converted == sequence:
+                    return self._frame  # latest-only: the same frame until a newer one
+            left_img, right_img = split_side_by_side(image)
+            left_img, right_img = self._rect.apply(left_img, right_img)
+            depth = None
+            if self._stereo is not None:
+                depth = self._stereo.depth(left_img, right_img, self.intrinsics.fx, self.baseline)
+            frame = StereoFrame(
+                t=t,
+                left=left_img,
+                right=right_img,
+                intrinsics=self.intrinsics,
+                baseline=self.baseline,
+                T_world_camera=pose,
+                depth=depth,
+                camera=self.name,
+            )
+            with self._cond:
+                self._frame, self._converted = frame, sequence
+            return frame
 
-    def _silence(self, newest: tuple[float, np.ndarray] | None, timeout: float) -> str:
+    def _silence(self, newest: tuple | None, timeout: float) -> str:
         why = f" ({self.stopped_why})" if self.stopped_why else ""
         if newest is None:
             return f"no frame from {self.source} within {timeout:.2f} s{why}"

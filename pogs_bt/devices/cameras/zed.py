@@ -77,8 +77,10 @@ class ZedCamera(LatestFrameCamera):
         init.coordinate_units = sl.UNIT.METER
         if isinstance(source, int):
             init.set_from_camera_id(source)
-        else:
+        elif str(source).isdigit():
             init.set_from_serial_number(int(source))
+        else:
+            raise CameraFault(name, f"a ZED is a camera index or a serial number, not {source!r}")
         self._zed = sl.Camera()
         status = self._zed.open(init)
         if status != sl.ERROR_CODE.SUCCESS:
