@@ -103,6 +103,9 @@ def test_the_recording_is_the_documented_folder(recorded):
     first = json.loads(index[0])
     stem = folder / "cameras" / "static" / first["stem"]
     assert Path(f"{stem}_left.png").is_file() and Path(f"{stem}_depth.npz").is_file()
+    lines = [json.loads(x) for x in index]
+    for x in [x for x in lines if x.get("self_mask")][:1]:  # the arm in view, where it was
+        assert (folder / "cameras" / "static" / f"{x['stem']}_self.png").is_file()
     joints = [json.loads(x) for x in (folder / "joints.jsonl").read_text().splitlines()]
     assert len(joints[0]["q"]) == 6 and "width" in joints[0]
 
@@ -111,7 +114,14 @@ def test_a_replay_refuses_to_move_the_arm_and_validate_says_what_it_lacks(record
     from pogs_bt.devices.replay import ReplayWorld
     from pogs_bt.errors import MissionError
 
-    world = ReplayWorld(recorded / "live_run" / "recording", SimClock(), RobotSettings())
+    clock = SimClock()
+    world = ReplayWorld(recorded / "live_run" / "recording", clock, RobotSettings())
+    camera = world.cameras["static"]
+    clock.advance_to(camera.times[-1])
+    frame = camera.read(1.0)  # the last recorded frame, as recorded
+    assert frame.t == camera.times[-1] and frame.depth is not None
+    assert ("self_mask" in frame.extras) == bool(camera.lines[-1]["self_mask"])
+    assert world.robot.faults() and not world.robot.state().moving
     with pytest.raises(PogsError, match="does not move the arm"):
         world.robot.execute(None)
     with pytest.raises(PogsError, match="does not move"):

@@ -7,7 +7,8 @@
 * ``cameras/<name>/index.jsonl``: one line per frame the run's consumers were handed
   (latest-only, so exactly the frames that were used): ``t`` (s, run clock), ``stem``,
   ``T_world_camera`` (4x4, the frame's camera), with ``<stem>_left.png``,
-  ``<stem>_right.png`` (lossless RGB) and ``<stem>_depth.npz`` (float32 m, 0 = none);
+  ``<stem>_right.png`` (lossless RGB), ``<stem>_depth.npz`` (float32 m, 0 = none) and,
+  where the camera knows the robot's own pixels, ``<stem>_self.png``;
 * ``joints.jsonl``: ``t``, the arm's joints ``q`` (rad) and the gripper's ``width`` (m)
   every tick.
 
@@ -81,11 +82,16 @@ class RecordingCamera(Camera):
             np.savez_compressed(
                 self.folder / f"{stem}_depth.npz", depth=frame.depth.astype(np.float32)
             )
+        self_mask = frame.extras.get("self_mask")
+        if self_mask is not None:  # the robot's own pixels, where the camera knows them
+            mask = np.asarray(self_mask, np.uint8) * 255
+            cv2.imwrite(str(self.folder / f"{stem}_self.png"), mask)
         line = {
             "t": frame.t,
             "stem": stem,
             "T_world_camera": np.asarray(frame.T_world_camera, float).tolist(),
             "depth": frame.depth is not None,
+            "self_mask": self_mask is not None,
         }
         self._index.write(json.dumps(line) + "\n")
         self._index.flush()

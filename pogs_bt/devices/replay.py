@@ -103,6 +103,11 @@ class ReplayCamera(Camera):
         if line.get("depth"):
             with np.load(f"{stem}_depth.npz") as data:
                 depth = data["depth"].astype(np.float32)
+        extras = {}
+        if line.get("self_mask"):
+            mask = cv2.imread(f"{stem}_self.png", cv2.IMREAD_GRAYSCALE)
+            if mask is not None:
+                extras["self_mask"] = mask > 127
         return StereoFrame(
             t=self.times[k],
             left=images[0],
@@ -112,6 +117,7 @@ class ReplayCamera(Camera):
             T_world_camera=np.asarray(line["T_world_camera"], float),
             depth=depth,
             camera=self.name,
+            extras=extras,
         )
 
 
