@@ -125,7 +125,6 @@ class Registry:
         if not self._loaded_builtins:
             self._loaded_builtins = True
             importlib.import_module("pogs_bt.behaviors")
-            importlib.import_module("pogs_bt.sim.behaviours")
         if not self._loaded_entry_points:
             self._loaded_entry_points = True
             self.load_entry_points()

@@ -19,7 +19,8 @@ def test_relevancy_is_high_only_when_the_query_beats_every_negative():
 
 
 def _tiny_clip(path):
-    transformers = pytest.importorskip("transformers")
+    import transformers  # a dev dependency: the real library, random-init weights
+
     chars = "abcdefghijklmnopqrstuvwxyz"
     vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
     for c in chars:
@@ -79,6 +80,7 @@ def test_clip_query_runs_end_to_end_on_object_crops(tmp_path):
 
 
 def test_clip_without_weights_says_how_to_get_them(tmp_path):
-    pytest.importorskip("transformers")
+    import transformers  # noqa: F401  the real loader is what says so
+
     with pytest.raises(FileNotFoundError, match="nothing is downloaded"):
         ClipModel.load(str(tmp_path / "absent"))

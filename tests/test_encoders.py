@@ -111,7 +111,8 @@ def test_unknown_encoder_names_the_available_ones():
 
 def test_dinov2_encoder_loads_local_weights_of_the_vit_s14_architecture(tmp_path):
     """Real loading code, randomly initialised weights (none can be downloaded here)."""
-    transformers = pytest.importorskip("transformers")
+    import transformers  # a dev dependency: the real library, random-init weights
+
     config = transformers.Dinov2Config(
         patch_size=14,
         hidden_size=384,
@@ -130,6 +131,7 @@ def test_dinov2_encoder_loads_local_weights_of_the_vit_s14_architecture(tmp_path
 
 
 def test_dinov2_without_weights_says_how_to_get_them(tmp_path):
-    pytest.importorskip("transformers")
+    import transformers  # noqa: F401  the real loader is what says so
+
     with pytest.raises(FileNotFoundError, match="nothing is downloaded"):
         make_encoder("dinov2", weights=str(tmp_path / "absent"))

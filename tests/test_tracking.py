@@ -92,7 +92,6 @@ def test_confidence_separates_right_from_wrong_poses(setup):
 
 
 def test_icp_baseline_runs_on_the_same_observations(setup):
-    pytest.importorskip("open3d")
     from pogs_bt.perception.tracking.icp import ICPTracker
 
     clock, world, model = setup

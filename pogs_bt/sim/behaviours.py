@@ -1,6 +1,8 @@
 """Behaviours that exist only in the simulator: ``oracle_model`` (a scene model made from
-the true meshes). Built in like every other node type; a mission that uses one on a
-real cell fails at its first tick with a message saying so."""
+the true meshes). A mission that uses one on a real cell is refused by validate (it
+needs the simulator's truth). Registered through
+the package's ``sim`` entry point, like any plugin, so the registry itself never imports
+the simulator."""
 
 from __future__ import annotations
 
