@@ -34,18 +34,24 @@ def _key_of(objects: list[Any], key: str | int, get: Any) -> Any:
     raise LabelError(f"no object '{text}'; objects: {known}")
 
 
-def apply_labels(objects: list[Any], labels: Mapping[str | int, str]) -> list[tuple[str, str]]:
-    """Set the labels of the objects named in ``labels`` (id or name -> label) on scene
-    objects; returns (name, label) for each one set."""
+def _set_labels(objects: list[Any], labels: Mapping[str | int, str], get: Any, put: Any) -> list:
+    """Set each label in ``labels`` (id or name -> label) on its object, read with
+    ``get(obj, field)`` and written with ``put(obj, label)``; (name, label) for each."""
     done = []
     for key, label in labels.items():
         label = str(label).strip()
         if not label:
             raise LabelError(f"an empty label for object '{key}'")
-        obj = _key_of(objects, key, getattr)
-        obj.label = label
-        done.append((obj.name, label))
+        obj = _key_of(objects, key, get)
+        put(obj, label)
+        done.append((get(obj, "name"), label))
     return done
+
+
+def apply_labels(objects: list[Any], labels: Mapping[str | int, str]) -> list[tuple[str, str]]:
+    """Set the labels of the objects named in ``labels`` (id or name -> label) on scene
+    objects; returns (name, label) for each one set."""
+    return _set_labels(objects, labels, getattr, lambda o, label: setattr(o, "label", label))
 
 
 def model_objects(directory: Path) -> list[dict[str, Any]]:
@@ -59,14 +65,7 @@ def label_model(directory: Path, labels: Mapping[str | int, str]) -> list[tuple[
     """Write ``labels`` (id or name -> label) into the saved model's metadata."""
     meta = _read(directory)
     objects = meta["scene_model"]["objects"]
-    done = []
-    for key, label in labels.items():
-        label = str(label).strip()
-        if not label:
-            raise LabelError(f"an empty label for object '{key}'")
-        obj = _key_of(objects, key, lambda o, k: o[k])
-        obj["label"] = label
-        done.append((obj["name"], label))
+    done = _set_labels(objects, labels, lambda o, k: o[k], lambda o, label: o.update(label=label))
     path = Path(directory) / META
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(meta, indent=1), encoding="utf-8")

@@ -54,6 +54,8 @@ class TruthObserver:
         self.runtime = runtime
         # the current servo episode's (t, tip error m, axis error deg) on the true pose
         self._servo: list[tuple[float, float, float]] = []
+        # the truth function of the last model asked about, and what it was made from
+        self._truth: tuple[Any, Any, Any] | None = None  # (model, its offsets, function)
 
     def __call__(self, event: dict[str, Any], attach: Mapping[str, Any]) -> dict[str, Any] | None:
         handler = getattr(self, f"_on_{event['event']}", None)
@@ -67,7 +69,14 @@ class TruthObserver:
         """Each named object's true pose in our frame now, or None without truth offsets;
         ``model``: the scene model the belief came from (default: the run's)."""
         model = model if model is not None else self._model()
-        truth = sim_truth_fn(model, self.world) if model is not None else None
+        if model is None:
+            return None
+        offsets = getattr(model, "meta", {}).get("sim_truth")
+        cached = self._truth
+        if cached is None or cached[0] is not model or cached[1] is not offsets:
+            # made once per model (its offsets parsed once), not at every servo tick
+            cached = self._truth = (model, offsets, sim_truth_fn(model, self.world))
+        truth = cached[2]
         return truth() if truth is not None else None
 
     # --- events --------------------------------------------------------------------------

@@ -4,7 +4,7 @@ For each camera: its rectified resolution and baseline, the frames per second it
 delivered over a few seconds (its frames' stamps) and those dropped (replaced before
 they were read: here, all but the last), how long one frame takes to rectify with its
 depth, the
-fraction of pixels with stereo depth (SGBM, as the scan and the tracker compute it), the
+fraction of pixels with depth (the camera's own: what the scan and the tracker read), the
 median depth, and a picture ``camera_check_<name>.png``: left, right and depth side by
 side, with the depth's colour scale in metres.
 """
@@ -61,8 +61,6 @@ def check_camera(
 ) -> dict[str, Any]:
     """Open camera ``name``, read it for ``seconds`` (wall), and report (see the module
     docstring); a camera that gives nothing is reported with its fault."""
-    from pogs_bt.perception.stereo import SGBMStereo
-
     clock = WallClock()
     try:
         camera = open_camera(name, config, clock, paths, T_world_mount=lambda: np.eye(4))
@@ -103,9 +101,7 @@ def check_camera(
     if frame is None:
         return report
     report["read_s"] = round(read_s, 3)  # one frame rectified, with its depth
-    depth = frame.depth
-    if depth is None:  # a camera without a depth method: the scan's SGBM
-        depth = SGBMStereo().depth(frame.left, frame.right, frame.intrinsics.fx, frame.baseline)
+    depth = frame.depth if frame.depth is not None else np.zeros(frame.left.shape[:2], np.float32)
     valid = depth > 0
     report["valid_depth"] = round(float(valid.mean()), 3)
     report["median_depth_m"] = round(float(np.median(depth[valid])), 3) if valid.any() else None
